@@ -38,7 +38,7 @@ import json
 import math
 import re
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -191,7 +191,7 @@ class Dataset:
         return None
 
 
-def grouped(problems: tuple[Problem, ...] | list[Problem], show: int = 3) -> list[str]:
+def grouped(problems: Sequence[Problem], show: int = 3) -> list[str]:
     """One line per problem, the same reason in many files collapsed after ``show`` of them."""
     by: dict[tuple[str, str], list[str]] = {}
     for p in problems:
@@ -561,8 +561,8 @@ def load_dataset(
         if version == 1:
             reasons = v1_notes(doc, records[0]["responder"])
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
-        settings, status = _read_metadata(meta_path, problems)
-        per_session_settings.append((path.name, settings))
+        session_settings, status = _read_metadata(meta_path, problems)
+        per_session_settings.append((path.name, session_settings))
         df = pd.DataFrame.from_records(records, columns=list(TRIAL_COLUMNS))
         responders = set(df["responder"]) | metadata_responders(doc)
         not_done = not_completed_counts(df)

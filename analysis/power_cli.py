@@ -103,7 +103,7 @@ def family_sizes(protocol: dict[str, Any]) -> dict[str, int]:
     """Levels per texture x method (or per method), the family of the p adjustment."""
     if isinstance(protocol.get("_families"), dict):
         return dict(protocol["_families"])
-    out = {}
+    out: dict[str, int] = {}
     conds = protocol.get("conditions") or {}
     if not isinstance(conds, dict):
         return out
@@ -122,7 +122,7 @@ def plan(
     """Sample-size plan as a JSON-able dict."""
     from analysis.power import achieved_power, participants_needed
 
-    ana = protocol.get("analysis") if isinstance(protocol.get("analysis"), dict) else {}
+    ana: dict[str, Any] = protocol["analysis"] if isinstance(protocol.get("analysis"), dict) else {}
     a = float(alpha if alpha is not None else ana.get("alpha", 0.05))
     correction = ana.get("correction", "holm")
     fam = family_sizes(protocol)
@@ -143,7 +143,7 @@ def plan(
                 "n_family": n_fw,
             }
         )
-    study = protocol.get("study") if isinstance(protocol.get("study"), dict) else {}
+    study: dict[str, Any] = protocol["study"] if isinstance(protocol.get("study"), dict) else {}
     return {
         "study": study.get("name"),
         "alpha": a,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -178,7 +179,8 @@ def _method_key(m: str) -> tuple[int, str]:
     return (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m)
 
 
-def _none_if_nan(v: object) -> object:
+def _none_if_nan(v: Any) -> Any:
+    """``None`` for a missing level or shift (``None`` or NaN in the conditions table)."""
     if v is None:
         return None
     if isinstance(v, float | np.floating) and math.isnan(v):

@@ -77,7 +77,7 @@ def paper_like_design(
     per = [n_conditions // 3 + (1 if i < n_conditions % 3 else 0) for i in range(3)]
     for tex in textures:
         for method, k in zip(("linear", "log", "threshold"), per, strict=True):
-            rows = []
+            rows: list[tuple[int | None, float | None, float, float]] = []
             for j in range(k):
                 eff = 0.0 if j < accept_at else effect + 0.1 * (j - accept_at)
                 if method == "threshold":

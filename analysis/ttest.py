@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -248,7 +249,7 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
     mean_y = float(ya.mean()) if n else nan
     mean_d = float(d.mean()) if n else nan
     sd_d = _sd(d)
-    common = dict(
+    common: dict[str, Any] = dict(
         n=n,
         mean_x=mean_x,
         sd_x=_sd(xa),

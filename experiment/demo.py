@@ -16,6 +16,7 @@ takes well under two minutes; the device still receives every select/play/stop.
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import os
@@ -52,8 +53,8 @@ def _emulator_command(extra: tuple[str, ...]) -> list[str]:
     from experiment.cli import build_parser
 
     parser = build_parser()
-    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
-    if "emulator" in sub.choices:  # type: ignore[attr-defined]
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    if "emulator" in sub.choices:
         return [
             sys.executable,
             "-m",

@@ -73,6 +73,20 @@ KINDS = ("profile", "time")
 MAX_SAMPLES = 1 << 24
 
 _FIXED = struct.Struct("<4sBBBBBBHIIIII7d4d")
+#: Header fields stored as the 11 doubles of ``_FIXED``, in order.
+_FLOAT_FIELDS = (
+    "spacing",
+    "velocity_mm_s",
+    "v_min_mm_s",
+    "v_max_mm_s",
+    "shift_db",
+    "skin_limit_hz",
+    "refresh_hz",
+    "base",
+    "step",
+    "base2",
+    "step2",
+)
 
 
 @dataclass(frozen=True)
@@ -218,7 +232,7 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         m,
         levels,
         n_neg,
-        *floats,
+        **dict(zip(_FLOAT_FIELDS, floats, strict=True)),
         curve=curve,
         unit=unit,
         fill=fill,

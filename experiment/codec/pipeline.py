@@ -171,18 +171,18 @@ def band_limit(texture: Texture, params: CodecParams) -> int:
     nyquist = params.refresh_hz / 2.0
     if texture.kind == "profile":
         v_min, v_max = params.velocities
-        per_hz = 2.0 * n * texture.dx_um * 1e-3  # k per (Hz / (mm/s))
+        per_hz = 2.0 * n * texture.dx * 1e-3  # k per (Hz / (mm/s))
         k_lim = min(nyquist * per_hz / v_max, params.skin_limit_hz * per_hz / v_min)
     else:
-        k_lim = min(nyquist, params.skin_limit_hz) * 2.0 * n / texture.rate_hz
+        k_lim = min(nyquist, params.skin_limit_hz) * 2.0 * n / texture.fs
     k_max = math.floor(k_lim * (1 + 1e-12))
     return int(min(n, k_max + 1))
 
 
 def _frequencies(texture: Texture, k: NDArray[np.int64], v: float) -> NDArray[np.float64]:
     if texture.kind == "time":
-        return dctmod.time_signal_frequency_hz(k, texture.n, texture.rate_hz)
-    return dctmod.temporal_frequency_hz(k, texture.n, texture.dx_um, v)
+        return dctmod.time_signal_frequency_hz(k, texture.n, texture.fs)
+    return dctmod.temporal_frequency_hz(k, texture.n, texture.dx, v)
 
 
 def threshold_db(texture: Texture, k: int, params: CodecParams, curve: ThresholdCurve) -> NDArray:
@@ -319,6 +319,7 @@ def _stored_mask(
     if params.method.startswith("threshold"):
         curve = load_curve(params.curve)
         curve_name = params.curve
+        assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
         mask = supra_threshold(
             c, texture.n, threshold_db(texture, k, params, curve), params.shift_db
         )
@@ -357,7 +358,9 @@ def _entropy_stage(
         zkind, zblock = zeromap_block(mask)
         qp = QuantParams("raw", 0)
         return _Stage(qp, "raw", zkind, zblock, values.astype("<f8").tobytes(), values, mask, 0)
-    idx, qp = quantize(values, params.levels, qkind)
+    levels = params.levels
+    assert levels is not None  # CodecParams requires L for every quantizer but raw
+    idx, qp = quantize(values, levels, qkind)
     entropy = params.entropy
     fill = 0
     if qkind in ("midtread", "paper") and entropy == "huffman":
@@ -366,9 +369,9 @@ def _entropy_stage(
     if idx.size == 0:
         sym_block = b""
     elif entropy == "huffman":
-        sym_block = huffman_block(idx, params.levels)
+        sym_block = huffman_block(idx, levels)
     else:
-        sym_block = fixed_block(idx, params.levels)
+        sym_block = fixed_block(idx, levels)
     return _Stage(qp, entropy, zkind, zblock, sym_block, dequantize(idx, qp), mask, fill)
 
 
@@ -389,7 +392,7 @@ def _header(
         m=int(stage.stored.size),
         levels=params.levels or 0,
         n_neg=qp.n_neg,
-        spacing=float(texture.dx_um if texture.kind == "profile" else texture.rate_hz),
+        spacing=texture.dx if texture.kind == "profile" else texture.fs,
         velocity_mm_s=float(params.velocity_mm_s),
         v_min_mm_s=v_min,
         v_max_mm_s=v_max,
@@ -477,7 +480,7 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
     profile = header.kind == "profile"
     texture = Texture(
         values=values,
-        kind=header.kind,
+        kind="profile" if profile else "time",
         dx_um=header.spacing if profile else None,
         rate_hz=None if profile else header.spacing,
         name="decoded",

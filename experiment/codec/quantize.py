@@ -59,7 +59,7 @@ class QuantParams:
     n_neg: int = 0
 
 
-def _round_half_up(u: NDArray[np.float64]) -> NDArray[np.float64]:
+def _round_half_up(u: NDArray[np.float64] | np.float64) -> NDArray[np.float64]:
     return np.floor(u + 0.5)
 
 

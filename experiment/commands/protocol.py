@@ -112,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pr.set_defaults(func=run_prepare)
 
     try:
-        from analysis import power_cli  # type: ignore[attr-defined]
+        from analysis import power_cli
     except ImportError:
         pass
     else:
@@ -301,7 +301,7 @@ def preview_document(
             },
         )
         b["trials"] += 1
-    stim = {}
+    stim: dict[str, dict[str, Any]] = {}
     for t in trials:
         c = proto.condition(t.condition)
         for sid, kw in ((t.reference_id, c.reference_codec), (t.compressed_id, c.codec)):

@@ -104,7 +104,7 @@ def _make(args: argparse.Namespace) -> int:
     path = save(tex, args.output)
     print(
         f"wrote {path}: {tex.name} seed {args.seed}, {tex.n} samples every {tex.dx_um:g} um "
-        f"({tex.length_um / 1000:g} mm), Rq {roughness_rq(tex.values):.3f} um, "
+        f"({tex.n * tex.dx / 1000:g} mm), Rq {roughness_rq(tex.values):.3f} um, "
         f"Ra {roughness_ra(tex.values):.3f} um"
     )
     return 0
@@ -138,7 +138,7 @@ def _info(args: argparse.Namespace) -> int:
         return 0
     if tex.kind == "profile":
         line = (
-            f"{tex.n} samples every {tex.dx_um:g} um ({tex.length_um / 1000:g} mm), "
+            f"{tex.n} samples every {tex.dx:g} um ({tex.n * tex.dx / 1000:g} mm), "
             f"Rq {info['rms']:.4g} um, Ra {info['mean_abs']:.4g} um"
         )
         if "centroid_per_mm" in info:

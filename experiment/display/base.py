@@ -20,7 +20,7 @@ the vibrotex wire protocol (query parameters configure the emulator, e.g. ``refr
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from experiment.errors import InputError
 
@@ -72,7 +72,7 @@ class Display(Protocol):
         ...
 
 
-def open_display(url: str, **options: object) -> Display:
+def open_display(url: str, **options: Any) -> Display:
     """Create (but do not open) the display named by ``url``.
 
     Parameters

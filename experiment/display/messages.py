@@ -318,7 +318,8 @@ class Caps(Message):
             name = body[size + 1 :].decode("utf-8")
         except UnicodeDecodeError as exc:
             raise FrameError("Caps: name is not UTF-8") from exc
-        return cls(*vals, name=name)
+        numbers = dict(zip((f.name for f in fields(cls) if f.name != "name"), vals, strict=True))
+        return cls(**numbers, name=name)
 
 
 @dataclass(frozen=True)

@@ -182,7 +182,7 @@ class SerialDisplay:
             except Exception:  # pragma: no cover - not all ports support it
                 pass
             req = m.Hello(m.PROTOCOL_VERSION, self.heartbeat_ms)
-            reply = self._guard(lambda: self.link.request(req))  # type: ignore[union-attr]
+            reply = self._guard(lambda: self.link.request(req))
             if isinstance(reply, m.Ack):
                 _expect_ack(reply, req)
             if not isinstance(reply, m.Caps):

@@ -453,7 +453,7 @@ def _block_contents(data: dict[str, Any], conditions: list[Condition]) -> list[C
         return list(blocks.values())
     if mode == "repetition":
         n_blocks = int(data["design"]["repetitions"])
-        out = [Counter() for _ in range(n_blocks)]
+        out: list[Counter[str]] = [Counter() for _ in range(n_blocks)]
         for c in conditions:
             for i in range(c.count):
                 out[i * n_blocks // c.count][c.id] += 1

@@ -274,7 +274,9 @@ def _codec_kwargs(
         "levels": levels
         if method in ("linear", "log", "threshold+linear", "threshold+log")
         else None,
-        "shift_db": float(shift_db) if method.startswith("threshold") else None,
+        "shift_db": float(shift_db)
+        if shift_db is not None and method.startswith("threshold")
+        else None,
         "quantizer": (quantizer or codec["quantizer"]) if method.endswith("linear") else "paper",
         "velocity_mm_s": float(disp["velocity_mm_s"]),
         "velocity_range_mm_s": None if vr is None else (float(vr[0]), float(vr[1])),

@@ -225,7 +225,7 @@ class _CountingLoader(yaml.SafeLoader):
 
     _nodes = 0
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node:
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         self._nodes += 1
         if self._nodes > MAX_NODES:
             raise _TooManyNodes(self.peek_event().start_mark)
@@ -251,7 +251,7 @@ def loads_yaml(text: str, source: str = "<string>") -> Loaded:
             if len(nodes) > 1:
                 raise YamlError(source, _mark(node), "more than one YAML document in the file")
     except _TooManyNodes as exc:
-        where = Mark(exc.mark.line + 1, exc.mark.column + 1)
+        where: Mark | None = Mark(exc.mark.line + 1, exc.mark.column + 1)
         raise YamlError(source, where, f"document has more than {MAX_NODES} nodes") from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark

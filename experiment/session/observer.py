@@ -184,7 +184,7 @@ def band_differences(
     for t in (reference, other):
         if t.kind != "profile":
             raise InputError(f"observer: texture {t.name!r} is not a height profile")
-    if not math.isclose(reference.dx_um, other.dx_um, rel_tol=1e-9):
+    if not math.isclose(reference.dx, other.dx, rel_tol=1e-9):
         raise InputError(
             f"observer: sampling intervals differ ({reference.dx_um} vs {other.dx_um} um)"
         )
@@ -195,7 +195,7 @@ def band_differences(
         c = _dct.dct(t.values)
         k = np.arange(c.size)
         amps.append(_dct.peak_amplitude(c, t.n))
-        freqs.append(_dct.temporal_frequency_hz(k, t.n, t.dx_um, params.velocity_mm_s))
+        freqs.append(_dct.temporal_frequency_hz(k, t.n, t.dx, params.velocity_mm_s))
     # Compare on the reference's frequency grid (identical N is the normal case).
     if reference.n != other.n:
         amps[1] = np.interp(freqs[0], freqs[1], amps[1], right=0.0)

@@ -595,8 +595,8 @@ class Storage:
                 f"start a new session with --session {nxt}"
             )
         if not p.meta.exists():
-            rows = p.data.read_bytes().count(b"\n") - 1 if p.data.exists() else 0
-            if rows <= 0:
+            n_rows = p.data.read_bytes().count(b"\n") - 1 if p.data.exists() else 0
+            if n_rows <= 0:
                 raise StorageError(
                     f"session {session} of participant {subject} was stopped while it was being "
                     "created and recorded nothing; run without --resume to start it again",
@@ -604,7 +604,7 @@ class Storage:
                 )
             nxt = self.next_free_session(study, subject)
             raise StorageError(
-                f"session metadata is missing ({rows if rows > 0 else 'no'} trial rows on "
+                f"session metadata is missing ({n_rows if n_rows > 0 else 'no'} trial rows on "
                 "disk), so what was run cannot be stated; the session cannot be resumed. "
                 f"Start session {nxt} with --session {nxt}",
                 path=p.meta,

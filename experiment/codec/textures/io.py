@@ -202,7 +202,10 @@ def _npy_fields(
     p: Path, arr: np.ndarray, names: tuple[str, ...]
 ) -> tuple[dict[str, str] | None, str, NDArray[np.float64], NDArray[np.float64]]:
     """(provenance, declared kind, axis, values) of a structured array written by :func:`save`."""
-    title = arr.dtype.fields[names[0]][2] if len(arr.dtype.fields[names[0]]) > 2 else None
+    fields = arr.dtype.fields
+    assert fields is not None  # a structured array (checked by the caller)
+    entry = fields[names[0]]
+    title = entry[2] if len(entry) == 3 else None
     prov = parse_provenance(title) if isinstance(title, str) else None
     if names == _PROFILE_FIELDS:
         declared = "profile"
@@ -323,7 +326,7 @@ def save(texture: Texture, path: str | os.PathLike[str]) -> Path:
         header = f"t_s,value_{texture.unit}"
     prov = provenance_line(texture)
 
-    def write(fh) -> None:  # type: ignore[no-untyped-def]
+    def write(fh) -> None:
         if suffix == ".csv":
             fh.write(f"# {prov}\n{header}\n".encode())
             for start in range(0, n, 65536):  # in chunks: bounded memory for long signals

@@ -38,5 +38,5 @@ def spectral_centroid_per_mm(texture: Texture) -> float:
     total = float(power.sum())
     if total == 0.0:
         raise InputError(f"texture {texture.name!r}: a constant profile has no centroid")
-    nu = spatial_frequency_per_mm(np.arange(1, texture.n), texture.n, texture.dx_um)
+    nu = spatial_frequency_per_mm(np.arange(1, texture.n), texture.n, texture.dx)
     return float((nu * power).sum() / total)

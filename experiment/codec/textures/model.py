@@ -92,6 +92,32 @@ class Texture:
         return int(self.values.size)
 
     @property
+    def dx(self) -> float:
+        """Sampling interval ``dx_um`` of a profile (um); a time signal has none.
+
+        Raises
+        ------
+        InputError
+            For a time signal.
+        """
+        if self.dx_um is None:
+            raise InputError(f"texture {self.name!r} is a time signal: it has no sampling interval")
+        return self.dx_um
+
+    @property
+    def fs(self) -> float:
+        """Sampling rate ``rate_hz`` of a time signal (Hz); a profile has none.
+
+        Raises
+        ------
+        InputError
+            For a profile.
+        """
+        if self.rate_hz is None:
+            raise InputError(f"texture {self.name!r} is a profile: it has no sampling rate")
+        return self.rate_hz
+
+    @property
     def length_um(self) -> float | None:
         """Length N dx of a profile in micrometres (None for time signals)."""
         return None if self.dx_um is None else self.n * self.dx_um

@@ -150,11 +150,11 @@ class MaterialModel:
 
         Up to the final scaling to Rq, in um^2 mm per unit variance; P(0) = 0.
         """
-        nu = np.atleast_1d(np.asarray(nu, dtype=np.float64))
-        total = self.background_weight * self.background(nu)
+        f = np.atleast_1d(np.asarray(nu, dtype=np.float64))
+        total = self.background_weight * self.background(f)
         for peak in self.peaks:
-            total = total + peak.weight * peak.shape(nu)
-        return total * self.roughness_filter(nu) ** 2
+            total = total + peak.weight * peak.shape(f)
+        return total * self.roughness_filter(f) ** 2
 
 
 _BASIS = "Plausible modelled values, not measurements (no profilometer data ships with vibrotex). "

@@ -247,6 +247,7 @@ def _table_texture(
     common = {"values": cols.values, "name": texture_name(name, prov, p), "source": str(p)}
     if kind == "profile":
         stated = prov_float(prov, "dx_um", p)
+        dx: float | None
         if cols.axis is not None:
             dx = interval_from_axis(
                 p, cols.axis, given=dx_um, stated=stated, column="x_um", lines=lines
@@ -260,6 +261,7 @@ def _table_texture(
                 )
         return make_texture(p, kind="profile", dx_um=float(dx), unit="um", meta=meta, **common)
     stated = prov_float(prov, "rate_hz", p)
+    rate: float | None
     if cols.axis is not None:
         rate = rate_from_axis(p, cols.axis, given=rate_hz, stated=stated, lines=lines)
         meta["t0_s"] = float(cols.axis[0])

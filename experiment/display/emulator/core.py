@@ -152,7 +152,7 @@ class EmulatorCore:
         parts = data.split(b"\x00")
         for i, part in enumerate(parts):
             last = i == len(parts) - 1
-            chunk = part if last else part + b"\x00"
+            chunk: bytes | None = part if last else part + b"\x00"
             if not chunk:
                 continue
             if not last and part:
@@ -402,7 +402,7 @@ class EmulatorCore:
         ks = self._due_refreshes(t)
         if ks is None:
             return
-        tk = ks * (1.0 / self.cfg.refresh_hz)
+        tk = np.multiply(ks, 1.0 / self.cfg.refresh_hz, dtype=np.float64)
         x = self.hand.position_um(tk)
         rendering = self.state in (m.State.PLAYING, m.State.STOPPING)
         out = self._render(tk, x, rendering)
@@ -447,7 +447,7 @@ class EmulatorCore:
     ) -> NDArray[np.int16]:
         """Output h(x) of the selected table at positions ``x`` (times ``tk``), ramp applied."""
         if rendering and self.slot in self.tables:
-            h = self.tables[self.slot].sample(x)  # type: ignore[index]
+            h = self.tables[self.slot].sample(x)
             if self._ramp_start is not None:
                 h = h * self._gain(tk)
             return np.rint(h).astype(np.int16)  # |h| <= 32767: interpolation of int16

@@ -42,6 +42,7 @@ class StrokeHand:
         self._rng = np.random.default_rng([self.seed, 1])
         self._a = self.travel_um / 2.0 - self.stroke_mm * 500.0
         self._b = self.travel_um / 2.0 + self.stroke_mm * 500.0
+        self._t_end = 0.0
 
     def _extend(self, t_end: float) -> None:
         assert self._rng is not None
@@ -111,7 +112,8 @@ def load_trajectory(path: str | Path, *, max_rows: int = 1_000_000) -> ScriptedH
         raise InputError("line 1: expected the header 't_s,x_mm'", path=p)
     if len(lines) - 1 > max_rows:
         raise InputError(f"more than {max_rows} rows", path=p)
-    t, x = [], []
+    t: list[float] = []
+    x: list[float] = []
     for no, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue
