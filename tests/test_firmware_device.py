@@ -15,6 +15,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -191,6 +192,31 @@ def test_tcp_disconnect_is_typed_error_then_reconnect_reuploads(device, tmp_path
     assert [t["data"] for t in r["tables"]] == [table.to_bytes()] * 2
     assert [f["fault"] for f in r["faults"]][:1] == ["link_lost"]
     assert r["out"][-1] == 0
+
+
+def test_a_second_connection_is_refused_and_the_host_keeps_the_device(device):
+    # the emulator's rule (issue 10): one host at a time; an intruder is closed at once
+    url, p = device("--listen", "127.0.0.1:0")
+    host, port = url.removeprefix("socket://").rsplit(":", 1)
+    d = open_display(url, heartbeat_ms=0)
+    d.open()
+    try:
+        d.ping()
+        intruder = socket.create_connection((host, int(port)), timeout=5)
+        intruder.settimeout(5)
+        assert intruder.recv(16) == b""  # closed by the device, not served
+        intruder.close()
+        for _ in range(5):
+            d.ping()  # a device that replaced its host would have cut this link
+        assert d.status()["state"] == "idle"
+    finally:
+        d.close()
+    again = open_display(url, heartbeat_ms=0)  # the place is free once the host left
+    again.open()
+    again.ping()
+    again.close()
+    stop(p)
+    assert "refused 1 connection(s)" in p.stderr.read()
 
 
 @pytest.mark.slow

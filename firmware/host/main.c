@@ -15,7 +15,7 @@
  *    max(deadline, now - t_k) and a refresh computed later is a missed deadline;
  *  - the position sensor: a scripted trajectory or stroke hand (hand.c) rounded to 1 nm;
  *  - the amplifier: the output log (record.c);
- *  - the link: a TCP connection (one host at a time; a new one replaces the old) or a pty,
+ *  - the link: a TCP connection (one host at a time; a second one is closed at once) or a pty,
  *    with the emulator's fault injection (per-frame drops and bit flips both ways, a
  *    stall, a disconnect).
  */
@@ -365,6 +365,7 @@ static void serve_tcp(const char *host, const char *port_s)
     fprintf(stderr, PROG ": serving on socket://%s:%u (Ctrl-C stops)\n", ip,
             (unsigned)ntohs(sa.sin_port));
     int client = -1;
+    unsigned long refused = 0;
     timers tm = {0};
     static uint8_t buf[65536];
     while (!stop_flag) {
@@ -373,15 +374,15 @@ static void serve_tcp(const char *host, const char *port_s)
         uint64_t now = now_ns();
         if (srv_ready) {
             int c = accept(srv, NULL, NULL);
-            if (c >= 0) {
+            if (c >= 0 && client >= 0) {
+                /* one host at a time: a second connection is closed at once (refused), and
+                   the host being served keeps the device (the emulator does the same) */
+                close(c);
+                refused++;
+            } else if (c >= 0) {
                 setsockopt(c, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
                 struct timeval tv = {1, 0}; /* a host that does not read: give up after 1 s */
                 setsockopt(c, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
-                if (client >= 0) {
-                    close(client);
-                    connected = 0;
-                    link_lost();
-                }
                 client = c;
                 connected = 1;
                 memset(&tm, 0, sizeof tm);
@@ -433,6 +434,8 @@ static void serve_tcp(const char *host, const char *port_s)
     if (client >= 0)
         close(client);
     close(srv);
+    if (refused)
+        fprintf(stderr, PROG ": refused %lu connection(s) while a host was served\n", refused);
 }
 
 /* ------------------------------------------------------------------------ pty */
