@@ -21,7 +21,7 @@ samples = st.lists(i16, max_size=500).map(lambda v: np.asarray(v, "<i2").tobytes
 text = st.text(max_size=20)
 
 STRATEGIES = {
-    m.Hello: st.builds(m.Hello, u16, u16),
+    m.Hello: st.builds(m.Hello, u16, u16, st.none() | u32),
     m.Ping: st.builds(m.Ping, u32),
     m.BeginUpload: st.builds(m.BeginUpload, u8, u32, f64, f64, u32),
     m.Chunk: st.builds(m.Chunk, u8, u32, samples),
@@ -34,9 +34,12 @@ STRATEGIES = {
     m.TelemetryControl: st.builds(m.TelemetryControl, u16),
     m.ClearFault: st.just(m.ClearFault()),
     m.ReadTable: st.builds(m.ReadTable, u8, u32, u16),
+    m.PlaySignal: st.just(m.PlaySignal()),
     m.Ack: st.builds(m.Ack, u8, u8, u32),
     m.Nak: st.builds(m.Nak, u8),
-    m.Caps: st.builds(m.Caps, u16, f64, u8, f64, u32, u16, u8, u16, u32, text),
+    m.Caps: st.builds(
+        m.Caps, u16, f64, u8, f64, u32, u16, u8, u16, u32, text, st.none() | u32, u32
+    ).filter(lambda c: c.features is not None or c.signal_rate_hz == 0),
     m.StatusReport: st.builds(m.StatusReport, u8, u8, u8, i32, i64, u64, u32, u32, i16),
     m.Telemetry: st.lists(st.tuples(u32, i32, i16, u16, u8), max_size=64).map(
         lambda rows: m.Telemetry(np.array(rows, dtype=m.TELEMETRY_DTYPE))

@@ -198,6 +198,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--seed", type=int, default=0, help="seed of fault injection and hand model")
     e.add_argument(
+        "--no-time-signal",
+        action="store_true",
+        help="emulate a version-1 device without the time-signal mode (default: with it)",
+    )
+    e.add_argument(
         "--tick-ms", type=float, default=0.5, help="render batch period while playing (default 0.5)"
     )
     e.set_defaults(func=run_emulator)
@@ -373,6 +378,7 @@ def run_emulator(args: argparse.Namespace) -> int:
         stroke_mm=args.stroke_mm,
         trajectory=args.trajectory,
         tick_ms=args.tick_ms,
+        time_signal=not args.no_time_signal,
     )
     hand = load_trajectory(args.trajectory) if args.trajectory else None
     recorder = Recorder(args.record, cfg) if args.record else None

@@ -18,6 +18,11 @@ pass over the table), ``start_mm`` (default 0), ``trajectory`` (CSV path), and t
 calibration: ``counts_per_um`` (int16 WAV) or ``volts_per_um`` with ``full_scale_v``
 (float32 WAV, +-1.0 = +-full_scale_v, default 1 V). Without a calibration the WAV holds
 the table's own counts (int16). ``{n}`` in PATH numbers the plays (1, 2, ...).
+
+Time signals (the threshold task's sinusoid bursts, :mod:`experiment.display.signal`): the sink
+announces the time-signal mode at its own sample rate (``signal_rate_hz`` = ``rate``), and
+:meth:`WavDisplay.play_signal` writes the selected signal sample for sample, with the same
+calibration.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from numpy.typing import NDArray
 from experiment import __version__
 from experiment.codec import dct as _dct
 from experiment.display.framing import DeviceError
+from experiment.display.signal import SignalTable
 from experiment.display.table import DisplayTable, sample_mirrored
 from experiment.errors import InputError
 from experiment.fileio import atomic_write
@@ -179,6 +185,8 @@ class WavDisplay:
             "trajectory": self._trajectory,
             "calibration": self._calibration(),
             "refresh_hz": float(self.rate),
+            "features": ["time_signal"],
+            "signal_rate_hz": self.rate,
         }
 
     def upload(self, slot: int, table: DisplayTable) -> dict:
@@ -214,6 +222,8 @@ class WavDisplay:
         if self._slot is None:
             raise DeviceError("wav display: select a slot before play")
         table = self._tables[self._slot]
+        if isinstance(table, SignalTable):
+            raise DeviceError("wav display: a time signal is played with play_signal()")
         self.plays += 1
         path = Path(self.path.replace("{n}", str(self.plays)))
         data, info = self.render(table)
@@ -238,6 +248,46 @@ class WavDisplay:
         self.written.append(str(path))
         self._state = "playing"
 
+    def play_signal(self) -> None:
+        """Write the selected time signal (:class:`SignalTable`) to the WAV file, as it is."""
+        self._need_open()
+        if self._slot is None:
+            raise DeviceError("wav display: select a slot before play_signal")
+        sig = self._tables[self._slot]
+        if not isinstance(sig, SignalTable):
+            raise DeviceError("wav display: play_signal needs a time signal in the slot")
+        if sig.rate_hz != self.rate:
+            raise DeviceError(
+                f"wav display: the signal is sampled at {sig.rate_hz} Hz, the sink at {self.rate}"
+            )
+        self.plays += 1
+        path = Path(self.path.replace("{n}", str(self.plays)))
+        data, clipped = self._encode(sig.samples_um(), sig.um_per_count)
+        write_wav_atomic(path, self.rate, data)
+        _write_json_atomic(
+            path.with_name(path.name + ".json"),
+            {
+                "generator": f"vibrotex {__version__}",
+                "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "wav": path.name,
+                "signal": {
+                    "name": sig.name,
+                    "samples": sig.n,
+                    "rate_hz": sig.rate_hz,
+                    "um_per_count": sig.um_per_count,
+                    "crc32": sig.crc32,
+                    "meta": sig.meta,
+                },
+                "clipped_samples": clipped,
+                "rate_hz": self.rate,
+                "samples": sig.n,
+                "duration_s": sig.duration_s,
+                "calibration": self._calibration(sig),
+            },
+        )
+        self.written.append(str(path))
+        self._state = "playing"
+
     def render(self, table: DisplayTable) -> tuple[NDArray, dict]:
         """The WAV samples for ``table`` and a description of how they were made."""
         if self.hand is not None:
@@ -257,30 +307,7 @@ class WavDisplay:
         else:
             x = self.start_mm * 1000.0 + self.velocity * 1000.0 * t
         y_um = render_stroke(table, x)
-        clipped = 0
-        if self.volts_per_um is not None:
-            v = y_um * self.volts_per_um / self.full_scale_v
-            peak = float(np.max(np.abs(v))) if v.size else 0.0
-            if peak > 1.0:
-                raise InputError(
-                    f"wav display: peak {peak * self.full_scale_v:.3g} V exceeds full scale "
-                    f"{self.full_scale_v:g} V; lower volts_per_um"
-                )
-            data: NDArray = v.astype(np.float32)
-        else:
-            cpu = self.counts_per_um if self.counts_per_um is not None else 1 / table.um_per_count
-            c = np.rint(y_um * cpu)
-            peak = float(np.max(np.abs(c))) if c.size else 0.0
-            if self.counts_per_um is None:
-                # the table's own counts: band-limited reconstruction may overshoot the
-                # samples' peak slightly between them; clip and say how often
-                clipped = int(np.count_nonzero(np.abs(c) > 32767))
-                c = np.clip(c, -32767, 32767)
-            elif peak > 32767:
-                raise InputError(
-                    f"wav display: peak {peak:.0f} counts exceeds int16; lower counts_per_um"
-                )
-            data = c.astype(np.int16)
+        data, clipped = self._encode(y_um, table.um_per_count)
         info = {
             "clipped_samples": clipped,
             "rate_hz": self.rate,
@@ -306,11 +333,37 @@ class WavDisplay:
         self._state = "closed"
 
     # -- internals --------------------------------------------------------------------
+    def _encode(self, y_um: NDArray[np.float64], um_per_count: float) -> tuple[NDArray, int]:
+        """WAV samples of a displacement (um) under the calibration; how many were clipped."""
+        clipped = 0
+        if self.volts_per_um is not None:
+            v = y_um * self.volts_per_um / self.full_scale_v
+            peak = float(np.max(np.abs(v))) if v.size else 0.0
+            if peak > 1.0:
+                raise InputError(
+                    f"wav display: peak {peak * self.full_scale_v:.3g} V exceeds full scale "
+                    f"{self.full_scale_v:g} V; lower volts_per_um"
+                )
+            return v.astype(np.float32), 0
+        cpu = self.counts_per_um if self.counts_per_um is not None else 1 / um_per_count
+        c = np.rint(y_um * cpu)
+        peak = float(np.max(np.abs(c))) if c.size else 0.0
+        if self.counts_per_um is None:
+            # the table's own counts: band-limited reconstruction may overshoot the
+            # samples' peak slightly between them; clip and say how often
+            clipped = int(np.count_nonzero(np.abs(c) > 32767))
+            c = np.clip(c, -32767, 32767)
+        elif peak > 32767:
+            raise InputError(
+                f"wav display: peak {peak:.0f} counts exceeds int16; lower counts_per_um"
+            )
+        return c.astype(np.int16), clipped
+
     def _need_open(self) -> None:
         if self._state == "closed":
             raise DeviceError("wav display is not open")
 
-    def _calibration(self, table: DisplayTable | None = None) -> dict:
+    def _calibration(self, table: DisplayTable | SignalTable | None = None) -> dict:
         if self.volts_per_um is not None:
             return {
                 "unit": "V",

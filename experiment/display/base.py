@@ -27,7 +27,7 @@ from experiment.errors import InputError
 if TYPE_CHECKING:
     from experiment.display.table import DisplayTable
 
-__all__ = ["Display", "open_display"]
+__all__ = ["Display", "SignalDisplay", "open_display", "signal_rate_hz"]
 
 
 @runtime_checkable
@@ -70,6 +70,29 @@ class Display(Protocol):
     def state(self) -> str:
         """``"closed"``, ``"idle"``, ``"playing"`` or ``"fault: <reason>"``."""
         ...
+
+
+@runtime_checkable
+class SignalDisplay(Display, Protocol):
+    """A display with the time-signal mode (wire-protocol extension 1): it plays an uploaded
+    :class:`~experiment.display.signal.SignalTable` by time, once, for threshold tasks.
+
+    Its capabilities list ``"time_signal"`` in ``features`` and give ``signal_rate_hz``.
+    """
+
+    def play_signal(self) -> None:
+        """Play the selected signal from its first sample; the output returns to zero after
+        the last one by itself."""
+        ...
+
+
+def signal_rate_hz(capabilities: dict) -> int | None:
+    """The sample rate of the time-signal mode announced in ``capabilities``, or None when the
+    display has no time-signal mode (a version-1 device)."""
+    if "time_signal" not in (capabilities.get("features") or ()):
+        return None
+    rate = capabilities.get("signal_rate_hz")
+    return int(rate) if isinstance(rate, int) and rate > 0 else None
 
 
 def open_display(url: str, **options: Any) -> Display:

@@ -81,6 +81,7 @@ _EMULATOR_OPTIONS = {
     "speed_sd": float,
     "stroke_mm": float,
     "tick_ms": float,
+    "time_signal": lambda v: bool(int(v)),
 }
 
 

@@ -5,6 +5,13 @@ Each message knows its type code and packs its fields little-endian into a frame
 0x01-0x3F; device messages 0x80-0xBF. Every request is answered by exactly one reply with
 the same sequence number (``Ack`` unless stated); ``Nak``, ``Telemetry`` and ``FaultReport``
 are unsolicited. The normative description is ``docs/wire-protocol.md``.
+
+Extension 1, the time-signal mode (``docs/wire-protocol.md``, section 8), is backwards
+compatible: a host that knows extensions sends ``Hello`` with a third field, ``extensions``
+(the feature bits it understands); a device that knows them answers with ``Caps`` followed by
+an extension block (``features``, ``signal_rate_hz``) and plays tables by time on
+``PlaySignal``. A version-1 device answers the longer ``Hello`` with ``Ack(BAD_LENGTH)``, and the
+host repeats the plain one; a version-1 host never sends it and never sees the block.
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ from experiment.display.framing import FrameError
 
 __all__ = [
     "PROTOCOL_VERSION",
+    "FEATURE_TIME_SIGNAL",
+    "KNOWN_FEATURES",
+    "feature_names",
     "Status",
     "Fault",
     "State",
@@ -39,6 +49,7 @@ __all__ = [
     "TelemetryControl",
     "ClearFault",
     "ReadTable",
+    "PlaySignal",
     "Ack",
     "Nak",
     "Caps",
@@ -52,6 +63,15 @@ __all__ = [
 ]
 
 PROTOCOL_VERSION = 1
+#: Extension 1: tables played by time (``PlaySignal``), for threshold tasks.
+FEATURE_TIME_SIGNAL = 1 << 0
+#: Feature bits this vibrotex understands, by name.
+KNOWN_FEATURES: dict[int, str] = {FEATURE_TIME_SIGNAL: "time_signal"}
+
+
+def feature_names(bits: int) -> list[str]:
+    """Names of the known feature bits set in ``bits`` (unknown bits are left out)."""
+    return [name for bit, name in sorted(KNOWN_FEATURES.items()) if bits & bit]
 
 
 class Status(IntEnum):
@@ -129,12 +149,29 @@ class Message:
 
 @dataclass(frozen=True)
 class Hello(Message):
-    """Start a session: protocol version and heartbeat timeout (ms, 0 = none). Reply: Caps."""
+    """Start a session: protocol version and heartbeat timeout (ms, 0 = none). Reply: Caps.
+
+    ``extensions`` (u32, optional): the feature bits the host understands. When it is given
+    the body has 8 bytes instead of 4, and a device that knows extensions appends its
+    extension block to ``Caps``.
+    """
 
     TYPE: ClassVar[int] = 0x01
     FMT: ClassVar[str] = "<HH"
     version: int = PROTOCOL_VERSION
     heartbeat_ms: int = 1000
+    extensions: int | None = None
+
+    def encode(self) -> bytes:
+        body = struct.pack("<HH", self.version, self.heartbeat_ms)
+        return body if self.extensions is None else body + struct.pack("<I", self.extensions)
+
+    @classmethod
+    def decode(cls, body: bytes) -> Hello:
+        _check(len(body) in (4, 8), f"Hello: body of {len(body)} bytes, expected 4 or 8")
+        version, hb = struct.unpack_from("<HH", body)
+        ext = struct.unpack_from("<I", body, 4)[0] if len(body) == 8 else None
+        return cls(version, hb, ext)
 
 
 @dataclass(frozen=True)
@@ -262,6 +299,15 @@ class ReadTable(Message):
     count: int = 0
 
 
+@dataclass(frozen=True)
+class PlaySignal(Message):
+    """Extension 1: play the selected table by time, once (one sample every refresh_hz /
+    signal_rate_hz refreshes), then output zero and go idle."""
+
+    TYPE: ClassVar[int] = 0x0E
+    FMT: ClassVar[str] = "<"
+
+
 # ---------------------------------------------------------------- device -> host
 
 
@@ -301,11 +347,21 @@ class Caps(Message):
     heartbeat_ms: int = 1000
     deadline_us: int = 1000
     name: str = "vibrotex-emulator"
+    features: int | None = None
+    signal_rate_hz: int = 0
+
+    #: The extension block after the name: features u32, signal_rate_hz u32.
+    EXT_FMT: ClassVar[str] = "<II"
+    #: The fields after the numbers of ``FMT``: the name and the extension block.
+    NOT_IN_FMT: ClassVar[tuple[str, ...]] = ("name", "features", "signal_rate_hz")
 
     def encode(self) -> bytes:
         vals = self._values()
         name = self.name.encode("utf-8")[:64]
-        return struct.pack(self.FMT, *vals[:-1]) + bytes((len(name),)) + name
+        body = struct.pack(self.FMT, *vals[: -len(self.NOT_IN_FMT)]) + bytes((len(name),)) + name
+        if self.features is not None:
+            body += struct.pack(self.EXT_FMT, self.features, self.signal_rate_hz)
+        return body
 
     @classmethod
     def decode(cls, body: bytes) -> Caps:
@@ -313,13 +369,21 @@ class Caps(Message):
         _check(len(body) >= size + 1, "Caps: body too short")
         vals = struct.unpack_from(cls.FMT, body)
         n = body[size]
-        _check(len(body) == size + 1 + n, "Caps: bad name length")
+        end = size + 1 + n
+        ext = struct.calcsize(cls.EXT_FMT)
+        # Without the extension block the name ends the body; with it, 8 bytes follow (later
+        # extensions may append more, which this host ignores).
+        _check(len(body) == end or len(body) >= end + ext, "Caps: bad name length")
         try:
-            name = body[size + 1 :].decode("utf-8")
+            name = body[size + 1 : end].decode("utf-8")
         except UnicodeDecodeError as exc:
             raise FrameError("Caps: name is not UTF-8") from exc
-        numbers = dict(zip((f.name for f in fields(cls) if f.name != "name"), vals, strict=True))
-        return cls(**numbers, name=name)
+        fixed = (f.name for f in fields(cls) if f.name not in cls.NOT_IN_FMT)
+        numbers = dict(zip(fixed, vals, strict=True))
+        if len(body) == end:
+            return cls(**numbers, name=name)
+        features, rate = struct.unpack_from(cls.EXT_FMT, body, end)
+        return cls(**numbers, name=name, features=features, signal_rate_hz=rate)
 
 
 @dataclass(frozen=True)
@@ -420,6 +484,7 @@ MESSAGE_TYPES: dict[int, type[Message]] = {
         TelemetryControl,
         ClearFault,
         ReadTable,
+        PlaySignal,
         Ack,
         Nak,
         Caps,

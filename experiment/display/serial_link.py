@@ -181,10 +181,7 @@ class SerialDisplay:
                 port.reset_input_buffer()
             except Exception:  # pragma: no cover - not all ports support it
                 pass
-            req = m.Hello(m.PROTOCOL_VERSION, self.heartbeat_ms)
-            reply = self._guard(lambda: self.link.request(req))
-            if isinstance(reply, m.Ack):
-                _expect_ack(reply, req)
+            reply = self._hello()
             if not isinstance(reply, m.Caps):
                 raise FrameError(f"handshake: unexpected reply {type(reply).__name__}")
             if reply.version != m.PROTOCOL_VERSION:
@@ -205,6 +202,33 @@ class SerialDisplay:
         self._start_heartbeat()
         return self.capabilities()
 
+    def _hello(self) -> m.Message:
+        """Hello with the extensions this host knows; a version-1 device refuses the longer
+        body (BAD_LENGTH), and the plain Hello follows (docs/wire-protocol.md, section 8)."""
+        link = self.link
+        assert link is not None
+        known = 0
+        for bit in m.KNOWN_FEATURES:
+            known |= bit
+        req = m.Hello(m.PROTOCOL_VERSION, self.heartbeat_ms, known)
+        reply = self._guard(lambda: link.request(req))
+        if (
+            isinstance(reply, m.Ack)
+            and reply.request_type == m.Hello.TYPE
+            and reply.status == m.Status.BAD_LENGTH
+        ):
+            req = m.Hello(m.PROTOCOL_VERSION, self.heartbeat_ms)
+            reply = self._guard(lambda: link.request(req))
+        if isinstance(reply, m.Ack):
+            _expect_ack(reply, req)
+        return reply
+
+    @property
+    def features(self) -> int:
+        """Feature bits of the extensions the device announced (0 for a version-1 device)."""
+        c = self._need_caps()
+        return int(c.features or 0)
+
     def capabilities(self) -> dict:
         """The handshake's capabilities as a JSON-able dict."""
         c = self._need_caps()
@@ -220,6 +244,10 @@ class SerialDisplay:
             "slots": c.slots,
             "heartbeat_ms": c.heartbeat_ms,
             "deadline_us": c.deadline_us,
+            "features": m.feature_names(int(c.features or 0)),
+            "signal_rate_hz": c.signal_rate_hz
+            if (c.features or 0) & m.FEATURE_TIME_SIGNAL
+            else None,
         }
 
     def upload(self, slot: int, table: DisplayTable, *, readback: bool = False) -> dict:
@@ -274,6 +302,22 @@ class SerialDisplay:
     def play(self) -> None:
         """Start rendering the selected table."""
         self._simple(m.Play())
+        self._state = "playing"
+
+    def play_signal(self) -> None:
+        """Play the selected table by time, once (extension 1); it ends by itself.
+
+        Raises
+        ------
+        DeviceFault
+            The device did not announce the time-signal mode.
+        """
+        if not self.features & m.FEATURE_TIME_SIGNAL:
+            raise DeviceFault(
+                f"display {self.url} ({self._need_caps().name}) has no time-signal mode "
+                "(wire-protocol extension 1, docs/wire-protocol.md section 8)"
+            )
+        self._simple(m.PlaySignal())
         self._state = "playing"
 
     def stop(self, ramp_ms: int = 20) -> None:

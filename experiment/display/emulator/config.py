@@ -15,7 +15,10 @@ class EmulatorConfig:
     """Device parameters and fault injection of an emulator.
 
     The device's own defaults are those of the ``Caps`` reply (:class:`messages.Caps`), which
-    follow the seed paper's display: 3.0 kHz refresh, an 80 mm guide.
+    follow the seed paper's display: 3.0 kHz refresh, an 80 mm guide. ``time_signal`` makes it
+    a device with extension 1 (tables played by time at one sample per refresh, so the refresh
+    rate must then be a whole number of hertz); ``time_signal=False`` emulates a device of
+    version 1 without extensions.
     """
 
     refresh_hz: float = m.Caps.refresh_hz
@@ -38,6 +41,7 @@ class EmulatorConfig:
     trajectory: str | None = None
     tick_ms: float = 0.5
     idle_tick_ms: float = 20.0
+    time_signal: bool = True
 
     def __post_init__(self) -> None:
         checks = [
@@ -58,5 +62,10 @@ class EmulatorConfig:
         for name, ok in checks:
             if not ok:
                 raise InputError(f"emulator: {name} = {getattr(self, name)!r} is out of range")
+        if self.time_signal and not float(self.refresh_hz).is_integer():
+            raise InputError(
+                "emulator: the time-signal mode needs a whole-number refresh_hz "
+                f"(got {self.refresh_hz!r}); set time_signal=0 or round it"
+            )
         if self.disconnect_after_s is not None and not self.disconnect_after_s > 0:
             raise InputError("emulator: disconnect_after must be positive")

@@ -1,6 +1,6 @@
 """The emulated device's logic, with time passed in: it decodes frames, answers requests,
-stores tables, renders by position, streams telemetry, watches the heartbeat and injects
-faults (drops and corruption, seeded).
+stores tables, renders by position (or, in the time-signal mode of extension 1, by time),
+streams telemetry, watches the heartbeat and injects faults (drops and corruption, seeded).
 
 Rendering is batched: every :meth:`EmulatorCore.tick` computes, with numpy, all refreshes due
 since the last one. The core models a device whose DAC plays each refresh a fixed
@@ -68,6 +68,7 @@ class EmulatorCore:
         self.state = m.State.IDLE
         self.fault = m.Fault.NONE
         self.slot: int | None = None
+        self.signal_k0: int | None = None  # first refresh of a time signal; None: by position
         self.heartbeat_ms = 0
         self.decimation = 0
         self._last_rx = 0.0
@@ -212,6 +213,8 @@ class EmulatorCore:
     def _on_hello(self, req: m.Hello, t: float) -> m.Message:
         """Handshake: a new session; the output ramps down and pending uploads are dropped."""
         c = self.cfg
+        if req.extensions is not None and not c.time_signal:  # a version-1 device
+            return self._ack(req, m.Status.BAD_LENGTH)
         if req.version != m.PROTOCOL_VERSION:
             return self._ack(req, m.Status.BAD_VERSION, m.PROTOCOL_VERSION)
         self.heartbeat_ms = int(req.heartbeat_ms)
@@ -233,6 +236,8 @@ class EmulatorCore:
             self.heartbeat_ms,
             c.deadline_us,
             c.name,
+            None if req.extensions is None else req.extensions & m.FEATURE_TIME_SIGNAL,
+            int(c.refresh_hz) if req.extensions is not None else 0,
         )
 
     def _on_ping(self, req: m.Ping, t: float) -> m.Message:
@@ -321,6 +326,20 @@ class EmulatorCore:
             return self._ack(req, m.Status.NO_TABLE)
         self.state = m.State.PLAYING
         self._ramp_start = None
+        self.signal_k0 = None
+        return self._ack(req)
+
+    def _on_play_signal(self, req: m.PlaySignal, t: float) -> m.Message:
+        """Extension 1: play the selected table by time from the next refresh, once."""
+        if not self.cfg.time_signal:
+            return self._ack(req, m.Status.UNKNOWN_TYPE)
+        if self.state == m.State.FAULT:
+            return self._ack(req, m.Status.FAULT_ACTIVE, self.fault)
+        if self.slot is None or self.slot not in self.tables:
+            return self._ack(req, m.Status.NO_TABLE)
+        self.state = m.State.PLAYING
+        self._ramp_start = None
+        self.signal_k0 = self._next_k
         return self._ack(req)
 
     def _on_stop(self, req: m.Stop, t: float) -> m.Message:
@@ -349,6 +368,7 @@ class EmulatorCore:
         m.ReadTable: _on_read_table,
         m.Select: _on_select,
         m.Play: _on_play,
+        m.PlaySignal: _on_play_signal,
         m.Stop: _on_stop,
         m.TelemetryControl: _on_telemetry_control,
         m.ClearFault: _on_clear_fault,
@@ -405,12 +425,13 @@ class EmulatorCore:
         tk = np.multiply(ks, 1.0 / self.cfg.refresh_hz, dtype=np.float64)
         x = self.hand.position_um(tk)
         rendering = self.state in (m.State.PLAYING, m.State.STOPPING)
-        out = self._render(tk, x, rendering)
+        out = self._render(tk, x, rendering, ks)
         late = (t - tk) > self.cfg.deadline_us / 1e6
         self._account(ks, x, out, late, rendering)
         if self.decimation:
             self._stream_telemetry(t, ks, tk, x, out, late & rendering)
         self._finish_ramp(tk)
+        self._finish_signal(ks)
 
     def _watch_heartbeat(self, t: float) -> None:
         """Ramp down (fault HEARTBEAT) when the host has been silent for ``heartbeat_ms``."""
@@ -443,11 +464,23 @@ class EmulatorCore:
         return np.arange(first, k_end + 1, dtype=np.int64)
 
     def _render(
-        self, tk: NDArray[np.float64], x: NDArray[np.float64], rendering: bool
+        self,
+        tk: NDArray[np.float64],
+        x: NDArray[np.float64],
+        rendering: bool,
+        ks: NDArray[np.int64] | None = None,
     ) -> NDArray[np.int16]:
-        """Output h(x) of the selected table at positions ``x`` (times ``tk``), ramp applied."""
+        """Output h(x) of the selected table at positions ``x`` (times ``tk``), ramp applied;
+        in the time-signal mode, sample ``k - k0`` of the table at refresh ``k`` (0 after it)."""
         if rendering and self.slot in self.tables:
-            h = self.tables[self.slot].sample(x)
+            table = self.tables[self.slot]
+            if self.signal_k0 is not None and ks is not None:
+                n = ks - self.signal_k0
+                inside = (n >= 0) & (n < table.data.size)
+                h = np.where(inside, table.data[np.clip(n, 0, table.data.size - 1)], 0)
+                h = h.astype(np.float64)
+            else:
+                h = table.sample(x)
             if self._ramp_start is not None:
                 h = h * self._gain(tk)
             return np.rint(h).astype(np.int16)  # |h| <= 32767: interpolation of int16
@@ -493,6 +526,19 @@ class EmulatorCore:
         rec["flags"] = late[sel].astype(np.uint8)
         for i in range(0, rec.size, TELEMETRY_PER_FRAME):
             self._send_async(m.Telemetry(rec[i : i + TELEMETRY_PER_FRAME]))
+
+    def _finish_signal(self, ks: NDArray[np.int64]) -> None:
+        """A time signal whose last sample has been output ends by itself: output 0, idle."""
+        if self.signal_k0 is None or self.state not in (m.State.PLAYING, m.State.STOPPING):
+            return
+        if self.state == m.State.STOPPING and self._ramp_to_fault != m.Fault.NONE:
+            return  # a fault ramp (of zeros now) ends in FAULT through _finish_ramp
+        table = self.tables.get(self.slot) if self.slot is not None else None
+        if table is None or ks[-1] >= self.signal_k0 + table.data.size - 1:
+            self.state = m.State.IDLE
+            self._ramp_start = None
+            self.signal_k0 = None
+            self.last_output = 0
 
     def _finish_ramp(self, tk: NDArray[np.float64]) -> None:
         """End a stop ramp once the output has reached zero (idle, or fault if one caused it)."""
