@@ -482,6 +482,7 @@ def _find_data_files(root: Path, problems: list[Problem]) -> list[Path]:
     files = sorted(p for p in data.rglob("*_data.csv") if p.is_file())
     if len(files) > MAX_FILES:
         raise InputError(f"{len(files)} data files, over the limit of {MAX_FILES}", path=data)
+    files = _without_other_tasks(files, problems)
     for p in files:
         if not _NAME_RE.match(p.name):
             problems.append(
@@ -492,6 +493,29 @@ def _find_data_files(root: Path, problems: list[Problem]) -> list[Path]:
                 )
             )
     return files
+
+
+_TASK_RE = re.compile(r"_task-([A-Za-z0-9]+)_data\.csv$")
+
+
+def _without_other_tasks(files: list[Path], problems: list[Problem]) -> list[Path]:
+    """Leave out the sessions of another task (``..._task-threshold_data.csv``: detection
+    thresholds, fitted by ``vibrotex thresholds``), with a warning naming them."""
+    out = []
+    for p in files:
+        m = _TASK_RE.search(p.name)
+        if m is None:
+            out.append(p)
+            continue
+        problems.append(
+            Problem(
+                str(p),
+                f"a {m.group(1)}-task session, not a rating session: left out "
+                f"(fit thresholds with vibrotex thresholds)",
+                "warning",
+            )
+        )
+    return out
 
 
 def load_dataset(

@@ -8,9 +8,13 @@ names, those inside functions and under ``if TYPE_CHECKING:`` included:
   protocol, the command line, the demo or the analysis;
 - the display imports nothing of the session, the protocol or the command line;
 - the protocol imports nothing of the session, the display or the command line;
+- the psychophysics (``experiment/psychophysics/``: procedures, psychometric functions, the
+  simulated detector) is pure: it imports nothing of the session, display, protocol, codec,
+  command line or analysis;
 - the analysis only reads records: from ``experiment`` it imports the package root
-  (``__version__``, ``CODEC_VERSION``), ``errors``, ``fileio``, ``schemas``, ``resources``
-  and ``session.records``, and nothing else. The one exception: ``analysis/synthetic.py``
+  (``__version__``, ``CODEC_VERSION``), ``errors``, ``fileio``, ``schemas``, ``resources``,
+  ``session.records`` and ``session.threshold_records``, and the pure psychophysics it refits
+  thresholds with, and nothing else. The one exception: ``analysis/synthetic.py``
   writes planted test datasets, as a session would, through ``experiment.session.storage``.
 
 A second check follows what importing a module runs (its module-level imports and the
@@ -49,6 +53,17 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     ),
     "experiment.display": ("experiment.session", "experiment.protocol", "experiment.commands"),
     "experiment.protocol": ("experiment.session", "experiment.display", "experiment.commands"),
+    # the procedures and psychometric functions are pure: no files, devices or sessions
+    "experiment.psychophysics": (
+        "experiment.session",
+        "experiment.display",
+        "experiment.protocol",
+        "experiment.codec",
+        "experiment.commands",
+        "experiment.cli",
+        "experiment.demo",
+        "analysis",
+    ),
 }
 #: What the analysis may import from ``experiment`` (each exactly, not what lies below it).
 ANALYSIS_MAY_IMPORT = frozenset(
@@ -59,6 +74,14 @@ ANALYSIS_MAY_IMPORT = frozenset(
         "experiment.schemas",
         "experiment.resources",
         "experiment.session.records",
+        # the threshold task's records, and the pure procedures the fit rebuilds
+        "experiment.session.threshold_records",
+        "experiment.psychophysics",
+        "experiment.psychophysics.fit",
+        "experiment.psychophysics.psychometric",
+        "experiment.psychophysics.questplus",
+        "experiment.psychophysics.staircase",
+        "experiment.psychophysics.tracks",
     }
 )
 #: The exception: analysis/synthetic.py writes planted test datasets through the storage.

@@ -5,11 +5,17 @@ a detection-threshold curve T(f) shifted by b0 dB. Curves are data: a small CSV
 (``frequency_hz,threshold_db_re_1um``) whose header names its source, validated against
 ``data_schema/threshold_curve.schema.json``. Between rows the curve is linear in dB against
 log10(f); beyond the end rows it is held constant.
+
+A measured curve (``vibrotex thresholds``) has three more columns, ``ci_low_db,ci_high_db,n``
+(the interval of each threshold and the participants behind it), and provenance comments
+``# dataset:``, ``# participants:``, ``# procedure:``, ``# date:``, ``# contactor:``; the codec
+reads the first two columns only.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 from dataclasses import dataclass
@@ -29,6 +35,8 @@ __all__ = [
     "load_curve",
     "parse_curve",
     "amplitude_db",
+    "curve_path",
+    "curve_sha256",
 ]
 
 CURVE_DIR = Path(__file__).resolve().parent / "data"
@@ -36,6 +44,11 @@ CURVE_DIR = Path(__file__).resolve().parent / "data"
 CURVE_NAMES = ("fingertip-default", "vcpwq-shape")
 DEFAULT_CURVE = "fingertip-default"
 _MAX_CURVE_BYTES = 1 << 20
+#: The header of a curve file, and the optional columns of a measured one.
+_HEADER = ["frequency_hz", "threshold_db_re_1um"]
+_EXTRA = ["ci_low_db", "ci_high_db", "n"]
+#: Comment keys that make up a measured curve's provenance.
+PROVENANCE_KEYS = ("dataset", "participants", "procedure", "date", "contactor")
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +133,7 @@ def parse_curve(text: str, *, name: str = "<curve>") -> ThresholdCurve:
     comments: list[str] = []
     rows: list[tuple[int, list[str]]] = []
     header_seen = False
+    width = len(_HEADER)
     for lineno, raw in enumerate(io.StringIO(text), start=1):
         line = raw.strip()
         if not line:
@@ -133,13 +147,15 @@ def parse_curve(text: str, *, name: str = "<curve>") -> ThresholdCurve:
             continue
         cells = next(csv.reader([line]))
         if not header_seen:
-            if [c.strip() for c in cells] != ["frequency_hz", "threshold_db_re_1um"]:
+            head = [c.strip() for c in cells]
+            if head not in (_HEADER, _HEADER + _EXTRA):
                 raise InputError(
                     f"line {lineno}: expected header 'frequency_hz,threshold_db_re_1um', "
                     f"got {line!r}",
                     path=name,
                 )
             header_seen = True
+            width = len(head)
             continue
         rows.append((lineno, cells))
     if source is None:
@@ -148,20 +164,11 @@ def parse_curve(text: str, *, name: str = "<curve>") -> ThresholdCurve:
         )
     if not header_seen:
         raise InputError("no 'frequency_hz,threshold_db_re_1um' header row", path=name)
-    points = []
-    for lineno, cells in rows:
-        if len(cells) != 2:
-            raise InputError(f"line {lineno}: expected 2 values, got {len(cells)}", path=name)
-        try:
-            f, t = float(cells[0]), float(cells[1])
-        except ValueError:
-            raise InputError(
-                f"line {lineno}: not a number: {','.join(cells)!r}", path=name
-            ) from None
-        if not (math.isfinite(f) and math.isfinite(t)):
-            raise InputError(f"line {lineno}: values must be finite", path=name)
-        points.append({"frequency_hz": f, "threshold_db_re_1um": t})
-    doc = {"source": source, "comments": comments, "points": points}
+    points = [_point(lineno, cells, width, name) for lineno, cells in rows]
+    doc: dict = {"source": source, "comments": comments, "points": points}
+    prov = _provenance(comments)
+    if prov:
+        doc["provenance"] = prov
     problems = schemas.errors(doc, "threshold_curve")
     if problems:
         raise InputError(f"invalid threshold curve: {problems[0]}", path=name)
@@ -175,6 +182,34 @@ def parse_curve(text: str, *, name: str = "<curve>") -> ThresholdCurve:
         )
     thr = np.array([p["threshold_db_re_1um"] for p in points])
     return ThresholdCurve(frequency_hz=freq, threshold_db=thr, source=source, name=name)
+
+
+def _point(lineno: int, cells: list[str], width: int, name: str) -> dict:
+    """One row: frequency and threshold, and a measured curve's interval and count."""
+    if len(cells) != width:
+        raise InputError(f"line {lineno}: expected {width} values, got {len(cells)}", path=name)
+    try:
+        vals = [float(c) for c in cells]
+    except ValueError:
+        raise InputError(f"line {lineno}: not a number: {','.join(cells)!r}", path=name) from None
+    if not all(math.isfinite(v) for v in vals):
+        raise InputError(f"line {lineno}: values must be finite", path=name)
+    point = {"frequency_hz": vals[0], "threshold_db_re_1um": vals[1]}
+    if width > 2:
+        if not vals[4].is_integer():
+            raise InputError(f"line {lineno}: n must be a whole number", path=name)
+        point.update(ci_low_db=vals[2], ci_high_db=vals[3], n=int(vals[4]))
+    return point
+
+
+def _provenance(comments: list[str]) -> dict[str, str]:
+    """``key: value`` comments whose key is one of :data:`PROVENANCE_KEYS`."""
+    out = {}
+    for c in comments:
+        key, sep, value = c.partition(":")
+        if sep and key.strip() in PROVENANCE_KEYS and key.strip() not in out:
+            out[key.strip()] = value.strip()
+    return out
 
 
 def load_curve(name_or_path: str | Path) -> ThresholdCurve:
@@ -208,3 +243,20 @@ def _load_shipped(name: str) -> ThresholdCurve:
         path = CURVE_DIR / f"{name}.csv"
         _SHIPPED[name] = parse_curve(path.read_text(encoding="utf-8"), name=name)
     return _SHIPPED[name]
+
+
+def curve_path(name_or_path: str | Path) -> Path:
+    """The CSV file of a shipped curve (by name) or the path itself."""
+    key = str(name_or_path)
+    return CURVE_DIR / f"{key}.csv" if key in CURVE_NAMES else Path(key)
+
+
+def curve_sha256(name_or_path: str | Path) -> str:
+    """SHA-256 of a curve's CSV bytes (a shipped curve's file for a name): its provenance."""
+    path = curve_path(name_or_path)
+    try:
+        if path.stat().st_size > _MAX_CURVE_BYTES:
+            raise InputError("threshold curve file is larger than 1 MiB", path=path)
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise InputError(f"cannot read threshold curve: {exc.strerror or exc}", path=path) from None

@@ -120,11 +120,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         _accept_shipped_names(ps.choices["power"])
 
 
-def _load_protocol(path: Path) -> Any:
-    """:func:`experiment.protocol.load_protocol`, imported when a handler runs."""
+def _load_protocol(path: Path, what: str = "protocol power") -> Any:
+    """:func:`experiment.protocol.load_protocol`, imported when a handler runs; a rating
+    protocol only (``what`` names the command that needs one)."""
     from experiment.protocol.model import load_protocol
 
-    return load_protocol(path)
+    proto = load_protocol(path)
+    if proto.task != "rating":
+        raise InputError(
+            f"{what}: {path} is a threshold task (task: threshold), not a rating study; its "
+            "bursts are made during the session: run it with vibrotex run and fit it with "
+            "vibrotex thresholds"
+        )
+    return proto
 
 
 def _accept_shipped_names(parser: argparse.ArgumentParser) -> None:
@@ -161,6 +169,11 @@ def run_validate(args: argparse.Namespace) -> int:
             print(prob, file=sys.stderr)
         if problems:
             bad += 1
+        elif not args.quiet and proto is not None and proto.task == "threshold":
+            print(
+                f"{f}: ok (threshold task: {len(proto.frequencies)} frequencies, "
+                f"{proto.paradigm} {proto.method}, at most {proto.n_trials()} trials per session)"
+            )
         elif not args.quiet and proto is not None:
             n_cond = sum(not c.is_control for c in proto.conditions)
             print(
@@ -269,6 +282,10 @@ def run_preview(args: argparse.Namespace) -> int:
 
     proto = load_protocol(resolve_protocol(args.file))
     _check_participant(args.participant)
+    if proto.task == "threshold":
+        from experiment.commands._threshold_preview import preview_threshold
+
+        return preview_threshold(proto, args.participant, args.session, args.json)
     trials = build_schedule(proto, args.participant, args.session)
     prepared: dict = {}
     cache = None
@@ -276,11 +293,33 @@ def run_preview(args: argparse.Namespace) -> int:
         prepared, cache = _prepared(proto, trials, args.cache_dir)
         trials = with_sizes(trials, sizes(prepared))
     total_s = estimate_duration_s(proto, trials)
+    from experiment.session.truncation import truncation_table
+
+    truncation = truncation_table(proto)
     if args.json:
-        print(json.dumps(preview_document(proto, trials, prepared, cache, total_s), indent=1))
+        doc = preview_document(proto, trials, prepared, cache, total_s)
+        doc["truncation"] = truncation
+        print(json.dumps(doc, indent=1))
         return 0
     _print_preview(proto, trials, prepared, cache, total_s)
+    _print_truncation(truncation)
     return 0
+
+
+def _print_truncation(rows: list[dict[str, Any]]) -> None:
+    """For each texture and curve: the components above the curve + b0, for every b0."""
+    if not rows:
+        return
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["texture"], r["curve"]), []).append(r)
+    print("threshold truncation: vibration components above the curve + b0, of those in band")
+    for (tex, curve), rs in groups.items():
+        cells = "  ".join(
+            f"b0={r['shift_db']:g}: {r['kept']}/{r['in_band']}"
+            for r in sorted(rs, key=lambda r: r["shift_db"])
+        )
+        print(f"  {tex} ({curve}): {cells}")
 
 
 def preview_document(
@@ -380,10 +419,9 @@ def _print_preview(
 
 def run_prepare(args: argparse.Namespace) -> int:
     """Handler of ``protocol prepare``."""
-    from experiment.protocol.model import load_protocol
     from experiment.session.schedule import build_schedule
 
-    proto = load_protocol(resolve_protocol(args.file))
+    proto = _load_protocol(resolve_protocol(args.file), "protocol prepare")
     if args.participant:
         _check_participant(args.participant)
     trials = build_schedule(proto, args.participant, args.session) if args.participant else None

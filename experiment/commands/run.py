@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+from pathlib import Path
 from typing import Any
 
 from experiment.resources import resolve_protocol
@@ -47,7 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run (or resume) one participant session of a protocol",
         description=(
             "Preflight (protocol, stimuli, device check, upload), then instructions, practice, "
-            "trials and breaks. Every presentation is fsynced to DIR/data/ before the next "
+            "trials and breaks. A threshold protocol (task: threshold) runs detection trials "
+            "instead: sinusoid bursts, keys 1/2 (2IFC) or y/n (yes/no), levels by QUEST+ or a "
+            "staircase. Every presentation is fsynced to DIR/data/ before the next "
             "starts, with its trial number in the schedule (the one on the screen), its attempt "
             "and who answered. Experimenter keys: P pause, R replay the pair, S skip (repeated "
             "at the end), Q abort and save (asks to confirm: Q or y), ? show the keys. "
@@ -117,6 +120,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="give up after N failed reconnects (default: keep asking; simulated: 30)",
     )
     p.add_argument(
+        "--observer-curve",
+        metavar="CSV|NAME",
+        help="with --responses simulated: the threshold curve the simulated participant's "
+        "thresholds lie around (detection trials) and that its rating model uses "
+        "(default: the threshold protocol's prior curve; fingertip-default for ratings)",
+    )
+    p.add_argument(
         "-q", "--quiet", action="store_true", help="no per-trial output (simulated runs)"
     )
     p.set_defaults(func=run_session)
@@ -169,6 +179,20 @@ def _install_sigterm() -> Any:
         return None
 
 
+def _observer_curve(args: argparse.Namespace) -> str | None:
+    """``--observer-curve``: only with simulated answers; checked before any work."""
+    curve = args.observer_curve
+    if curve is None:
+        return None
+    from experiment.codec.threshold import CURVE_NAMES, load_curve
+    from experiment.errors import InputError
+
+    if args.responses != "simulated":
+        raise InputError("--observer-curve needs --responses simulated")
+    load_curve(curve)  # a one-line error now rather than after the preflight
+    return curve if curve in CURVE_NAMES else str(Path(curve).resolve())
+
+
 def run_session(args: argparse.Namespace) -> int:
     """Handler of ``vibrotex run``."""
     from experiment.session.orchestrate import RunOptions, run_protocol
@@ -190,6 +214,7 @@ def run_session(args: argparse.Namespace) -> int:
         max_reconnects=max_rc,
         verbose=not args.quiet,
         allow_mixed_responders=args.allow_mixed_responders,
+        observer_curve=_observer_curve(args),
     )
     previous = _install_sigterm()
     try:

@@ -152,10 +152,11 @@ def _schema_message(err: Any, where: str) -> str:
     return f"{where}: {err.message}"
 
 
-def schema_problems(doc: Loaded) -> list[Problem]:
-    """Every violation of the protocol schema, worded and placed at its YAML mark."""
+def schema_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
+    """Every violation of the protocol schema (``data_schema/<schema>.schema.json``), worded
+    and placed at its YAML mark."""
     out: list[Problem] = []
-    for err in schemas.validator("protocol").iter_errors(doc.data):
+    for err in schemas.validator(schema).iter_errors(doc.data):
         path = tuple(err.absolute_path)
         where = _dotted(path)
         inst = err.instance

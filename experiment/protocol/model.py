@@ -11,7 +11,10 @@ rating scale, the study seed and the analysis settings.
 violations mapped back to YAML marks, "did you mean" for misspelled keys, missing files,
 impossible values); :func:`load_protocol` returns a :class:`Protocol` or raises
 :class:`~experiment.errors.ProtocolError`. This module holds the data model and the loading;
-the checks themselves live in :mod:`experiment.protocol.checks`.
+the checks themselves live in :mod:`experiment.protocol.checks`. A document with
+``task: threshold`` is a detection-threshold task instead, checked against its own schema and
+loaded as a :class:`~experiment.protocol.threshold.ThresholdProtocol`
+(:mod:`experiment.protocol.threshold`).
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ __all__ = [
     "expand_conditions",
     "load_protocol",
     "loads_protocol",
+    "protocol_task",
 ]
 
 
@@ -158,6 +162,12 @@ class Protocol:
     conditions: tuple[Condition, ...] = ()
 
     # Convenience views of the document -----------------------------------------------
+    @property
+    def task(self) -> str:
+        """``"rating"`` (threshold protocols load as
+        :class:`~experiment.protocol.threshold.ThresholdProtocol`)."""
+        return str(self.data.get("task", "rating"))
+
     @property
     def study(self) -> str:
         """Study name."""
@@ -380,6 +390,10 @@ def _check(
     problems = checks.document_problems(doc)
     if problems:
         return None, problems
+    if doc.data.get("task") == "threshold":  # a detection task: its own schema and model
+        from experiment.protocol.threshold import check_threshold
+
+        return check_threshold(doc, raw, path, base)  # type: ignore[return-value]
     problems = checks.schema_problems(doc)
     root = schemas.load_schema("protocol")
     data = checks.apply_defaults(copy.deepcopy(doc.data), root, root)
@@ -416,6 +430,18 @@ def check_protocol(path: str | Path) -> tuple[Protocol | None, list[Problem]]:
     except YamlError as exc:
         return None, [Problem(exc.source, exc.mark or Mark(1, 1), exc.detail)]
     return _check(doc, raw, p, p.resolve().parent)
+
+
+def protocol_task(path: str | Path) -> str:
+    """The ``task`` of a protocol file: ``"threshold"``, or ``"rating"`` for anything else
+    (a file that does not parse is a rating protocol here; :func:`load_protocol` says why)."""
+    try:
+        doc = loads_yaml_bytes(read_bytes(Path(path), source=str(path)), str(path))
+    except YamlError:
+        return "rating"
+    if isinstance(doc.data, dict) and doc.data.get("task") == "threshold":
+        return "threshold"
+    return "rating"
 
 
 def _raise(problems: list[Problem], hint: str) -> None:

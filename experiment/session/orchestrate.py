@@ -41,7 +41,7 @@ from experiment.display.base import open_display
 from experiment.display.device_check import MAX_MISSED_FRACTION, missed_verdict, run_check
 from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
-from experiment.protocol.model import Protocol, load_protocol
+from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
 from experiment.session.observer import Observer, ObserverParams
 from experiment.session.plan import (
@@ -58,7 +58,15 @@ from experiment.session.runner import SessionRunner
 from experiment.session.schedule import build_schedule, with_sizes
 from experiment.session.storage import SessionWriter, Storage, dataset_description, utc_now
 
-__all__ = ["RunOptions", "run_protocol", "build_plan", "session_metadata", "package_versions"]
+__all__ = [
+    "RunOptions",
+    "run_protocol",
+    "build_plan",
+    "session_metadata",
+    "session_curves",
+    "curve_entry",
+    "package_versions",
+]
 
 #: How long the simulated participant feels each texture in free exploration, in seconds
 #: at ``--time-scale 1`` (our choice; scaled with the presentation times).
@@ -86,6 +94,7 @@ class RunOptions:
     verbose: bool = True
     on_trial: Callable[[int, int], None] | None = None
     allow_mixed_responders: bool = False
+    observer_curve: str | None = None
 
 
 def build_plan(
@@ -193,8 +202,9 @@ def session_metadata(
         meta["responses"]["observer"] = {
             "model": "experiment.session.observer (supra-threshold spectral Weber model)",
             "seed": protocol.seed if opts.observer_seed is None else opts.observer_seed,
-            "params": asdict(ObserverParams()),
+            "params": asdict(_observer_params(opts)),
         }
+    meta["curves"] = session_curves(protocol, opts)
     return meta
 
 
@@ -209,6 +219,35 @@ def process_entry(role: str, responder: str) -> dict[str, Any]:
         "vibrotex": __version__,
         "responder": responder,
     }
+
+
+def curve_entry(role: str, curve: str) -> dict[str, str]:
+    """A ``curves`` entry of the session metadata: role, name or path, SHA-256, source."""
+    from experiment.codec.threshold import curve_sha256, load_curve
+
+    return {
+        "role": role,
+        "name": str(curve),
+        "sha256": curve_sha256(curve),
+        "source": load_curve(curve).source,
+    }
+
+
+def _observer_params(opts: RunOptions) -> ObserverParams:
+    """The rating model's parameters: its threshold curve is ``--observer-curve`` if given."""
+    return ObserverParams(curve=opts.observer_curve) if opts.observer_curve else ObserverParams()
+
+
+def session_curves(protocol: Any, opts: RunOptions) -> list[dict[str, str]]:
+    """The curves a rating session uses (its threshold conditions', the simulated
+    participant's), each with the SHA-256 of its file (``curves`` in the metadata)."""
+    names = dict.fromkeys(
+        str(c.codec["curve"]) for c in protocol.conditions if c.method.startswith("threshold")
+    )
+    out = [curve_entry("codec", name) for name in names]
+    if opts.responses == "simulated":
+        out.append(curve_entry("observer", _observer_params(opts).curve))
+    return out
 
 
 def _json_safe(obj: Any) -> Any:
@@ -332,6 +371,10 @@ def run_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResul
     """
     out = out or sys.stdout
     _require_terminal(opts)
+    if protocol_task(opts.protocol) == "threshold":  # a detection task: its own session
+        from experiment.session.threshold_run import run_threshold_protocol
+
+        return run_threshold_protocol(opts, out=out)
     ready = _prepare(opts)
     if opts.device_check:
         _require_device_check(ready, out)
@@ -499,7 +542,7 @@ def _make_responses(opts: RunOptions, proto: Protocol) -> Responses:
     """Who answers: this terminal's keyboard, or the simulated participant."""
     if opts.responses == "simulated":
         seed = proto.seed if opts.observer_seed is None else opts.observer_seed
-        obs = Observer(opts.participant, seed=seed)
+        obs = Observer(opts.participant, seed=seed, params=_observer_params(opts))
 
         def rate(t: Mapping[str, Any], s: tuple[Any, Any]) -> tuple[int, float]:
             return obs.rate(*s, trial=int(t["trial"]), key=(t["stimulus_a"], t["stimulus_b"]))

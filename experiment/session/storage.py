@@ -16,6 +16,12 @@ Layout (Psych-DS, psych-ds.github.io; see ``docs/CONTRACTS.md``)::
     DIR/data/study-<study>_subject-<id>_session-<n>_journal.jsonl
     DIR/data/study-<study>_subject-<id>_session-<n>_session.json
 
+The rows' columns and their validation are a :class:`RowFormat`: the rating trials of
+``data_schema/trial.schema.json`` by default (:data:`RATING_ROWS`). Another task's rows (the
+threshold task's, :mod:`experiment.session.threshold_records`) carry the Psych-DS keyword
+``task-<task>`` in their file names, ``..._session-<n>_task-threshold_data.csv``, so that the
+two kinds of session never share a file name and each reader finds its own.
+
 Crash safety: a ``kill -9`` at any moment loses at most the trial in progress. A row is
 either entirely on disk (it ends in a newline) or torn; :func:`repair_torn_tail` cuts a torn
 tail off on resume and says what it cut. Nothing here ever truncates a complete row.
@@ -28,7 +34,7 @@ import io
 import json
 import os
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -39,6 +45,8 @@ from experiment.fileio import atomic_write, fsync_dir
 
 __all__ = [
     "JOURNAL_EVENTS",
+    "RATING_ROWS",
+    "RowFormat",
     "SessionPaths",
     "SessionWriter",
     "Storage",
@@ -177,19 +185,43 @@ def format_trial_row(record: Mapping[str, Any]) -> dict[str, str]:
     return row
 
 
-def _csv_line(row: Mapping[str, str]) -> str:
+@dataclass(frozen=True)
+class RowFormat:
+    """The rows of one kind of session: their CSV columns, the function that validates a typed
+    record and returns its strings (raising :class:`StorageError`), and the Psych-DS ``task``
+    keyword of their file names (None: the rating study's files, which have none)."""
+
+    columns: tuple[str, ...]
+    format_row: Callable[[Mapping[str, Any]], dict[str, str]]
+    task: str | None = None
+
+    def line(self, row: Mapping[str, str]) -> str:
+        """One CSV line of ``row`` (strings), in column order."""
+        return _csv_line(row, self.columns)
+
+    def header(self) -> str:
+        """The header line."""
+        return _csv_line({c: c for c in self.columns}, self.columns)
+
+
+def _csv_line(row: Mapping[str, str], columns: tuple[str, ...] = TRIAL_COLUMNS) -> str:
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([row[c] for c in TRIAL_COLUMNS])
+    csv.writer(buf, lineterminator="\n").writerow([row[c] for c in columns])
     return buf.getvalue()
 
 
-def repair_torn_tail(path: Path, *, kind: str = "csv") -> str | None:
+#: The rows of a dissimilarity-rating session (``data_schema/trial.schema.json``).
+RATING_ROWS = RowFormat(TRIAL_COLUMNS, format_trial_row)
+
+
+def repair_torn_tail(path: Path, *, kind: str = "csv", n_fields: int | None = None) -> str | None:
     """Cut a torn last line (a partial write cut short by a crash) off ``path``.
 
     A complete line ends in ``\\n``; bytes after the last newline are a torn write. For
     ``kind="jsonl"`` a last line that does not parse as JSON also counts as torn; for
-    ``kind="csv"`` one with the wrong number of fields does. Returns a description of what
-    was removed, or None when the file was intact. Only the tail is ever removed.
+    ``kind="csv"`` one with the wrong number of fields (``n_fields``, default the rating
+    trial's) does. Returns a description of what was removed, or None when the file was intact.
+    Only the tail is ever removed.
     """
     path = Path(path)
     data = path.read_bytes()
@@ -201,7 +233,7 @@ def repair_torn_tail(path: Path, *, kind: str = "csv") -> str | None:
     else:
         start = data.rfind(b"\n", 0, len(data) - 1) + 1
         last = data[start:]
-        if not _line_ok(last, kind):
+        if not _line_ok(last, kind, n_fields or len(TRIAL_COLUMNS)):
             cut = start
     if cut == len(data):
         return None
@@ -214,7 +246,7 @@ def repair_torn_tail(path: Path, *, kind: str = "csv") -> str | None:
     return f"removed a torn last line of {len(torn)} bytes from {path.name}: {preview!r}"
 
 
-def _line_ok(line: bytes, kind: str) -> bool:
+def _line_ok(line: bytes, kind: str, n_fields: int) -> bool:
     try:
         text = line.decode("utf-8")
     except UnicodeDecodeError:
@@ -225,20 +257,21 @@ def _line_ok(line: bytes, kind: str) -> bool:
         except ValueError:
             return False
     fields = next(csv.reader([text.rstrip("\n")]), [])
-    return len(fields) == len(TRIAL_COLUMNS)
+    return len(fields) == n_fields
 
 
-def read_trials(path: Path) -> list[dict[str, str]]:
-    """Read a trial CSV as a list of string dicts; the header must match :data:`TRIAL_COLUMNS`."""
+def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[dict[str, str]]:
+    """Read a trial CSV as a list of string dicts; the header must match ``columns`` (default
+    :data:`TRIAL_COLUMNS`)."""
     path = Path(path)
     with open(path, encoding="utf-8", newline="") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None:
             return []
-        if tuple(header) != TRIAL_COLUMNS:
+        if tuple(header) != columns:
             version = format_version(header)
-            if version is not None and version != TRIAL_FORMAT_VERSION:
+            if columns == TRIAL_COLUMNS and version is not None and version != TRIAL_FORMAT_VERSION:
                 raise StorageError(
                     f"written in trial format {version}; this vibrotex writes format "
                     f"{TRIAL_FORMAT_VERSION} and cannot append to it",
@@ -247,12 +280,12 @@ def read_trials(path: Path) -> list[dict[str, str]]:
             raise StorageError("header does not match the trial columns", path=path)
         rows = []
         for lineno, fields in enumerate(reader, start=2):
-            if len(fields) != len(TRIAL_COLUMNS):
+            if len(fields) != len(columns):
                 raise StorageError(
-                    f"line {lineno}: {len(fields)} fields, expected {len(TRIAL_COLUMNS)}",
+                    f"line {lineno}: {len(fields)} fields, expected {len(columns)}",
                     path=path,
                 )
-            rows.append(dict(zip(TRIAL_COLUMNS, fields, strict=True)))
+            rows.append(dict(zip(columns, fields, strict=True)))
     return rows
 
 
@@ -312,13 +345,20 @@ class SessionWriter:
 
     Every :meth:`append_trial` and :meth:`journal` call writes one complete line, flushes
     it and fsyncs the file before returning, so the next trial starts only after the last one
-    is on disk.
+    is on disk. ``rows`` is the kind of row the CSV holds (:data:`RATING_ROWS` by default).
     """
 
     def __init__(
-        self, paths: SessionPaths, metadata: dict[str, Any], *, new: bool, csv_fd: int | None = None
+        self,
+        paths: SessionPaths,
+        metadata: dict[str, Any],
+        *,
+        new: bool,
+        csv_fd: int | None = None,
+        rows: RowFormat = RATING_ROWS,
     ) -> None:
         self.paths = paths
+        self.rows = rows
         self.metadata = dict(metadata)
         flags = os.O_WRONLY | os.O_APPEND | (os.O_CREAT | os.O_EXCL if new else 0)
         if csv_fd is None:
@@ -335,7 +375,7 @@ class SessionWriter:
             os.open(paths.journal, flags, 0o644), "w", encoding="utf-8", newline=""
         )
         if new:
-            self._write_line(self._csv, _csv_line({c: c for c in TRIAL_COLUMNS}))
+            self._write_line(self._csv, rows.header())
             self.write_metadata()
             fsync_dir(paths.data.parent)
 
@@ -354,8 +394,8 @@ class SessionWriter:
 
     def append_trial(self, record: Mapping[str, Any]) -> dict[str, str]:
         """Append one trial record (flushed and fsynced); return the strings written."""
-        row = format_trial_row(record)
-        self._write_line(self._csv, _csv_line(row))
+        row = self.rows.format_row(record)
+        self._write_line(self._csv, self.rows.line(row))
         return row
 
     def journal(self, event: str, **fields: Any) -> None:
@@ -394,11 +434,15 @@ class Storage:
     ----------
     root : path
         The dataset directory ``DIR``; created when missing.
+    rows : RowFormat
+        The kind of session this storage writes and reads (:data:`RATING_ROWS` by default);
+        its ``task`` keyword goes into the file names.
     """
 
-    def __init__(self, root: str | os.PathLike[str]) -> None:
+    def __init__(self, root: str | os.PathLike[str], *, rows: RowFormat = RATING_ROWS) -> None:
         self.root = Path(root)
         self.data_dir = self.root / "data"
+        self.rows = rows
 
     # -- dataset -------------------------------------------------------------------
     def ensure_dataset(self, description: Mapping[str, Any]) -> Path:
@@ -435,6 +479,8 @@ class Storage:
             f"study-{file_label(study, 'study')}_subject-{file_label(subject, 'participant')}"
             f"_session-{session}"
         )
+        if self.rows.task is not None:
+            stem += f"_task-{file_label(self.rows.task, 'task')}"
         d = self.data_dir
         return SessionPaths(
             d / f"{stem}_data.csv", d / f"{stem}_journal.jsonl", d / f"{stem}_session.json"
@@ -490,8 +536,8 @@ class Storage:
                 header = next(csv.reader([fh.readline()]), [])
         except (OSError, UnicodeDecodeError, csv.Error):
             return  # missing or unreadable: open_for_resume says what is wrong
-        if not header or tuple(header) == TRIAL_COLUMNS:
-            return
+        if not header or tuple(header) == self.rows.columns or self.rows is not RATING_ROWS:
+            return  # another task's rows have one format (read_trials checks the header)
         version = format_version(header)
         if version is not None and version != TRIAL_FORMAT_VERSION:
             nxt = self.next_free_session(study, subject)
@@ -569,7 +615,7 @@ class Storage:
         p = self.paths(study, subject, session)
         self.data_dir.mkdir(parents=True, exist_ok=True)
         try:
-            return SessionWriter(p, dict(metadata), new=True)
+            return SessionWriter(p, dict(metadata), new=True, rows=self.rows)
         except FileExistsError as exc:  # a race with another process
             raise StorageError(f"session file appeared while creating it: {exc.filename}") from None
 
@@ -628,18 +674,18 @@ class Storage:
             notes = []
             for path, kind in ((p.data, "csv"), (p.journal, "jsonl")):
                 if path.exists():
-                    note = repair_torn_tail(path, kind=kind)
+                    note = repair_torn_tail(path, kind=kind, n_fields=len(self.rows.columns))
                     if note:
                         notes.append(note)
             if p.data.stat().st_size == 0:  # no header (or a torn one, cut off above)
-                os.write(fd, _csv_line({c: c for c in TRIAL_COLUMNS}).encode("utf-8"))
+                os.write(fd, self.rows.header().encode("utf-8"))
                 os.fsync(fd)
                 notes.append(f"rewrote the header of {p.data.name}")
-            rows = read_trials(p.data)
+            rows = read_trials(p.data, self.rows.columns)
         except BaseException:
             os.close(fd)
             raise
-        writer = SessionWriter(p, meta, new=False, csv_fd=fd)
+        writer = SessionWriter(p, meta, new=False, csv_fd=fd, rows=self.rows)
         return writer, rows, notes
 
     def sessions(self) -> Iterable[SessionPaths]:
@@ -647,7 +693,11 @@ class Storage:
         if not self.data_dir.is_dir():
             return []
         out = []
-        for data in sorted(self.data_dir.glob("study-*_subject-*_session-*_data.csv")):
+        task = self.rows.task
+        pattern = "study-*_subject-*_session-*" + (f"_task-{task}" if task else "") + "_data.csv"
+        for data in sorted(self.data_dir.glob(pattern)):
+            if task is None and "_task-" in data.name:
+                continue  # another task's session
             stem = data.name.removesuffix("_data.csv")
             out.append(
                 SessionPaths(
