@@ -135,7 +135,10 @@ def protocol_upload_times(url: str, repeats: int) -> list[dict]:
     out = []
     try:
         for path in shipped_protocols().values():
-            tabs = [s.table for s in st.prepare(load_protocol(path), None, None).values()]
+            proto = load_protocol(path)
+            if proto.task != "rating":  # a threshold task's bursts are made in the session
+                continue
+            tabs = [s.table for s in st.prepare(proto, None, None).values()]
             secs = []
             for _ in range(repeats):
                 t0 = time.perf_counter()

@@ -52,6 +52,8 @@ def run(quick: bool) -> dict[str, Any]:
     rows = []
     for path in shipped_protocols().values():
         proto = load_protocol(path)
+        if proto.task != "rating":  # a threshold task has no stimuli to prepare
+            continue
         ids = stimulus_ids(proto)  # loads (synthesises) the textures once
         jobs = {}
         for c in proto.conditions:

@@ -232,7 +232,12 @@ def shipped_protocols(_: str | None = None) -> str:
     rows = []
     for name, path in shipped().items():
         proto = load_protocol(path)
-        seconds = estimate_duration_s(proto, build_schedule(proto, "P01"))
+        if proto.task == "threshold":
+            from experiment.session import threshold_plan
+
+            seconds = threshold_plan.estimate_duration_s(proto, proto.n_trials())
+        else:
+            seconds = estimate_duration_s(proto, build_schedule(proto, "P01"))
         minutes = f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
         desc = " ".join(str(proto.data["study"].get("description", "")).split())
         rows.append([f"`{name}`", desc, str(proto.n_trials()), minutes])

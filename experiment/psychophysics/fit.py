@@ -97,7 +97,10 @@ def _as_trials(
         raise InputError("fit: need 0 <= k <= n and n > 0 for every level")
     if not np.any(np.isfinite(x)):
         raise InputError("fit: no trial with a stimulus")
-    return x, kk, nn
+    # Trials at the same level are one binomial observation (the likelihood is the same):
+    # a staircase's few distinct levels make the grid search cheap.
+    levels, inv = np.unique(x, return_inverse=True)
+    return levels, np.bincount(inv, weights=kk), np.bincount(inv, weights=nn)
 
 
 def fit_threshold(
@@ -211,7 +214,7 @@ def _polish(
 
     v0 = [start[0], math.log(start[1])] + ([] if guess is not None else [start[2]])
     res = optimize.minimize(
-        nll, np.asarray(v0), method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-9}
+        nll, np.asarray(v0), method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-7}
     )
     v = res.x if res.fun <= nll(np.asarray(v0)) else np.asarray(v0)
     t, b, g = unpack(v)

@@ -14,8 +14,7 @@ entropy of the next posterior:
     EH(x)    = sum_r p_r(x) H(pi_r),   pi_r(theta) = P(r | x, theta) pi(theta) / p_r(x)
     H(pi)    = -sum_theta pi(theta) ln pi(theta)
 
-computed for every candidate x at once as EH = sum_r [ -sum_theta q_r ln q_r + p_r ln p_r ] with
-q_r = P(r | x, theta) pi(theta). After the answer, pi <- P(r | x, theta) pi / p_r (Bayes). The
+computed for every candidate x at once (:meth:`QuestPlus.expected_entropy`). After the answer, pi <- P(r | x, theta) pi / p_r (Bayes). The
 threshold estimate is the posterior mean of t, with an equal-tailed credible interval of its
 marginal (:meth:`QuestPlus.interval`).
 
@@ -125,6 +124,11 @@ class QuestPlusGrid:
         return prior / prior.sum()
 
 
+def _binary_entropy(p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """h(p) = -p ln p - (1 - p) ln(1 - p), with 0 ln 0 = 0."""
+    return -xlogy(p, p) - xlogy(1.0 - p, 1.0 - p)
+
+
 class QuestPlus:
     """A QUEST+ procedure: :meth:`next_stimulus`, then :meth:`update` with the answer.
 
@@ -158,18 +162,24 @@ class QuestPlus:
         self.posterior = (prior / total).ravel()
         self._stimuli = np.asarray(grid.stimulus_db, dtype=np.float64)
         self._p_yes = grid.p_yes(self._stimuli)  # (S, P)
+        self._h_yes = _binary_entropy(self._p_yes)  # (S, P)
         self.history: list[tuple[float, bool]] = []
 
     # -- choosing -----------------------------------------------------------------------
     def expected_entropy(self) -> NDArray[np.float64]:
-        """EH(x) for every candidate stimulus (module docstring)."""
+        """EH(x) for every candidate stimulus (module docstring).
+
+        Notes
+        -----
+        Expanding ln q_r = ln P(r | x, theta) + ln pi(theta) in the sum gives
+        EH(x) = H(pi) + sum_theta pi(theta) h(P(1 | x, theta)) - h(p_1(x)), with the binary
+        entropy h(p) = -p ln p - (1 - p) ln(1 - p): the posterior entropy minus the mutual
+        information of the answer and the parameters. h(P) is computed once, so a trial
+        costs two matrix-vector products.
+        """
         post = self.posterior
-        q1 = self._p_yes * post
-        q0 = post - q1
-        p1 = q1.sum(axis=1)
-        p0 = 1.0 - p1
-        h = -xlogy(q1, q1).sum(axis=1) - xlogy(q0, q0).sum(axis=1)
-        return h + xlogy(p1, p1) + xlogy(p0, p0)
+        p1 = np.clip(self._p_yes @ post, 0.0, 1.0)
+        return self.entropy() + self._h_yes @ post - _binary_entropy(p1)
 
     def next_stimulus(self) -> float:
         """The candidate level of least expected entropy (the first one on ties)."""
