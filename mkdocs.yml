@@ -73,6 +73,7 @@ nav:
       - Drive WAV actuators: how-to/wav.md
       - Resume a session: how-to/resume.md
       - Detection thresholds: how-to/thresholds.md
+      - Measure your own thresholds: how-to/measure-thresholds.md
   - Reference:
       - Command line: reference/cli.md
       - Protocol format: reference/protocol.md
@@ -87,6 +88,7 @@ nav:
           - Display: reference/api/display.md
           - Protocol: reference/api/protocol.md
           - Session: reference/api/session.md
+          - Psychophysics: reference/api/psychophysics.md
           - Analysis: reference/api/analysis.md
           - Core: reference/api/core.md
   - Explanation:
@@ -105,6 +107,7 @@ nav:
       - Stimulus preparation: benchmarks/stimuli.md
       - Analysis: benchmarks/analysis.md
       - Firmware: benchmarks/firmware.md
+      - Threshold accuracy: benchmarks/thresholds.md
   - Demo results: demo-results.md
   - Dependencies: dependencies.md
   - Citing vibrotex: citing.md
