@@ -301,8 +301,7 @@ def run_preview(args: argparse.Namespace) -> int:
         doc["truncation"] = truncation
         print(json.dumps(doc, indent=1))
         return 0
-    _print_preview(proto, trials, prepared, cache, total_s)
-    _print_truncation(truncation)
+    _print_preview(proto, trials, prepared, cache, total_s, truncation)
     return 0
 
 
@@ -379,7 +378,12 @@ def preview_document(
 
 
 def _print_preview(
-    proto: Any, trials: list[Any], prepared: dict, cache: Path | None, total_s: float
+    proto: Any,
+    trials: list[Any],
+    prepared: dict,
+    cache: Path | None,
+    total_s: float,
+    truncation: list[dict[str, Any]] | None = None,
 ) -> None:
     out = sys.stdout
     print(
@@ -401,6 +405,7 @@ def _print_preview(
             f"{t.stimulus_a:<16} {t.stimulus_b:<16} {_fmt_pct(t.data_size_ratio):>9}",
             file=out,
         )
+    _print_truncation(truncation or [])
     n_p = sum(t.is_practice for t in trials)
     n_blocks = len({t.block for t in trials if not t.is_practice})
     print(
