@@ -43,7 +43,8 @@ from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
-from experiment.session.observer import Observer, ObserverParams
+from experiment.session.curves import observer_params, session_curves
+from experiment.session.observer import Observer
 from experiment.session.plan import (
     DEFAULT_INSTRUCTIONS,
     FREE_INSTRUCTIONS,
@@ -63,8 +64,6 @@ __all__ = [
     "run_protocol",
     "build_plan",
     "session_metadata",
-    "session_curves",
-    "curve_entry",
     "package_versions",
 ]
 
@@ -202,7 +201,7 @@ def session_metadata(
         meta["responses"]["observer"] = {
             "model": "experiment.session.observer (supra-threshold spectral Weber model)",
             "seed": protocol.seed if opts.observer_seed is None else opts.observer_seed,
-            "params": asdict(_observer_params(opts)),
+            "params": asdict(observer_params(opts)),
         }
     meta["curves"] = session_curves(protocol, opts)
     return meta
@@ -219,35 +218,6 @@ def process_entry(role: str, responder: str) -> dict[str, Any]:
         "vibrotex": __version__,
         "responder": responder,
     }
-
-
-def curve_entry(role: str, curve: str) -> dict[str, str]:
-    """A ``curves`` entry of the session metadata: role, name or path, SHA-256, source."""
-    from experiment.codec.threshold import curve_sha256, load_curve
-
-    return {
-        "role": role,
-        "name": str(curve),
-        "sha256": curve_sha256(curve),
-        "source": load_curve(curve).source,
-    }
-
-
-def _observer_params(opts: RunOptions) -> ObserverParams:
-    """The rating model's parameters: its threshold curve is ``--observer-curve`` if given."""
-    return ObserverParams(curve=opts.observer_curve) if opts.observer_curve else ObserverParams()
-
-
-def session_curves(protocol: Any, opts: RunOptions) -> list[dict[str, str]]:
-    """The curves a rating session uses (its threshold conditions', the simulated
-    participant's), each with the SHA-256 of its file (``curves`` in the metadata)."""
-    names = dict.fromkeys(
-        str(c.codec["curve"]) for c in protocol.conditions if c.method.startswith("threshold")
-    )
-    out = [curve_entry("codec", name) for name in names]
-    if opts.responses == "simulated":
-        out.append(curve_entry("observer", _observer_params(opts).curve))
-    return out
 
 
 def _json_safe(obj: Any) -> Any:
@@ -542,7 +512,7 @@ def _make_responses(opts: RunOptions, proto: Protocol) -> Responses:
     """Who answers: this terminal's keyboard, or the simulated participant."""
     if opts.responses == "simulated":
         seed = proto.seed if opts.observer_seed is None else opts.observer_seed
-        obs = Observer(opts.participant, seed=seed, params=_observer_params(opts))
+        obs = Observer(opts.participant, seed=seed, params=observer_params(opts))
 
         def rate(t: Mapping[str, Any], s: tuple[Any, Any]) -> tuple[int, float]:
             return obs.rate(*s, trial=int(t["trial"]), key=(t["stimulus_a"], t["stimulus_b"]))

@@ -34,7 +34,7 @@ import io
 import json
 import os
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -67,6 +67,7 @@ from experiment.session.records import (
     format_version,
     record_errors,
 )
+from experiment.session.rowformat import RowFormat, csv_line
 
 #: Event names a session journal may hold.
 JOURNAL_EVENTS = frozenset(
@@ -185,29 +186,8 @@ def format_trial_row(record: Mapping[str, Any]) -> dict[str, str]:
     return row
 
 
-@dataclass(frozen=True)
-class RowFormat:
-    """The rows of one kind of session: their CSV columns, the function that validates a typed
-    record and returns its strings (raising :class:`StorageError`), and the Psych-DS ``task``
-    keyword of their file names (None: the rating study's files, which have none)."""
-
-    columns: tuple[str, ...]
-    format_row: Callable[[Mapping[str, Any]], dict[str, str]]
-    task: str | None = None
-
-    def line(self, row: Mapping[str, str]) -> str:
-        """One CSV line of ``row`` (strings), in column order."""
-        return _csv_line(row, self.columns)
-
-    def header(self) -> str:
-        """The header line."""
-        return _csv_line({c: c for c in self.columns}, self.columns)
-
-
 def _csv_line(row: Mapping[str, str], columns: tuple[str, ...] = TRIAL_COLUMNS) -> str:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([row[c] for c in columns])
-    return buf.getvalue()
+    return csv_line(row, columns)
 
 
 #: The rows of a dissimilarity-rating session (``data_schema/trial.schema.json``).

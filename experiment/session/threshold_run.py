@@ -32,16 +32,19 @@ from experiment.errors import VibrotexError
 from experiment.protocol.model import load_protocol
 from experiment.protocol.threshold import ThresholdProtocol, contactor_area_cm2
 from experiment.psychophysics.observer import DetectionObserver, DetectionParams
+from experiment.session.curves import curve_entry
 from experiment.session.orchestrate import (
     RunOptions,
+    _check_responder,
     _device_check,
     _handshake_check,
     _json_safe,
     _open_display,
-    curve_entry,
     package_versions,
+    process_entry,
 )
 from experiment.session.plan import Check, SessionResult
+from experiment.session.records import session_responder
 from experiment.session.responses import KeyboardResponses, Responses
 from experiment.session.storage import RowFormat, Storage, dataset_description, utc_now
 from experiment.session.threshold_plan import plan_trials, track_specs
@@ -138,6 +141,7 @@ def _storage(proto: ThresholdProtocol, opts: RunOptions) -> Storage:
     if state == "complete":
         storage.open_for_resume(*key)  # raises
     storage.ensure_idle(*key)
+    _check_responder(storage.read_metadata(*key) or {}, opts)
     return storage
 
 
@@ -170,6 +174,44 @@ def _responses(opts: RunOptions, proto: ThresholdProtocol) -> tuple[Responses, s
     if opts.responses == "keyboard":
         return KeyboardResponses(), "keyboard"
     raise VibrotexError(f"--responses must be keyboard or simulated, not {opts.responses!r}")
+
+
+def _record_resume(
+    writer: Any,
+    rows: list[dict[str, str]],
+    notes: list[str],
+    preflight: list[dict[str, Any]],
+    caps: dict[str, Any],
+    responder: str,
+    out: TextIO,
+) -> None:
+    """Metadata and journal of a resume, as a rating session's: the rows on disk, the repairs,
+    the process and its responder (a session resumed by another responder is marked mixed)."""
+    meta = writer.metadata
+    resumes = [
+        *meta.get("resumes", []),
+        {
+            "t": utc_now(),
+            "rows_on_disk": len(rows),
+            "repairs": list(notes),
+            "preflight": preflight,
+            "responder": responder,
+        },
+    ]
+    processes = [*(meta.get("processes") or []), process_entry("resume", responder)]
+    was = session_responder(meta)
+    responses = dict(meta.get("responses") or {})
+    if was is not None and was != responder:
+        kinds = sorted({*responses.get("responders", [was]), responder})
+        responses.update(mixed=True, responders=kinds)
+        writer.journal("mixed_responders", session_responder=was, responder=responder)
+        _say(out, f"note: this session now mixes answers by {' and '.join(kinds)}")
+    writer.write_metadata(
+        status="running", resumes=resumes, processes=processes, responses=responses, end_utc=None
+    )
+    for n in notes:
+        writer.journal("repair", note=n)
+    writer.journal("resume", rows_on_disk=len(rows), handshake=caps, responder=responder)
 
 
 def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResult:
@@ -224,10 +266,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
                     "the protocol file changed since this session started (SHA-256 differs); "
                     "it cannot be resumed exactly; start a new session"
                 )
-            resumes = list(writer.metadata.get("resumes", []))
-            resumes.append({"t": utc_now(), "rows_on_disk": len(rows), "repairs": notes})
-            writer.write_metadata(status="running", resumes=resumes, end_utc=None)
-            writer.journal("resume", rows_on_disk=len(rows), handshake=caps)
+            _record_resume(writer, rows, notes, preflight, caps, responder, out)
         else:
             meta = threshold_metadata(proto, opts, specs, len(trials), url)
             problems = schemas.errors(_json_safe(meta), "session")
@@ -235,7 +274,11 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
                 raise VibrotexError(f"session metadata does not fit the schema: {problems[0]}")
             writer = storage.create_session(proto.study, opts.participant, opts.session, meta)
             rows = []
-            writer.write_metadata(device={"url": url, "handshake": caps}, preflight=preflight)
+            writer.write_metadata(
+                device={"url": url, "handshake": caps},
+                preflight=preflight,
+                processes=[process_entry("start", responder)],
+            )
             writer.journal(
                 "session_start",
                 participant=opts.participant,
@@ -243,6 +286,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
                 n_trials=len(trials),
                 device=url,
                 handshake=caps,
+                responder=responder,
             )
 
         def connect() -> Any:
