@@ -240,8 +240,11 @@ def test_2ifc_questplus_session_on_the_emulator(tmp_path) -> None:
 def test_yes_no_staircase_with_catch_trials(tmp_path) -> None:
     path = _small(tmp_path, "yesno", "staircase", 0.25)
     proto = load_protocol(path)
-    result = run_protocol(_opts(path, tmp_path / "ds"))
+    out = io.StringIO()
+    result = run_protocol(_opts(path, tmp_path / "ds", verbose=True), out=out)
     assert result.status == "completed"
+    screen = out.getvalue().lower()  # the participant's screen gives nothing away
+    assert "catch" not in screen and "target" not in screen and "vibration?" in screen
     rows = _rows(tmp_path / "ds", proto)
     catch = [r for r in rows if r["is_catch"]]
     assert len(catch) == 6 and all(r["level_db"] is None for r in catch)

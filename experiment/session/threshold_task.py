@@ -503,9 +503,10 @@ class ThresholdRunner:
                 since_break = 0
             attempt = attempts.get(t.trial, 0) + 1
             attempts[t.trial] = attempt
+            # nothing on the screen may tell the participant where (or whether) the burst is
             self.say(
                 f"[trial {t.trial} of {len(self.trials)} | {t.frequency_hz:g} Hz"
-                f"{' practice' if t.is_practice else ''}{' catch' if t.is_catch else ''}]"
+                f"{' practice' if t.is_practice else ''}]"
             )
             try:
                 row = self._run_trial(t, track, attempt)
