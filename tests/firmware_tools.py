@@ -147,6 +147,7 @@ def emulator_config(core: CoreLib, **kw) -> EmulatorConfig:
         slots=c["slots"],
         deadline_us=c["deadline_us"],
         name="vibrotex-device",
+        time_signal=False,  # the firmware implements version 1 without extensions
         **kw,
     )
 
@@ -503,6 +504,8 @@ def replay(record: Path, trajectory: Path, caps: dict, tmp: Path) -> dict:
         slots=caps["slots"],
         deadline_us=caps["deadline_us"],
         name=caps["name"],
+        # wire-protocol extension 1 only if the build announces it (version 1 has none)
+        time_signal="time_signal" in caps.get("features", []),
     )
     events = read_events(record)
     rec_path = tmp / "replay-emulator.jsonl"
