@@ -366,3 +366,32 @@ def test_protocol_commands_on_a_threshold_protocol(tmp_path, capsys) -> None:
 def test_observer_curve_needs_simulated_answers(tmp_path, capsys) -> None:
     rc = main(["run", "thresholds", "--participant", "S1", "--observer-curve", "nope.csv"])
     assert rc == 2 and "--observer-curve needs --responses simulated" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_device_check_holds_the_protocols_missed_deadline_limit(tmp_path, capsys) -> None:
+    """An emulator with a 1 us deadline misses nearly every refresh: the preflight's device
+    check fails at the default limit (1 %) before any file is written, and passes when the
+    protocol's display.max_missed_fraction allows it."""
+    path = _small(tmp_path)
+    path.write_text(path.read_text().replace("trials_per_frequency: 12", "trials_per_frequency: 5"))
+    url = "loop://?deadline_us=1"
+    strict = run_protocol_cli(path, tmp_path / "strict", url)
+    err = capsys.readouterr().err
+    assert strict == 2 and err.count("\n") == 1
+    assert (
+        "preflight failed: device check" in err
+        and "more than display.max_missed_fraction 1 %" in err
+    )
+    assert not (tmp_path / "strict" / "data").exists()
+    lax = tmp_path / "lax.yaml"
+    lax.write_text(path.read_text().replace("display:\n", "display:\n  max_missed_fraction: 1.0\n"))
+    assert run_protocol_cli(lax, tmp_path / "lax", url) == 0, capsys.readouterr().err
+    meta = next((tmp_path / "lax" / "data").glob("*_task-threshold_session.json"))
+    check = [c for c in json.loads(meta.read_text())["preflight"] if c["name"] == "device check"]
+    assert len(check) == 1 and check[0]["ok"]
+
+
+def run_protocol_cli(path: Path, data: Path, url: str) -> int:
+    args = ["run", str(path), "--participant", "S01", "--responses", "simulated"]
+    return main(args + ["--device", url, "--data", str(data), "--time-scale", "0.01", "-q"])

@@ -24,8 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="fit detection thresholds of threshold sessions and write the curve the codec uses",
         description="Fit, per participant and frequency, the detection threshold of every "
         "threshold session (task: threshold) in a Psych-DS dataset: the QUEST+ posterior mean "
-        "with its 95 %% credible interval, or for a staircase a maximum-likelihood fit of the "
-        "psychometric function with its 95 %% profile-likelihood interval. The group curve is "
+        "with its 95 % credible interval, or for a staircase a maximum-likelihood fit of the "
+        "psychometric function with its 95 % profile-likelihood interval. The group curve is "
         "the median over participants. Writes a threshold-curve CSV "
         "(data_schema/threshold_curve.schema.json) with its provenance.",
     )

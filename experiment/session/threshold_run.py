@@ -235,7 +235,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
     checks.append(Check("plan", True, f"up to {len(trials)} trials (seed {proto.seed})"))
     url = opts.device or str(proto.display["url"])
     if opts.device_check:
-        chk = _device_check(url)
+        chk = _device_check(url, float(proto.display["max_missed_fraction"]))
         checks.append(chk)
         if not chk.ok:
             for c in checks:
