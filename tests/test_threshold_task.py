@@ -237,6 +237,38 @@ def test_2ifc_questplus_session_on_the_emulator(tmp_path) -> None:
     assert desc["variableMeasured"] == list(THRESHOLD_COLUMNS)
 
 
+def test_questplus_stops_a_track_at_its_credible_interval_width(tmp_path) -> None:
+    """procedure.questplus.stop_ci_db: a track ends once its threshold's 95 % credible
+    interval is that narrow; the session presents no more of its trials, and the fit of
+    vibrotex thresholds sees the same posterior."""
+    from analysis.thresholds import fit_dataset
+
+    path = _small(tmp_path)
+    text = path.read_text().replace("trials_per_frequency: 12", "trials_per_frequency: 40")
+    path.write_text(text.replace("  prior:", "  questplus: {stop_ci_db: 16}\n  prior:"))
+    proto = load_protocol(path)
+    assert proto.procedure["questplus"]["stop_ci_db"] == 16
+    result = run_protocol(_opts(path, tmp_path / "ds"))
+    assert result.status == "completed"
+    rows = _rows(tmp_path / "ds", proto)
+    stim = [r for r in rows if not r["is_practice"]]
+    assert len(stim) < 80  # both tracks stopped before 40 trials
+    specs = track_specs(proto)
+    for f in (80.0, 250.0):
+        mine = [r for r in stim if r["frequency_hz"] == f]
+        tr = Track(proto.procedure, specs[f])
+        widths = []
+        for r in mine:
+            assert not tr.finished  # no trial after the rule said stop
+            tr.update(r["level_db"], outcome_of(r))
+            lo, hi = tr.quest.interval()
+            widths.append(hi - lo)
+        assert tr.finished and widths[-1] <= 16 < min(widths[:-1])
+        fit = next(x for x in fit_dataset(tmp_path / "ds").fits if x.frequency_hz == f)
+        assert fit.threshold_db == pytest.approx(tr.quest.mean())
+    _replay_levels(proto, rows)
+
+
 def test_yes_no_staircase_with_catch_trials(tmp_path) -> None:
     path = _small(tmp_path, "yesno", "staircase", 0.25)
     proto = load_protocol(path)

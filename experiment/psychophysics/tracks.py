@@ -88,8 +88,11 @@ class Track:
         self.n_catch = 0
         self.quest: QuestPlus | None = None
         self.stair: Staircase | None = None
+        self.stop_ci_db: float | None = None
         if self.method == "questplus":
             self.quest = QuestPlus(*self._questplus(procedure))
+            stop = procedure["questplus"].get("stop_ci_db")
+            self.stop_ci_db = None if stop is None else float(stop)
         elif self.method == "staircase":
             self.stair = Staircase(self._staircase_rule(procedure))
         else:
@@ -127,9 +130,14 @@ class Track:
 
     @property
     def finished(self) -> bool:
-        """Whether the track needs no more stimulus trials."""
+        """Whether the track needs no more stimulus trials: ``trials_per_frequency`` reached,
+        or the procedure's own stopping rule (a staircase's ``max_reversals``; QUEST+'s
+        ``stop_ci_db``, the width of the threshold's 95 % credible interval)."""
         if self.n_stimulus >= self.trials_wanted:
             return True
+        if self.quest is not None and self.stop_ci_db is not None:
+            lo, hi = self.quest.interval("threshold_db", 0.95)
+            return hi - lo <= self.stop_ci_db
         return self.stair is not None and self.stair.finished
 
     def next_level(self) -> float:
