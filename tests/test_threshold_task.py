@@ -357,6 +357,19 @@ def test_a_version_1_display_is_refused_before_any_file(tmp_path, capsys) -> Non
     assert not (tmp_path / "ds" / "data").exists()
 
 
+def test_a_display_too_small_for_a_burst_is_refused_before_any_file(tmp_path, capsys) -> None:
+    path = _small(tmp_path)  # 0.1 s bursts: 300 samples at 3 kHz
+    args = ["run", str(path), "--participant", "S01", "--responses", "simulated", "-q"]
+    args += ["--no-device-check", "--time-scale", "0.01"]
+    rc = main(args + ["--device", "loop://?max_table=299", "--data", str(tmp_path / "ds")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert "holds tables of at most 299 samples" in err and "has 300" in err
+    assert not (tmp_path / "ds" / "data").exists()
+    rc = main(args + ["--device", "loop://?max_table=300", "--data", str(tmp_path / "ok")])
+    assert rc == 0, capsys.readouterr().err
+
+
 def test_wav_sink_writes_the_calibrated_bursts(tmp_path) -> None:
     path = _small(tmp_path)
     path.write_text(path.read_text().replace("trials_per_frequency: 12", "trials_per_frequency: 5"))

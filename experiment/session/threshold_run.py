@@ -160,7 +160,17 @@ def _signal_check(caps: dict[str, Any], url: str, proto: ThresholdProtocol) -> t
             f"display {url} plays signals at {rate} Hz: {', '.join(f'{f:g}' for f in too_high)} "
             f"Hz are at or above its Nyquist limit {rate / 2:g} Hz"
         )
-    return rate, Check("time signal", True, f"{rate} Hz signal rate (extension 1)")
+    samples = int(round(float(proto.stimulus["duration_s"]) * rate))
+    max_table = caps.get("max_table")
+    if isinstance(max_table, int) and samples > max_table:
+        raise VibrotexError(
+            f"display {url} holds tables of at most {max_table} samples: a burst of "
+            f"{float(proto.stimulus['duration_s']):g} s at {rate} Hz has {samples}; shorten "
+            "stimulus.duration_s"
+        )
+    return rate, Check(
+        "time signal", True, f"{rate} Hz signal rate (extension 1), bursts of {samples} samples"
+    )
 
 
 def _responses(opts: RunOptions, proto: ThresholdProtocol) -> tuple[Responses, str]:
