@@ -286,3 +286,21 @@ def test_detection_observer_offsets_have_the_stated_spread() -> None:
     offs = [DetectionObserver(f"P{i}", 3, lambda f: 0.0).offset_db for i in range(2000)]
     assert np.mean(offs) == pytest.approx(0.0, abs=0.25)
     assert np.std(offs) == pytest.approx(DetectionParams().offset_sd_db, rel=0.06)
+
+
+def test_vibrotex_never_imports_the_gpl_questplus_package() -> None:
+    """questplus (GPL-3) is a test oracle only: no module of vibrotex imports it."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = [*(root / "experiment").rglob("*.py"), *(root / "analysis").rglob("*.py")]
+    assert len(files) > 50
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            assert not any(n.split(".")[0] == "questplus" for n in names), path
