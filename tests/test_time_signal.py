@@ -211,3 +211,50 @@ def test_wav_sink_writes_the_signal_with_its_calibration(tmp_path) -> None:
     assert math.isclose(side["calibration"]["counts_per_um"], 20000.0)
     with pytest.raises(Exception, match="play_signal"):
         d.play()
+
+
+@pytest.mark.slow
+def test_the_emulator_process_plays_a_signal_over_tcp_and_can_be_version_1(tmp_path) -> None:
+    """``vibrotex emulator`` in its own process: the driver negotiates extension 1 over TCP
+    and the recorded output is the burst, one sample per refresh at consecutive refreshes
+    (by time, whatever the host's load); with --no-time-signal it is a version-1 device."""
+    import time
+
+    from experiment.demo import start_emulator
+    from experiment.display.emulator import read_record
+
+    rec = tmp_path / "rec.jsonl"
+    proc, url = start_emulator(("--record", str(rec)))
+    try:
+        d = open_display(url)
+        caps = d.open()
+        assert caps["features"] == ["time_signal"] and signal_rate_hz(caps) == FS
+        sig = make_signal(sine_burst_um(250.0, 0.2, 0.1, 0.02, FS), FS)
+        d.upload(2, sig)
+        d.select(2)
+        d.play_signal()
+        deadline = time.monotonic() + 20.0
+        while d.status()["state"] != "idle":  # it ends by itself
+            assert time.monotonic() < deadline, "the signal did not end"
+            time.sleep(0.05)
+        d.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    r = read_record(rec)
+    nz = np.flatnonzero(r["out"])
+    first, last = int(nz[0]), int(nz[-1])
+    want = sig.heights[np.flatnonzero(sig.heights)[0] :]
+    got = r["out"][first : first + want.size]
+    assert np.array_equal(got, want) and last < first + want.size
+    assert np.all(np.diff(r["index"][first : first + want.size]) == 1)
+
+    proc, url = start_emulator(("--no-time-signal",))
+    try:
+        d = SerialDisplay(url)
+        caps = d.open()
+        assert caps["features"] == [] and signal_rate_hz(caps) is None
+        d.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
