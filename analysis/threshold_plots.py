@@ -22,6 +22,20 @@ __all__ = ["PLOT_FORMATS", "plot_curve"]
 PLOT_FORMATS = (".png", ".svg")
 
 
+def _um_of_db(d: Any) -> Any:
+    """dB re 1 um peak to um (the figure's right axis)."""
+    import numpy as np
+
+    return np.power(10.0, np.asarray(d, dtype=np.float64) / 20.0)
+
+
+def _db_of_um(a: Any) -> Any:
+    """um to dB re 1 um peak (the inverse of :func:`_um_of_db`)."""
+    import numpy as np
+
+    return 20.0 * np.log10(np.maximum(np.asarray(a, dtype=np.float64), 1e-12))
+
+
 def plot_curve(
     result: CurveResult,
     path: str | Path,
@@ -94,7 +108,7 @@ def plot_curve(
     ax.set_ylabel("threshold (dB re 1 µm peak)")
     sec = ax.secondary_yaxis(
         "right",
-        functions=(lambda d: 10 ** (d / 20.0), lambda a: 20.0 * np.log10(np.maximum(a, 1e-12))),
+        functions=(_um_of_db, _db_of_um),
     )
     sec.set_yscale("log")
     sec.set_ylabel("peak displacement (µm)")

@@ -341,7 +341,7 @@ def _fit_track(
 ) -> TrackFit:
     method, paradigm = str(proc["method"]), str(proc["paradigm"])
     n_catch = sum(1 for r in rows if r["is_catch"])
-    common = {
+    common: dict[str, Any] = {
         "subject": subject,
         "frequency_hz": spec.frequency_hz,
         "estimator": _ESTIMATOR[method],

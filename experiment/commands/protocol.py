@@ -120,7 +120,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         _accept_shipped_names(ps.choices["power"])
 
 
-def _load_protocol(path: Path, what: str = "protocol power") -> Any:
+def _load_protocol(path: str | Path, what: str = "protocol power") -> Any:
     """:func:`experiment.protocol.load_protocol`, imported when a handler runs; a rating
     protocol only (``what`` names the command that needs one)."""
     from experiment.protocol.model import load_protocol
@@ -161,6 +161,7 @@ def _names() -> str:
 def run_validate(args: argparse.Namespace) -> int:
     """Handler of ``protocol validate``."""
     from experiment.protocol.model import check_protocol
+    from experiment.protocol.threshold import ThresholdProtocol
 
     bad = 0
     for f in args.files:
@@ -169,7 +170,7 @@ def run_validate(args: argparse.Namespace) -> int:
             print(prob, file=sys.stderr)
         if problems:
             bad += 1
-        elif not args.quiet and proto is not None and proto.task == "threshold":
+        elif not args.quiet and isinstance(proto, ThresholdProtocol):
             print(
                 f"{f}: ok (threshold task: {len(proto.frequencies)} frequencies, "
                 f"{proto.paradigm} {proto.method}, at most {proto.n_trials()} trials per session)"

@@ -23,6 +23,7 @@ import threading
 import time
 import urllib.parse
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -65,7 +66,7 @@ class DeviceFault(DeviceError):
 _REPLY_TYPES = {m.Ack.TYPE, m.Caps.TYPE, m.StatusReport.TYPE, m.TableData.TYPE}
 _MAX_TELEMETRY = 1_000_000  # records kept (13 bytes each)
 
-_EMULATOR_OPTIONS = {
+_EMULATOR_OPTIONS: dict[str, Callable[[str], Any]] = {
     "refresh_hz": float,
     "deadline_us": int,
     "max_table": int,

@@ -100,7 +100,8 @@ def _as_trials(
     # Trials at the same level are one binomial observation (the likelihood is the same):
     # a staircase's few distinct levels make the grid search cheap.
     levels, inv = np.unique(x, return_inverse=True)
-    return levels, np.bincount(inv, weights=kk), np.bincount(inv, weights=nn)
+    k_at = np.bincount(inv, weights=kk).astype(np.float64)  # weighted: float sums
+    return levels, k_at, np.bincount(inv, weights=nn).astype(np.float64)
 
 
 def fit_threshold(
@@ -206,7 +207,7 @@ def _polish(
         t = min(max(v[0], t_range[0]), t_range[1])
         b = math.exp(min(max(v[1], b_lo), b_hi))
         g = guess if guess is not None else min(max(v[2], GUESS_BOUNDS[0]), GUESS_BOUNDS[1])
-        return t, b, g  # type: ignore[return-value]
+        return t, b, g
 
     def nll(v: NDArray[np.float64]) -> float:
         t, b, g = unpack(v)

@@ -372,13 +372,14 @@ class ThresholdRunner:
             self.writer.journal("trial_started", trial=t.trial, attempt=attempt)
             try:
                 action = self._present(t, signal, row)
-                value = None
+                value: Any = None
                 if action is None:
                     action, value = self._answer(t, row)
             except _Fault as f:
                 raise _Fault(f.exc, row) from f.exc
             if action == "answered":
-                return self._answered(t, track, row, *value)
+                response, rt = value
+                return self._answered(t, track, row, response, rt)
             if action == "replay":
                 self.writer.journal("replay", trial=t.trial)
                 continue

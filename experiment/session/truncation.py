@@ -37,7 +37,9 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
         if not c.method.startswith("threshold"):
             continue
         params = CodecParams(**c.codec)
-        key = (c.texture, params.curve, float(params.shift_db))
+        shift = params.shift_db
+        assert shift is not None  # CodecParams: a threshold method has its b0
+        key = (c.texture, params.curve, float(shift))
         if key in rows:
             rows[key]["methods"].append(c.method)
             continue
@@ -47,11 +49,11 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
             spectra[(c.texture, k)] = dct.dct(tex.values)[:k]
         coef = spectra[(c.texture, k)]
         thr = threshold_db(tex, k, params, load_curve(params.curve))
-        mask = supra_threshold(coef, tex.n, thr, float(params.shift_db))
+        mask = supra_threshold(coef, tex.n, thr, float(shift))
         rows[key] = {
             "texture": c.texture,
             "curve": params.curve,
-            "shift_db": float(params.shift_db),
+            "shift_db": float(shift),
             "in_band": int(k - 1),
             "kept": int(np.count_nonzero(mask[1:])),
             "methods": [c.method],
