@@ -138,6 +138,7 @@ class CoreLib:
 def emulator_config(core: CoreLib, **kw) -> EmulatorConfig:
     """An emulator whose Caps are the firmware's (so Caps replies compare byte for byte)."""
     c = core.config
+    kw.setdefault("time_signal", False)  # the firmware implements version 1 without extensions
     return EmulatorConfig(
         refresh_hz=float(c["refresh_hz"]),
         dac_bits=c["dac_bits"],
@@ -147,7 +148,6 @@ def emulator_config(core: CoreLib, **kw) -> EmulatorConfig:
         slots=c["slots"],
         deadline_us=c["deadline_us"],
         name="vibrotex-device",
-        time_signal=False,  # the firmware implements version 1 without extensions
         **kw,
     )
 
