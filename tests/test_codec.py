@@ -4,6 +4,7 @@ truncation and band limits against independent computations, hostile bitstreams.
 import math
 import struct
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -314,12 +315,16 @@ def test_evaluate_without_decoded_texture_matches(wood):
 
 
 def test_midtread_zero_level_travels_in_the_zero_map(wood):
-    """Full band, most indices are the zero level: coding them as positions must pay off."""
+    """Full band, most indices are the zero level: with Huffman (at least one bit a symbol),
+    coding them as positions must pay off; the automatic choice is never larger."""
     from experiment.codec.quantize import dequantize, quantize
 
-    p = CodecParams("linear", 14, quantizer="midtread", skin_limit_hz=None)
+    p = CodecParams("linear", 14, quantizer="midtread", skin_limit_hz=None, entropy="huffman")
     enc = encode(wood, p)
     assert enc.header.zeromap != "none" and enc.header.m < wood.n
+    auto = encode(wood, replace(p, entropy="auto"))
+    assert auto.stats.compressed_bytes <= enc.stats.compressed_bytes
+    np.testing.assert_array_equal(auto.spectrum, enc.spectrum)
     idx, qp = quantize(dct(wood.values), 14, "midtread")
     np.testing.assert_array_equal(enc.spectrum, dequantize(idx, qp))  # same values as plain
     # cost of the plain Huffman stream of all N indices, >= 1 bit each
@@ -340,7 +345,7 @@ def test_dominant_mid_rise_level_travels_as_the_fill(wood):
     lists the others' positions and names that level as the fill."""
     from experiment.codec.quantize import dequantize, quantize
 
-    enc = encode(wood, CodecParams("linear", 14, skin_limit_hz=None))
+    enc = encode(wood, CodecParams("linear", 14, skin_limit_hz=None, entropy="huffman"))
     idx, qp = quantize(dct(wood.values), 14, "paper")
     dominant = int(np.argmax(np.bincount(idx)))
     assert enc.header.fill == dominant + 1

@@ -6,8 +6,11 @@ Public face: :func:`encode`, :func:`decode`, :func:`evaluate` and :func:`compres
 :class:`Texture` (:mod:`experiment.codec.textures`: load, save, synthetic).
 
 Modules, in pipeline order: ``textures`` (signals, files, synthetic materials), ``dct``,
-``threshold`` (detection thresholds), ``quantize``, ``huffman``, ``streams`` (symbol blocks
-and the zero map), ``bitstream`` (the ``.vtc`` container), ``pipeline`` (encode/decode).
+``threshold`` (detection thresholds), ``quantize``, ``perceptual`` (the perceptual
+quantizer), ``huffman``, ``rans``, ``streams`` (symbol blocks and the zero map), ``entropy``
+(the choice of coder per stream), ``bitstream`` (the ``.vtc`` container), ``pipeline``
+(encode, compress), ``decoder`` (decode), ``metrics`` (ST-SIM, SPQI), ``ratecontrol``
+(``--target``).
 
 The names above are imported on first use (PEP 562), so ``import experiment.codec.dct``
 does not load the whole pipeline. The codec imports nothing of the display, the protocol or

@@ -4,11 +4,14 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
 
     offset size  field
     0      4     magic b"VTC\\x1a"
-    4      1     format version (1)
+    4      1     format version (2; version 1 files, without the fields marked v2, still decode)
     5      1     kind: 0 profile, 1 time signal
-    6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log
-    7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log
-    8      1     entropy coder: 0 raw, 1 canonical Huffman, 2 fixed length
+    6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log,
+                 6 perceptual (v2)
+    7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log,
+                 4 perceptual dead-zone mid-tread (v2)
+    8      1     entropy coder of the symbol section: 0 raw, 1 canonical Huffman, 2 fixed
+                 length, 3 rANS (v2)
     9      1     zero map: 0 none, 1 bitmap, 2 run lengths of the stored positions,
                  3 run lengths of the zeroed positions (both Huffman coded)
     10     2     fill: 0 = components the zero map leaves out are 0; f > 0 = they take the
@@ -22,14 +25,21 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
     40     8*6   velocity, v_min, v_max (mm/s), shift b0 (dB, NaN if none),
                  skin limit (Hz, 0 = no band limit), display refresh rate (Hz)
     88     8*4   quantizer parameters base, step, base2, step2 (float64)
-    120    1+n   length n and UTF-8 name of the threshold curve (informative)
+    120    2     fill2 (v2): 0, or f > 0: the zero map's unlisted positions take level fill - 1
+                 or level fill2 - 1, as the selector at the start of the symbol section says
+    122    1+n   length n and UTF-8 name of the threshold curve (informative) [v1: at 120]
     ...    1+u   length u and UTF-8 unit of the samples ("um" for height profiles)
+    ...    4+Q   quantizer side section (v2): u32 length Q, then Q bytes (the perceptual
+                 quantizer's step table and envelope; empty for the other quantizers)
     ...    4+Z   zero-map section: u32 length Z, then Z bytes
     ...    4+S   symbol section: u32 length S, then S bytes
     ...    4     CRC-32 (zlib) of every byte before it
 
 A run-length zero map starts with a byte: 1, then the marked positions as u32 (for at most
 8 of them), or 0, then a Huffman block of the gaps between marked positions.
+With fill2 the symbol section starts with the selector: one bit (MSB first, packed, padded to
+a byte) for each position the zero map leaves out, 0 = fill, 1 = fill2; the coded symbols follow.
+An rANS symbol section is the block of :mod:`experiment.codec.rans`.
 A Huffman block (zero map or symbols) is: u8 symbol width w (1, 2 or 4 bytes), the table
 (u8 longest code length m, m x u32 number of codes per length, symbols in canonical order as
 w-byte integers), u64 payload length in bits, payload bytes. A fixed-length symbol section is
@@ -57,36 +67,37 @@ __all__ = [
     "QUANTIZERS",
     "ENTROPY",
     "ZEROMAPS",
+    "READABLE_VERSIONS",
     "pack",
     "unpack",
+    "unpack_all",
     "MAX_SAMPLES",
 ]
 
 MAGIC = b"VTC\x1a"
-VERSION = 1
-METHODS = ("none", "linear", "log", "threshold", "threshold+linear", "threshold+log")
-QUANTIZERS = ("raw", "paper", "midtread", "log")
-ENTROPY = ("raw", "huffman", "fixed")
+VERSION = 2
+#: Versions this decoder reads.
+READABLE_VERSIONS = (1, 2)
+METHODS = (
+    "none",
+    "linear",
+    "log",
+    "threshold",
+    "threshold+linear",
+    "threshold+log",
+    "perceptual",
+)
+QUANTIZERS = ("raw", "paper", "midtread", "log", "perceptual")
+ENTROPY = ("raw", "huffman", "fixed", "rans")
+#: Enumeration values a version-1 file may hold (method, quantizer, entropy coder).
+_V1_LIMITS = (6, 4, 3)
 ZEROMAPS = ("none", "bitmap", "runlength", "zeroruns")
 KINDS = ("profile", "time")
 #: Largest signal a decoder will reconstruct (2**24 samples = 128 MiB of float64).
 MAX_SAMPLES = 1 << 24
 
 _FIXED = struct.Struct("<4sBBBBBBHIIIII7d4d")
-#: Header fields stored as the 11 doubles of ``_FIXED``, in order.
-_FLOAT_FIELDS = (
-    "spacing",
-    "velocity_mm_s",
-    "v_min_mm_s",
-    "v_max_mm_s",
-    "shift_db",
-    "skin_limit_hz",
-    "refresh_hz",
-    "base",
-    "step",
-    "base2",
-    "step2",
-)
+_V2_EXTRA = struct.Struct("<H")
 
 
 @dataclass(frozen=True)
@@ -118,6 +129,7 @@ class Header:
     unit: str = "um"
     fill: int = 0
     version: int = VERSION
+    fill2: int = 0
 
     def as_dict(self) -> dict:
         """JSON-able dict (NaN shift becomes None)."""
@@ -128,8 +140,8 @@ class Header:
         return d
 
 
-def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
-    """Serialise a header and its two sections and append the CRC-32."""
+def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> bytes:
+    """Serialise a header and its sections (version 2) and append the CRC-32."""
     fixed = _FIXED.pack(
         MAGIC,
         VERSION,
@@ -161,10 +173,13 @@ def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
     body = b"".join(
         [
             fixed,
+            _V2_EXTRA.pack(header.fill2),
             struct.pack("<B", len(name)),
             name,
             struct.pack("<B", len(unit)),
             unit,
+            struct.pack("<I", len(side)),
+            side,
             struct.pack("<I", len(zeromap)),
             zeromap,
             struct.pack("<I", len(symbols)),
@@ -181,13 +196,19 @@ def _enum(table: tuple[str, ...], value: int, what: str) -> str:
 
 
 def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
-    """Parse and check a ``.vtc`` file; return its header and its two raw sections.
+    """Parse and check a ``.vtc`` file; return its header, zero-map and symbol sections.
 
     Raises
     ------
     CodecError
         If the file is truncated, fails its CRC, or holds an implausible field.
     """
+    header, zeromap, symbols, _ = unpack_all(data)
+    return header, zeromap, symbols
+
+
+def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]:
+    """:func:`unpack`, and the quantizer side section (empty in version 1 files)."""
     buf = memoryview(data)
     if len(buf) < 4 or bytes(buf[:4]) != MAGIC:
         raise CodecError("not a .vtc file (bad magic number)")
@@ -198,8 +219,13 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         raise CodecError("CRC-32 mismatch: the file is corrupt or truncated")
     f = _FIXED.unpack_from(buf, 0)
     version = f[1]
-    if version != VERSION:
-        raise CodecError(f"unsupported .vtc version {version} (this vibrotex reads {VERSION})")
+    if version not in READABLE_VERSIONS:
+        raise CodecError(
+            f"unsupported .vtc version {version} (this vibrotex reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))})"
+        )
+    if version == 1 and any(v >= lim for v, lim in zip(f[3:6], _V1_LIMITS, strict=True)):
+        raise CodecError("version 1 file with a method, quantizer or coder of version 2")
     kind = _enum(KINDS, f[2], "kind")
     method = _enum(METHODS, f[3], "method")
     quantizer = _enum(QUANTIZERS, f[4], "quantizer")
@@ -209,6 +235,11 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
     n, k, m, levels, n_neg = f[8:13]
     floats = f[13:]
     off = _FIXED.size
+    fill2 = 0
+    if version >= 2:
+        need(buf, off, _V2_EXTRA.size)
+        (fill2,) = _V2_EXTRA.unpack_from(buf, off)
+        off += _V2_EXTRA.size
     strings = []
     for what in ("curve name", "unit"):
         need(buf, off, 1)
@@ -236,10 +267,13 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         curve=curve,
         unit=unit,
         fill=fill,
+        version=version,
+        fill2=fill2,
     )
     _check(h)
-    sections = []
-    for what in ("zero map", "symbol"):
+    names = ("quantizer side", "zero map", "symbol") if version >= 2 else ("zero map", "symbol")
+    sections = [] if version >= 2 else [buf[off:off]]  # a version 1 file has no side section
+    for what in names:
         need(buf, off, 4)
         (size,) = struct.unpack_from("<I", buf, off)
         off += 4
@@ -249,7 +283,10 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         off += size
     if off != len(buf) - 4:
         raise CodecError(f"{len(buf) - 4 - off} unexpected bytes before the CRC")
-    return h, sections[0], sections[1]
+    side, zeromap, symbols = sections
+    if len(side) and h.quantizer != "perceptual":
+        raise CodecError(f"quantizer side section present for the {h.quantizer} quantizer")
+    return h, zeromap, symbols, side
 
 
 def _check(h: Header) -> None:
@@ -272,6 +309,8 @@ def _check(h: Header) -> None:
         raise CodecError(f"n_neg={h.n_neg} exceeds L={h.levels}")
     if h.fill and (h.quantizer in ("raw", "log") or h.fill > h.levels):
         raise CodecError(f"fill level {h.fill - 1} is not a level of this {h.quantizer} quantizer")
+    if h.fill2 and (not h.fill or h.fill2 == h.fill or h.fill2 > h.levels):
+        raise CodecError(f"second fill level {h.fill2 - 1} without a distinct first fill level")
     if h.zeromap == "none" and h.m != h.k:
         raise CodecError(f"no zero map but M={h.m} != K={h.k}")
     if not (math.isfinite(h.spacing) and h.spacing > 0):

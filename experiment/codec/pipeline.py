@@ -27,24 +27,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec import dct as dctmod
-from experiment.codec.bitstream import METHODS, Header, pack, unpack
+from experiment.codec import perceptual as pq
+from experiment.codec.bitstream import METHODS, Header, pack
+from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
+from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
 from experiment.codec.quantize import QuantParams, dequantize, quantize
-from experiment.codec.streams import (
-    dequantize_checked,
-    fill_value,
-    fixed_block,
-    huffman_block,
-    level_to_map,
-    read_fixed_block,
-    read_huffman_block,
-    read_zeromap,
-    zeromap_block,
-)
+from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
 from experiment.codec.threshold import DEFAULT_CURVE, ThresholdCurve, amplitude_db, load_curve
 from experiment.errors import CodecError
@@ -64,6 +58,7 @@ __all__ = [
     "compress",
     "band_limit",
     "paper_ratio",
+    "synthesize",
 ]
 
 
@@ -88,7 +83,12 @@ class CodecParams:
         Highest frequency the skin is taken to feel; None keeps every component.
     refresh_hz : float
         Display refresh rate; components above refresh/2 at v_max cannot be rendered.
-    entropy : {"huffman", "fixed"}
+    entropy : {"auto", "huffman", "rans", "fixed"}
+        Coder of the symbol section; ``auto`` (default) takes the smallest of Huffman,
+        rANS and the fill variants (:mod:`experiment.codec.entropy`).
+    step : float or None
+        Relative step w of the perceptual quantizer (a Weber fraction of the signal's RMS;
+        :mod:`experiment.codec.perceptual`).
     curve : str
         Threshold curve name (see :data:`experiment.codec.threshold.CURVE_NAMES`) or CSV path.
     """
@@ -101,8 +101,9 @@ class CodecParams:
     velocity_range_mm_s: tuple[float, float] | None = None
     skin_limit_hz: float | None = 1000.0
     refresh_hz: float = 3000.0
-    entropy: str = "huffman"
+    entropy: str = "auto"
     curve: str = DEFAULT_CURVE
+    step: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -119,8 +120,17 @@ class CodecParams:
             raise CodecError(f"method {self.method} takes no shift (got b0={self.shift_db})")
         if self.quantizer not in ("paper", "midtread"):
             raise CodecError(f"unknown linear quantizer {self.quantizer!r} (paper or midtread)")
-        if self.entropy not in ("huffman", "fixed"):
-            raise CodecError(f"unknown entropy coder {self.entropy!r} (huffman or fixed)")
+        if self.entropy not in CODERS:
+            raise CodecError(
+                f"unknown entropy coder {self.entropy!r} (choose from {', '.join(CODERS)})"
+            )
+        if self.method == "perceptual":
+            if self.step is None or not math.isfinite(self.step) or self.step <= 0:
+                raise CodecError("method perceptual needs a positive finite --step")
+            if self.entropy == "fixed":
+                raise CodecError("method perceptual has no fixed-length code (auto, huffman, rans)")
+        elif self.step is not None:
+            raise CodecError(f"method {self.method} takes no step (got step={self.step})")
         _positive("velocity", self.velocity_mm_s)
         _positive("refresh rate", self.refresh_hz)
         if self.skin_limit_hz is not None:
@@ -144,6 +154,8 @@ class CodecParams:
         """Quantizer used: raw, paper, midtread or log."""
         if self.method in ("none", "threshold"):
             return "raw"
+        if self.method == "perceptual":
+            return "perceptual"
         return "log" if self.method.endswith("log") else self.quantizer
 
     def as_dict(self) -> dict:
@@ -213,6 +225,8 @@ def paper_ratio(params: CodecParams, n: int, m: int) -> float | None:
     Quantization to L levels costs log2(L) bits per component (log2(L)/16 of the original);
     truncation keeps M of N components. Combinations multiply.
     """
+    if params.method == "perceptual":
+        return None  # no fixed bits per component to count
     ratio = 1.0
     if params.method.startswith("threshold"):
         ratio *= m / n
@@ -238,6 +252,11 @@ class CompressionStats:
     zeromap_bytes: int
     payload_bytes: int
     bits_per_component: float
+    entropy_coder: str = "raw"
+    side_bytes: int = 0
+    index_entropy_bits: float = 0.0
+    entropy_bound_bytes: float = 0.0
+    entropy_vs_bound: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -271,15 +290,7 @@ class Encoded:
     spectrum: NDArray[np.float64]  # quantized in-band spectrum, K values
     stats: CompressionStats
     params: CodecParams
-
-
-@dataclass(frozen=True)
-class Decoded:
-    """Result of :func:`decode`."""
-
-    texture: Texture
-    spectrum: NDArray[np.float64]
-    header: Header
+    side: pq.Side | None = None  # the perceptual quantizer's envelope and step table
 
 
 def encode(texture: Texture, params: CodecParams) -> Encoded:
@@ -293,17 +304,24 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     """
     n = texture.n
     k = band_limit(texture, params)
-    c = dctmod.dct(texture.values)[:k]
-    if not np.all(np.isfinite(c)):
-        raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    mask, curve_name = _stored_mask(texture, c, params)
-    stage = _entropy_stage(c[mask], mask, params)
+    if params.method == "perceptual":
+        stage, curve_name = _perceptual_stage(texture, params, k), params.curve
+    else:
+        c = dctmod.dct(texture.values)[:k]
+        if not np.all(np.isfinite(c)):
+            raise CodecError("spectrum overflows float64 (input magnitude too large)")
+        mask, curve_name = _stored_mask(texture, c, params)
+        stage = _entropy_stage(c[mask], mask, params)
     header = _header(texture, params, k, stage, curve_name)
-    data = pack(header, stage.zblock, stage.sym_block)
-    spectrum = np.full(k, fill_value(header))
-    spectrum[stage.mask] = stage.stored
+    side = stage.side.to_bytes() if stage.side is not None else b""
+    data = pack(header, stage.zblock, stage.sym_block, side)
+    spectrum = spectrum_of(header, stage.mask, stage.stored, stage.selector)
+    if header.quantizer == "perceptual":
+        spectrum[0] = header.base  # the mean, stored exactly
     stats = _stats(params, n, k, int(stage.stored.size), data, stage, spectrum)
-    return Encoded(data=data, header=header, spectrum=spectrum, stats=stats, params=params)
+    return Encoded(
+        data=data, header=header, spectrum=spectrum, stats=stats, params=params, side=stage.side
+    )
 
 
 def _stored_mask(
@@ -340,13 +358,17 @@ class _Stage:
     """Output of the quantization and lossless stages (steps 4-5)."""
 
     qp: QuantParams
-    entropy: str  # "raw", "huffman" or "fixed"
+    entropy: str  # "raw", "huffman", "rans" or "fixed"
     zkind: str  # zero-map encoding
     zblock: bytes  # zero-map section
     sym_block: bytes  # symbol section
     stored: NDArray[np.float64]  # the M stored values as the decoder reproduces them
     mask: NDArray[np.bool_]  # which of the K components the zero map stores
     fill: int  # the header's fill field (0 or level + 1)
+    fill2: int = 0  # the header's fill2 field (0 or level + 1)
+    selector: NDArray[np.bool_] | None = None  # fill2: which unlisted positions take fill2
+    bound_bits: float = 0.0  # K H0 of the quantizer's K in-band outputs
+    side: pq.Side | None = None
 
 
 def _entropy_stage(
@@ -358,21 +380,79 @@ def _entropy_stage(
         zkind, zblock = zeromap_block(mask)
         qp = QuantParams("raw", 0)
         return _Stage(qp, "raw", zkind, zblock, values.astype("<f8").tobytes(), values, mask, 0)
-    levels = params.levels
-    assert levels is not None  # CodecParams requires L for every quantizer but raw
+    levels = int(params.levels or 0)
     idx, qp = quantize(values, levels, qkind)
-    entropy = params.entropy
-    fill = 0
-    if qkind in ("midtread", "paper") and entropy == "huffman":
-        idx, mask, fill = level_to_map(idx, qp, mask)
-    zkind, zblock = zeromap_block(mask)
-    if idx.size == 0:
-        sym_block = b""
-    elif entropy == "huffman":
-        sym_block = huffman_block(idx, levels)
-    else:
-        sym_block = fixed_block(idx, levels)
-    return _Stage(qp, entropy, zkind, zblock, sym_block, dequantize(idx, qp), mask, fill)
+    zero_level = None
+    if qkind == "midtread" and qp.step > 0 and 0 <= -round(qp.base / qp.step) < levels:
+        zero_level = -round(qp.base / qp.step)
+    paper_fill = qkind == "paper" and qp.step > 0 and mask.size >= _FILL_MIN_SYMBOLS
+    coded = code_indices(
+        idx, mask, levels, params.entropy, zero_level=zero_level, dominant_nonzero=paper_fill
+    )
+    return _Stage(
+        qp,
+        coded.entropy,
+        coded.zkind,
+        coded.zblock,
+        coded.sym_block,
+        dequantize(coded.idx, qp),
+        coded.mask,
+        coded.fill,
+        coded.fill2,
+        coded.selector,
+        stream_entropy_bits(idx, mask, levels),
+    )
+
+
+#: The paper's mid-rise fill levels are only tried for at least this many components (the
+#: full band); below it the saving is at most a few dozen bytes.
+_FILL_MIN_SYMBOLS = 1024
+
+
+def _scene_rate_hz(texture: Texture, params: CodecParams) -> float:
+    """Samples per second of the texture as played: fs, or v / dx at the scene velocity."""
+    if texture.kind == "time":
+        return float(texture.rate_hz or 0.0)
+    return 1000.0 * params.velocity_mm_s / float(texture.dx_um or 1.0)
+
+
+def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
+    """Steps 3-5 of the perceptual method (:mod:`experiment.codec.perceptual`)."""
+    n = texture.n
+    block = pq.envelope_block(n, _scene_rate_hz(texture, params))
+    gains = pq.envelope_codes(texture.values, block)
+    g = pq.gain(gains, block, n)
+    c = dctmod.dct(texture.values / g)[:k]
+    if not np.all(np.isfinite(c)):
+        raise CodecError("spectrum overflows float64 (input magnitude too large)")
+    thr = threshold_db(texture, k, params, load_curve(params.curve))
+    side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
+    delta = float(params.step) * pq.sigma(c, n)
+    if delta == 0.0:
+        delta = 1.0  # a constant signal: every component but the mean is zero
+    steps = delta * pq.multipliers(side.steps, k)
+    q = pq.quantize(c, steps)
+    q[0] = 0  # the mean travels exactly in the header
+    z = pq.zigzag(q)
+    levels = max(2, int(z.max()) + 1)
+    mask = np.ones(k, dtype=bool)
+    coded = code_indices(z, mask, levels, params.entropy, zero_level=0)
+    qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
+    stored = pq.dequantize(pq.unzigzag(coded.idx), steps[coded.mask])
+    return _Stage(
+        qp,
+        coded.entropy,
+        coded.zkind,
+        coded.zblock,
+        coded.sym_block,
+        stored,
+        coded.mask,
+        coded.fill,
+        0,
+        None,
+        stream_entropy_bits(z, mask, levels),
+        side,
+    )
 
 
 def _header(
@@ -390,7 +470,7 @@ def _header(
         n=texture.n,
         k=k,
         m=int(stage.stored.size),
-        levels=params.levels or 0,
+        levels=qp.levels if params.method == "perceptual" else (params.levels or 0),
         n_neg=qp.n_neg,
         spacing=texture.dx if texture.kind == "profile" else texture.fs,
         velocity_mm_s=float(params.velocity_mm_s),
@@ -406,6 +486,7 @@ def _header(
         curve=curve_name,
         unit=texture.unit,
         fill=stage.fill,
+        fill2=stage.fill2,
     )
 
 
@@ -422,6 +503,8 @@ def _stats(
     total = len(data)
     payload = len(stage.sym_block)
     zbytes = len(stage.zblock)
+    side = len(stage.side.to_bytes()) if stage.side is not None else 0
+    bound = stage.bound_bits / 8.0
     return CompressionStats(
         original_bytes=2 * n,
         compressed_bytes=total,
@@ -436,58 +519,12 @@ def _stats(
         zeromap_bytes=zbytes,
         payload_bytes=payload,
         bits_per_component=8.0 * (payload + zbytes) / k,
+        entropy_coder=stage.entropy,
+        side_bytes=side,
+        index_entropy_bits=stage.bound_bits / k if k else 0.0,
+        entropy_bound_bytes=bound,
+        entropy_vs_bound=(payload + zbytes) / bound if bound > 0 else None,
     )
-
-
-def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
-    """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
-    header, zbuf, sbuf = unpack(data)
-    k, m = header.k, header.m
-    pos = read_zeromap(header.zeromap, zbuf, k, m)
-    if header.quantizer == "raw":
-        if len(sbuf) != 8 * m:
-            raise CodecError(f"raw spectrum section of {len(sbuf)} bytes for M={m} components")
-        values = np.frombuffer(sbuf, "<f8").astype(np.float64)
-        if not np.all(np.isfinite(values)):
-            raise CodecError("raw spectrum holds NaN or Inf")
-    else:
-        if m == 0:
-            if len(sbuf):
-                raise CodecError("symbol section present but no component is stored")
-            idx = np.zeros(0, np.int64)
-        elif header.entropy == "huffman":
-            idx = read_huffman_block(sbuf, header.levels, m)
-        else:
-            idx = read_fixed_block(sbuf, header.levels, m)
-        values = dequantize_checked(idx, header)
-    if pos is None:
-        return header, values
-    spectrum = np.full(k, fill_value(header))
-    spectrum[pos] = values
-    return header, spectrum
-
-
-def decode(data: bytes, *, source: str | None = None) -> Decoded:
-    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N).
-
-    Raises
-    ------
-    CodecError
-        One-line reason when the file is corrupt, truncated or implausible.
-    """
-    header, spectrum = decode_spectrum(data)
-    values = dctmod.idct(spectrum, n=header.n)
-    profile = header.kind == "profile"
-    texture = Texture(
-        values=values,
-        kind="profile" if profile else "time",
-        dx_um=header.spacing if profile else None,
-        rate_hz=None if profile else header.spacing,
-        name="decoded",
-        source=source or "",
-        unit=header.unit,
-    )
-    return Decoded(texture=texture, spectrum=spectrum, header=header)
 
 
 def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None) -> ErrorStats:
@@ -497,15 +534,20 @@ def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None
     ``snr_in_band_db``, over the kept band only (the lossy stage alone, by Parseval in the
     DCT domain). The perceptual error counts the error components E_k = C_k - C'_k whose
     amplitude lies above the detection threshold (b0 = 0) in the scene, and their energy
-    sum E_k^2 / N (mean square, in unit^2).
+    sum E_k^2 / N (mean square, in unit^2). For the perceptual method, whose spectrum is
+    that of the envelope-normalised signal, C'_k is the DCT of the decoded signal.
     """
     params = encoded.params
     x = original.values
-    xr = decoded.values if decoded is not None else dctmod.idct(encoded.spectrum, n=original.n)
+    if decoded is not None:
+        xr = decoded.values
+    else:
+        xr = synthesize(encoded.spectrum, original.n, encoded.side)
     err = x - xr
     c = dctmod.dct(x)
     k = encoded.header.k
-    e_band = c[:k] - encoded.spectrum
+    c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(xr)[:k]
+    e_band = c[:k] - c_dec
     # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
     sig = float(np.sum(x * x))
     noise = float(np.sum(err * err))
@@ -540,17 +582,34 @@ class Report:
     encoded: Encoded
     errors: ErrorStats
     extra: dict = field(default_factory=dict)
+    decoded: Texture | None = None
+    quality: Any = None  # metrics.Quality, when asked for
 
     def as_dict(self) -> dict:
         s = self.encoded.stats.as_dict()
         e = self.errors.as_dict()
-        return {**s, **e, "params": self.encoded.params.as_dict(), **self.extra}
+        q = self.quality.as_dict() if self.quality is not None else {}
+        return {**s, **e, **q, "params": self.encoded.params.as_dict(), **self.extra}
 
 
-def compress(texture: Texture, params: CodecParams) -> Report:
-    """Encode, decode back and measure: what the CLI and the benchmarks report."""
+def compress(texture: Texture, params: CodecParams, *, quality: bool = False) -> Report:
+    """Encode, decode back and measure: what the CLI and the benchmarks report.
+
+    ``quality`` adds ST-SIM and SPQI of the decoded signal (:mod:`experiment.codec.metrics`;
+    ``None`` values where the optional extra is missing or the signal is too short).
+    """
     enc = encode(texture, params)
     dec = decode(enc.data)
     if not np.array_equal(dec.spectrum, enc.spectrum):  # pragma: no cover - a codec bug
         raise CodecError("internal error: decoded spectrum differs from the encoder's")
-    return Report(encoded=enc, errors=evaluate(texture, enc, dec.texture))
+    q = None
+    if quality:
+        from experiment.codec.metrics import objective_quality
+
+        q = objective_quality(texture, dec.texture, params.velocity_mm_s)
+    return Report(
+        encoded=enc,
+        errors=evaluate(texture, enc, dec.texture),
+        decoded=dec.texture,
+        quality=q,
+    )

@@ -44,7 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "compress",
         help="compress a texture to a .vtc file",
         description="Compress a height profile or time signal with the methods of Okamoto & "
-        "Yamada (2013). --shift with --levels combines truncation and quantization.",
+        "Yamada (2013), or the perceptual quantizer. --shift with --levels combines truncation "
+        "and quantization; --target searches the method's parameter for a quality or size.",
     )
     p.add_argument(
         "input", metavar="IN", help="texture file (.csv, .txt, .npy, .wav) or synthetic:NAME[:SEED]"
@@ -54,14 +55,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--method",
-        choices=["none", "linear", "log", "threshold", "threshold+linear", "threshold+log"],
-        help="lossy method (default: inferred from --levels/--shift, else none); with "
+        choices=[
+            "none",
+            "linear",
+            "log",
+            "threshold",
+            "threshold+linear",
+            "threshold+log",
+            "perceptual",
+        ],
+        help="lossy method (default: inferred from --levels/--shift/--step, else none); with "
         "--shift, linear/log become threshold+linear/log, and threshold with --levels becomes "
-        "threshold+linear",
+        "threshold+linear; perceptual: dead-zone steps shaped by the threshold curve and the "
+        "signal's envelope (--step)",
     )
     p.add_argument("--levels", type=_int, metavar="L", help="quantization levels L (no default)")
     p.add_argument(
         "--shift", type=_float, metavar="DB", help="threshold shift b0 in dB (no default)"
+    )
+    p.add_argument(
+        "--step",
+        type=_float,
+        metavar="W",
+        help="relative step of the perceptual quantizer, a fraction of the signal's RMS "
+        "(no default)",
+    )
+    p.add_argument(
+        "--target",
+        metavar="stsim:S|snr:DB|size:PCT",
+        help="search the method's parameter (L, b0 or step): the smallest file with ST-SIM "
+        ">= S or SNR >= DB, or the best quality within PCT %% of the 16-bit original "
+        "(no default: the settings as given)",
     )
     p.add_argument(
         "--quantizer",
@@ -101,9 +125,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refresh", dest="refresh_hz", type=_float, help=argparse.SUPPRESS)
     p.add_argument(
         "--entropy",
-        choices=["huffman", "fixed"],
-        default="huffman",
-        help="entropy coder of the quantized symbols (default huffman)",
+        choices=["auto", "huffman", "rans", "fixed"],
+        default="auto",
+        help="entropy coder of the quantized symbols (default auto: the smallest of Huffman, "
+        "rANS, fixed length and the fill variants, per stream)",
     )
     p.add_argument(
         "--curve",
@@ -150,8 +175,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.set_defaults(func=_inspect)
 
 
-def resolve_method(method: str | None, levels: int | None, shift: float | None) -> str:
-    """Combine --method with --levels/--shift (truncation then quantization)."""
+def resolve_method(
+    method: str | None, levels: int | None, shift: float | None, step: float | None = None
+) -> str:
+    """Combine --method with --levels/--shift/--step (truncation then quantization)."""
+    if method is None and step is not None:
+        return "perceptual"
     if method is None:
         if levels is not None and shift is not None:
             return "threshold+linear"
@@ -196,52 +225,114 @@ def load_input(spec: str, *, dx_um: float | None = None, rate_hz: float | None =
     return textures.load(spec, dx_um=dx_um, rate_hz=rate_hz)
 
 
+_SEARCH_START = {"levels": 2, "shift_db": 0.0, "step": 1.0}
+
+
 def _compress(args: argparse.Namespace) -> int:
     from experiment.codec.pipeline import CodecParams, compress
     from experiment.errors import CodecError
     from experiment.fileio import atomic_write
 
     texture = load_input(args.input, dx_um=args.dx, rate_hz=args.rate)
-    method = resolve_method(args.method, args.levels, args.shift)
+    method = resolve_method(args.method, args.levels, args.shift, args.step)
+    target = None
+    if args.target is not None:
+        from experiment.codec import ratecontrol
+
+        target = ratecontrol.parse_target(args.target)
     try:
-        params = CodecParams(
-            method=method,
-            levels=args.levels,
-            shift_db=args.shift,
-            quantizer=args.quantizer,
-            velocity_mm_s=args.velocity,
-            velocity_range_mm_s=args.velocity_range,
-            skin_limit_hz=args.band_hz,
-            refresh_hz=args.refresh_hz,
-            entropy=args.entropy,
-            curve=args.curve,
-        )
-        report = compress(texture, params)
+        fields = {
+            "method": method,
+            "levels": args.levels,
+            "shift_db": args.shift,
+            "step": args.step,
+        }
+        if target is not None:
+            from experiment.codec import ratecontrol
+
+            probe = CodecParams(**_searchable(fields), **_common(args))
+            outcome = ratecontrol.search(texture, probe, target)
+            params, report = outcome.params, outcome.report
+        else:
+            params = CodecParams(**fields, **_common(args))
+            report = compress(texture, params)
     except CodecError as exc:
         asked = asked_method(args.method, method, args.levels, args.shift)
         raise CodecError(_in_user_terms(exc.message, asked, method), path=args.input) from None
+    quality = _quality(texture, report, params)
     atomic_write(args.output, report.encoded.data)
-    d = report.as_dict()
+    d = report.as_dict() | quality.as_dict()
+    if target is not None:
+        d["rate_control"] = outcome.as_dict(target)
     d["input"] = args.input
     d["output"] = args.output
     if args.json:
         print(json.dumps(d, indent=2, allow_nan=False))
     else:
-        s = report.encoded.stats
-        e = report.errors
-        pr = "n/a" if s.paper_ratio is None else f"{100 * s.paper_ratio:.1f} %"
-        snr = "exact" if e.snr_db is None or math.isinf(e.snr_db) else f"{e.snr_db:.2f} dB"
-        print(
-            f"{args.output}: {s.compressed_bytes} bytes = {100 * s.ratio:.2f} % of "
-            f"{s.original_bytes} (16-bit original), {100 * s.ratio_in_band:.1f} % of the "
-            f"in-band part; paper accounting {pr}\n"
-            f"components: {s.kept_components} in band of {s.total_components} "
-            f"({s.dropped_components} above the display/skin limit dropped), "
-            f"{s.nonzero_components} non-zero\n"
-            f"error: SNR {snr}, max |error| {e.max_abs_error:.4g} {texture.unit}, "
-            f"{e.perceptual_error_components} error components above threshold"
-        )
+        _print_summary(args, texture, report, quality, d.get("rate_control"))
     return 0
+
+
+def _common(args: argparse.Namespace) -> dict:
+    """The CodecParams fields the command line sets besides the method's own."""
+    return {
+        "quantizer": args.quantizer,
+        "velocity_mm_s": args.velocity,
+        "velocity_range_mm_s": args.velocity_range,
+        "skin_limit_hz": args.band_hz,
+        "refresh_hz": args.refresh_hz,
+        "entropy": args.entropy,
+        "curve": args.curve,
+    }
+
+
+def _searchable(fields: dict) -> dict:
+    """The method's fields with a placeholder for the one --target searches (so that the
+    settings validate before the search replaces it)."""
+    out = dict(fields)
+    m = out["method"]
+    if m == "perceptual" and out["step"] is None:
+        out["step"] = _SEARCH_START["step"]
+    if m in ("linear", "log") or (m.startswith("threshold+") and out["levels"] is None):
+        out["levels"] = out["levels"] or 4
+    if m.startswith("threshold") and out["shift_db"] is None:
+        out["shift_db"] = _SEARCH_START["shift_db"]
+    return out
+
+
+def _quality(texture, report, params):
+    """ST-SIM and SPQI of the decoded signal; a one-line note on stderr where unavailable."""
+    from experiment.codec.metrics import objective_quality
+
+    q = objective_quality(texture, report.decoded, params.velocity_mm_s)
+    if q.stsim is None:
+        print(f"vibrotex compress: no ST-SIM/SPQI: {q.reason}", file=sys.stderr)
+    return q
+
+
+def _print_summary(args, texture, report, quality, rate_control) -> None:
+    s = report.encoded.stats
+    e = report.errors
+    pr = "n/a" if s.paper_ratio is None else f"{100 * s.paper_ratio:.1f} %"
+    snr = "exact" if e.snr_db is None or math.isinf(e.snr_db) else f"{e.snr_db:.2f} dB"
+    st = "n/a" if quality.stsim is None else f"{quality.stsim:.4f}"
+    sp = "n/a" if quality.spqi is None else f"{quality.spqi:.4f}"
+    print(
+        f"{args.output}: {s.compressed_bytes} bytes = {100 * s.ratio:.2f} % of "
+        f"{s.original_bytes} (16-bit original), {100 * s.ratio_in_band:.1f} % of the "
+        f"in-band part; paper accounting {pr}; coder {s.entropy_coder}\n"
+        f"components: {s.kept_components} in band of {s.total_components} "
+        f"({s.dropped_components} above the display/skin limit dropped), "
+        f"{s.nonzero_components} non-zero\n"
+        f"error: SNR {snr}, max |error| {e.max_abs_error:.4g} {texture.unit}, "
+        f"{e.perceptual_error_components} error components above threshold; "
+        f"ST-SIM {st}, SPQI {sp}"
+    )
+    if rate_control is not None:
+        print(
+            f"target {rate_control['target']}: {rate_control['parameter']} = "
+            f"{rate_control['value']:g} after {rate_control['evaluations']} settings"
+        )
 
 
 def _read_vtc(path: str):

@@ -1,0 +1,124 @@
+"""The decoder side of the codec: a ``.vtc`` file back to its spectrum and its signal.
+
+:func:`decode` inverts the pipeline of :mod:`experiment.codec.pipeline` bit for bit: the
+container (:mod:`experiment.codec.bitstream`), the entropy stage
+(:func:`experiment.codec.entropy.read_indices`), the dequantization and the fill levels
+(:func:`spectrum_of`), then the inverse DCT zero-padded to N, times the perceptual
+quantizer's envelope gain where there is one (:func:`synthesize`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from experiment.codec import dct as dctmod
+from experiment.codec import perceptual as pq
+from experiment.codec.bitstream import Header, unpack_all
+from experiment.codec.entropy import read_indices
+from experiment.codec.streams import dequantize_checked, fill_value, read_zeromap
+from experiment.codec.textures import Texture
+from experiment.errors import CodecError
+
+__all__ = ["Decoded", "decode", "decode_spectrum", "spectrum_of", "synthesize"]
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """Result of :func:`decode`."""
+
+    texture: Texture
+    spectrum: NDArray[np.float64]
+    header: Header
+    side: pq.Side | None = None
+
+
+def spectrum_of(
+    header: Header,
+    mask: NDArray[np.bool_] | NDArray[np.int64] | None,
+    stored: NDArray[np.float64],
+    selector: NDArray[np.bool_] | None,
+) -> NDArray[np.float64]:
+    """The K in-band components: the stored values at the listed positions (a mask, or
+    positions; None: all K), the fill level(s) elsewhere."""
+    if mask is None:
+        return stored
+    spectrum = np.full(header.k, fill_value(header))
+    spectrum[mask] = stored
+    if header.fill2:
+        assert selector is not None
+        unlisted = np.ones(header.k, dtype=bool)
+        unlisted[mask] = False
+        second = float(dequantize_checked(np.array([header.fill2 - 1]), header)[0])
+        spectrum[np.flatnonzero(unlisted)[selector]] = second
+    return spectrum
+
+
+def _decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
+    """Header, the K in-band spectral components and the perceptual side information."""
+    header, zbuf, sbuf, side_buf = unpack_all(data)
+    k, m = header.k, header.m
+    side = None
+    if header.quantizer == "raw":
+        pos = read_zeromap(header.zeromap, zbuf, k, m)
+        if len(sbuf) != 8 * m:
+            raise CodecError(f"raw spectrum section of {len(sbuf)} bytes for M={m} components")
+        values = np.frombuffer(sbuf, "<f8").astype(np.float64)
+        if not np.all(np.isfinite(values)):
+            raise CodecError("raw spectrum holds NaN or Inf")
+        return header, spectrum_of(header, pos, values, None), None
+    pos, idx, selector = read_indices(header, zbuf, sbuf)
+    if header.quantizer == "perceptual":
+        side = pq.Side.from_bytes(side_buf, header.n, k)
+        steps = header.step * pq.multipliers(side.steps, k)
+        listed = steps if pos is None else steps[pos]
+        values = pq.dequantize(pq.unzigzag(idx), listed)
+        spectrum = spectrum_of(header, pos, values, selector)
+        spectrum[0] = header.base
+        if not np.all(np.isfinite(spectrum)):
+            raise CodecError("perceptual quantizer parameters give non-finite values")
+        return header, spectrum, side
+    values = dequantize_checked(idx, header)
+    return header, spectrum_of(header, pos, values, selector), side
+
+
+def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
+    """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
+    header, spectrum, _ = _decode_parts(data)
+    return header, spectrum
+
+
+def synthesize(
+    spectrum: NDArray[np.float64], n: int, side: pq.Side | None = None
+) -> NDArray[np.float64]:
+    """The N-sample signal of an in-band spectrum: inverse DCT zero-padded to N, times the
+    perceptual quantizer's envelope gain where there is one."""
+    values = dctmod.idct(spectrum, n=n)
+    if side is not None:
+        values *= pq.gain(side.gains, side.block, n)
+    return values
+
+
+def decode(data: bytes, *, source: str | None = None) -> Decoded:
+    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N).
+
+    Raises
+    ------
+    CodecError
+        One-line reason when the file is corrupt, truncated or implausible.
+    """
+    header, spectrum, side = _decode_parts(data)
+    values = synthesize(spectrum, header.n, side)
+    profile = header.kind == "profile"
+    texture = Texture(
+        values=values,
+        kind=header.kind,
+        dx_um=header.spacing if profile else None,
+        rate_hz=None if profile else header.spacing,
+        name="decoded",
+        source=source or "",
+        unit=header.unit,
+    )
+    return Decoded(texture=texture, spectrum=spectrum, header=header, side=side)

@@ -1,0 +1,226 @@
+"""A perceptual quantizer beyond the paper: threshold-shaped, time-adaptive dead-zone steps.
+
+The paper's quantizers spend the same precision on every component. This one follows the
+idea of JPEG's quantization matrix, which the seed paper cites: the step of each component
+grows where the skin is less sensitive, and with the local level of the signal (Weber's
+law), and the step table travels in the file.
+
+Envelope (time-local Weber law)
+    The signal is cut into blocks of ``ENVELOPE_S`` (50 ms) at the scene's sampling rate;
+    block j has RMS r_j. Its gain code is e_j = round(8 gamma log2(r_j / median r)), clipped
+    to int8 (1/8 octave units, gamma = ``GAMMA``), and the gain g(t) = 2^(e(t) / 8) with
+    e(t) linear between block centres (constant beyond the first and last). The codec
+    transforms u = x / g, so that quantization noise, white in u, follows the signal's
+    level in time: quiet passages keep their detail, loud ones hide more noise.
+Step table (frequency: the threshold curve)
+    The in-band components are grouped in half-octave bands (:func:`band_edges`, integer
+    arithmetic, so encoder and decoder agree exactly). Band b gets the code
+    s_b = round(4 alpha (T(f_b) - T_min)) (quarter-dB units, u8), T the detection threshold
+    at the band's centre frequency f_b in the scene and T_min its minimum over the band
+    limit, and the multiplier W_b = 10^(s_b / 80): the step follows the threshold curve
+    with the exponent alpha = ``ALPHA`` (alpha = 1 would shape the noise exactly like the
+    curve; alpha = 0 is a flat step).
+Dead-zone mid-tread quantization
+    Delta = w sigma_u, the relative step w (``CodecParams.step``, a Weber fraction) times
+    sigma_u = sqrt(sum_{k>=1} C_k^2 / N), the RMS of u without its mean;
+    q_k = sign(C_k) floor(|C_k| / (Delta W_k) + 1 - theta), theta = ``DEAD_ZONE`` (0.6: a
+    dead zone of 1.2 steps around zero, wider than rounding's 1.0), and
+    C'_k = q_k Delta W_k. The mean C_0 is stored exactly (header ``base``) and never
+    quantized. Symbols are the zig-zag map of q (0, -1, 1, -2, ... to 0, 1, 2, 3, ...), coded
+    by :mod:`experiment.codec.entropy` (banded rANS, or the dead zone as a zero map).
+
+The constants were chosen by measurement on the real recording (ST-SIM at 8 kHz, band limit
+none; ``benchmarks/bench_ratequality.py``): alpha in [0.2, 0.3], gamma in [0.5, 0.75] and
+theta in [0.6, 0.7] each give the smallest file at ST-SIM 0.95, about 15 % below a flat step
+without envelope.
+
+Side section layout (``.vtc`` v2, the quantizer side section)::
+
+    varint block length (samples), varint J (envelope blocks), J x int8 gain codes,
+    varint B (bands), B x u8 step codes
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from experiment.codec.rans import read_varints, varints
+from experiment.errors import CodecError
+
+__all__ = [
+    "ALPHA",
+    "DEAD_ZONE",
+    "ENVELOPE_S",
+    "GAMMA",
+    "MAX_INDEX",
+    "Side",
+    "band_edges",
+    "envelope_codes",
+    "gain",
+    "gain_at",
+    "step_codes",
+    "multipliers",
+    "quantize",
+    "dequantize",
+    "zigzag",
+    "unzigzag",
+]
+
+#: Envelope block duration (s).
+ENVELOPE_S = 0.05
+#: Exponent of the envelope (1 = full Weber law in time, 0 = none).
+GAMMA = 0.75
+#: Exponent of the threshold curve in the step table.
+ALPHA = 0.25
+#: Dead-zone parameter theta: q = sign(C) floor(|C| / step + 1 - theta).
+DEAD_ZONE = 0.6
+#: Largest |q| (zig-zag symbols must stay below 65536 levels).
+MAX_INDEX = 32767
+_GAIN_STEPS_PER_OCTAVE = 8
+_STEP_CODES_PER_DB = 4
+
+
+@dataclass(frozen=True)
+class Side:
+    """The perceptual quantizer's side information (the file's quantizer side section)."""
+
+    block: int  # envelope block length in samples
+    gains: NDArray[np.int64]  # J int8 envelope codes
+    steps: NDArray[np.int64]  # B u8 step codes of the half-octave bands
+
+    def to_bytes(self) -> bytes:
+        return b"".join(
+            [
+                varints(np.array([self.block, self.gains.size])),
+                self.gains.astype(np.int8).tobytes(),
+                varints(np.array([self.steps.size])),
+                self.steps.astype(np.uint8).tobytes(),
+            ]
+        )
+
+    @classmethod
+    def from_bytes(cls, buf: memoryview, n: int, k: int) -> Side:
+        """Parse and check the side section of an N-sample signal with K in-band components."""
+        (block, count), off = read_varints(buf, 0, 2)
+        if not 1 <= block <= n or count != -(-n // block):
+            raise CodecError(f"perceptual envelope of {count} blocks of {block} for N={n}")
+        if off + count > len(buf):
+            raise CodecError("truncated perceptual envelope")
+        gains = np.frombuffer(buf, np.int8, count=count, offset=off).astype(np.int64)
+        off += count
+        (nb,), off = read_varints(buf, off, 1)
+        if nb != band_edges(k).size - 1:
+            raise CodecError(f"perceptual step table of {nb} bands for K={k}")
+        if off + nb != len(buf):
+            raise CodecError("perceptual step table does not fill the side section")
+        steps = np.frombuffer(buf, np.uint8, count=nb, offset=off).astype(np.int64)
+        return cls(block=int(block), gains=gains, steps=steps)
+
+
+def band_edges(k: int) -> NDArray[np.int64]:
+    """Half-octave band edges over components 0..K-1: 0, 4, then e' = max(e + 1, 181 e // 128)
+    (181/128 ~ sqrt 2), the last edge K. Integer arithmetic: both ends of the codec agree."""
+    edges = [0]
+    e = min(4, k)
+    while e < k:
+        edges.append(e)
+        e = max(e + 1, (181 * e) // 128)
+    edges.append(k)
+    return np.array(edges, dtype=np.int64)
+
+
+def envelope_block(n: int, rate_hz: float) -> int:
+    """Envelope block length: ``ENVELOPE_S`` at ``rate_hz`` samples per second, within 1..N."""
+    return int(min(n, max(1, round(ENVELOPE_S * rate_hz))))
+
+
+def envelope_codes(x: NDArray[np.float64], block: int, gamma: float = GAMMA) -> NDArray[np.int64]:
+    """Gain codes e_j = round(8 gamma log2(r_j / median r)) of the blocks of ``x``, in int8.
+
+    Blocks of zero RMS take the lowest non-zero level (a signal of zeros: all 0).
+    """
+    n = x.size
+    count = -(-n // block)
+    pad = np.zeros(count * block)
+    pad[:n] = x - float(np.mean(x))
+    sums = np.sum(pad.reshape(count, block) ** 2, axis=1)
+    sizes = np.full(count, float(block))
+    sizes[-1] = n - (count - 1) * block
+    rms = np.sqrt(sums / sizes)
+    positive = rms[rms > 0]
+    if positive.size == 0:
+        return np.zeros(count, np.int64)
+    ref = float(np.median(positive))
+    rms = np.maximum(rms, float(positive.min()))
+    codes = np.round(_GAIN_STEPS_PER_OCTAVE * gamma * np.log2(rms / ref))
+    return np.clip(codes, -127, 127).astype(np.int64)
+
+
+def gain_at(codes: NDArray[np.int64], block: int, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """g(t) = 2^(e(t)/8) at fractional sample positions ``t`` (e linear between centres)."""
+    centres = (np.arange(codes.size) + 0.5) * block - 0.5
+    e = np.interp(t, centres, codes.astype(np.float64))
+    return np.exp2(e / _GAIN_STEPS_PER_OCTAVE)
+
+
+def gain(codes: NDArray[np.int64], block: int, n: int) -> NDArray[np.float64]:
+    """g at the N samples of the signal."""
+    return gain_at(codes, block, np.arange(n, dtype=np.float64))
+
+
+def step_codes(
+    threshold_db: NDArray[np.float64], k: int, alpha: float = ALPHA
+) -> NDArray[np.int64]:
+    """Step codes s_b = round(4 alpha (T_b - T_min)) of the half-octave bands, in u8.
+
+    ``threshold_db`` holds T(f_k) of components 0..K-1; T_b is its value at the band's centre
+    component (k = 0 counts at the lowest frequency of the curve).
+    """
+    edges = band_edges(k)
+    centre = (edges[:-1] + edges[1:] - 1) // 2
+    t = threshold_db[centre]
+    codes = np.round(_STEP_CODES_PER_DB * alpha * (t - float(t.min())))
+    return np.clip(codes, 0, 255).astype(np.int64)
+
+
+def multipliers(steps: NDArray[np.int64], k: int) -> NDArray[np.float64]:
+    """W_k = 10^(s_b / 80) of every component 0..K-1 from the band codes."""
+    edges = band_edges(k)
+    w = np.power(10.0, steps.astype(np.float64) / (20.0 * _STEP_CODES_PER_DB))
+    return np.repeat(w, np.diff(edges))
+
+
+def quantize(
+    c: NDArray[np.float64], step: NDArray[np.float64], theta: float = DEAD_ZONE
+) -> NDArray[np.int64]:
+    """q = sign(C) floor(|C| / step + 1 - theta), per component (``step`` = Delta W_k)."""
+    q = np.floor(np.abs(c) / step + (1.0 - theta))
+    if q.size and float(q.max()) > MAX_INDEX:
+        raise CodecError(
+            f"perceptual step too small for this signal (index {int(q.max())} > {MAX_INDEX})"
+        )
+    return (np.sign(c) * q).astype(np.int64)
+
+
+def dequantize(q: NDArray[np.int64], step: NDArray[np.float64]) -> NDArray[np.float64]:
+    """C' = q step."""
+    return q.astype(np.float64) * step
+
+
+def zigzag(q: NDArray[np.int64]) -> NDArray[np.int64]:
+    """0, -1, 1, -2, 2 ... to 0, 1, 2, 3, 4 ..."""
+    return np.where(q < 0, -2 * q - 1, 2 * q)
+
+
+def unzigzag(z: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Inverse of :func:`zigzag`."""
+    return np.where(z & 1, -((z + 1) >> 1), z >> 1)
+
+
+def sigma(c: NDArray[np.float64], n: int) -> float:
+    """sigma_u = sqrt(sum_{k>=1} C_k^2 / N): the RMS of the signal without its mean."""
+    return math.sqrt(float(np.sum(c[1:] * c[1:])) / n) if c.size > 1 else 0.0

@@ -1,0 +1,428 @@
+"""rANS coding of integer symbol streams with banded, count-based categorical models.
+
+Range asymmetric numeral systems (Duda 2013) code a symbol of probability p in about
+-log2 p bits, so a static model of the empirical frequencies reaches the zeroth-order bound
+N H0 = sum_s c_s log2(N / c_s) within a few words; Huffman coding, which spends a whole
+number of bits a symbol (at least one), cannot. The coder is ``constriction``'s
+``AnsCoder`` (MIT/Apache-2.0; 32-bit words, 24-bit probabilities).
+
+Bands
+    The stream is cut into B equal bands (band b holds symbols floor(b n / B) to
+    floor((b + 1) n / B) - 1, B a power of two) and each band has its own model: a DCT
+    spectrum's statistics change with frequency, so B > 1 codes below the stream's own H0.
+Models (the block's mode)
+    ``static`` (0): every band's histogram travels in the block (B <= 64). ``adaptive``
+    (1): only the first band's histogram travels; band b > 0 is coded with the decayed
+    histogram of the bands before it, h_b = sum_{j<b} 2^-(b-1-j) c_j, plus 1/8 for every
+    symbol (B <= 256), which the decoder rebuilds from the bands it has decoded. The mode
+    and B are chosen by the estimated size: entropy of each band under its model, plus
+    the tables (:func:`choose_model`). Only integer counts travel, and a model is built from
+    them with additions and halvings alone (exact in binary floating point), so encoder
+    and decoder build the same ``Categorical`` model on every machine.
+
+Block layout (integers are LEB128 varints unless stated)::
+
+    A              number of distinct symbols used (>= 1)
+    s_0, d_1 ...   the used symbols, increasing: s_0, then s_i - s_(i-1) - 1
+    mode           u8: 0 static, 1 adaptive
+    B              varint number of bands (a power of two)
+    tables         static: B rows; adaptive: 1 row. A row is t (how many leading counts
+                   follow; the rest are 0), then t counts (they sum to the band's length)
+    W              number of 32-bit payload words
+    payload        W x u32 little-endian (the ANS stack, ``AnsCoder.get_compressed``)
+
+With A = 1 every symbol is s_0: mode 0, B = 1, no rows, W = 0. :func:`read_rans_block`
+checks every size against the buffer and the expected symbol count before it allocates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from experiment.errors import CodecError
+
+__all__ = [
+    "MAX_BANDS",
+    "ADAPTIVE",
+    "STATIC",
+    "adaptive_models",
+    "best_band_count",
+    "choose_model",
+    "band_edges",
+    "rans_block",
+    "read_rans_block",
+    "varints",
+    "read_varints",
+    "entropy_bits",
+]
+
+#: Model modes.
+STATIC, ADAPTIVE = 0, 1
+#: Largest number of bands of the static and of the adaptive mode.
+MAX_BANDS = 64
+MAX_ADAPTIVE_BANDS = 256
+#: The adaptive mode is estimated only for streams of at least this many symbols.
+ADAPTIVE_MIN = 8192
+#: Decay of the adaptive histogram from one band to the next, and the floor every symbol gets.
+ADAPTIVE_DECAY = 0.5
+ADAPTIVE_FLOOR = 0.125
+#: A band holds at least this many symbols (a table per fewer symbols costs more than it saves).
+MIN_BAND = 256
+
+
+def _constriction():  # imported on first use: the codec's other paths do not need it
+    import constriction
+
+    return constriction.stream.model, constriction.stream.stack
+
+
+# ------------------------------------------------------------------------------- varints
+
+
+def _varints_py(values: list[int]) -> bytes:
+    out = bytearray()
+    for v in values:
+        while v >= 0x80:
+            out.append((v & 0x7F) | 0x80)
+            v >>= 7
+        out.append(v)
+    return bytes(out)
+
+
+def varints(values: NDArray[np.integer]) -> bytes:
+    """LEB128 encoding of non-negative integers (< 2**63), vectorised for long inputs."""
+    v = np.asarray(values, dtype=np.int64).ravel()
+    if v.size == 0:
+        return b""
+    if v.size <= 128:
+        return _varints_py(v.tolist())
+    top = int(v.max())
+    if top < 0x80:
+        return v.astype(np.uint8).tobytes()
+    u = v.astype(np.uint64)
+    nbytes = np.ones(v.size, np.int64)
+    for shift in range(7, top.bit_length(), 7):
+        nbytes += u >= (np.uint64(1) << np.uint64(shift))
+    ends = np.cumsum(nbytes)
+    starts = ends - nbytes
+    owner = np.repeat(np.arange(v.size), nbytes)
+    pos = np.arange(int(ends[-1])) - starts[owner]
+    chunk = (u[owner] >> (7 * pos).astype(np.uint64)) & np.uint64(0x7F)
+    cont = (pos < nbytes[owner] - 1).astype(np.uint8) << 7
+    return (chunk.astype(np.uint8) | cont).tobytes()
+
+
+def read_varints(buf: memoryview, offset: int, count: int) -> tuple[NDArray[np.int64], int]:
+    """``count`` LEB128 integers at ``offset`` (each at most 9 bytes); the offset after them."""
+    if count < 0:
+        raise CodecError("negative varint count")
+    if count <= 32:
+        return _read_varints_py(buf, offset, count)
+    window = np.frombuffer(buf, np.uint8, count=min(len(buf) - offset, 9 * count), offset=offset)
+    ends = np.flatnonzero(window < 0x80)
+    if ends.size < count:
+        raise CodecError(f"truncated: {count} varints expected, {ends.size} found")
+    ends = ends[:count]
+    last = int(ends[-1])
+    if ends.size == last + 1:  # every value fits one byte
+        return window[:count].astype(np.int64), offset + count
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    lengths = ends - starts + 1
+    if int(lengths.max()) > 9:
+        raise CodecError("implausible varint (over 9 bytes)")
+    owner = np.repeat(np.arange(count), lengths)
+    pos = np.arange(last + 1) - starts[owner]
+    parts = (window[: last + 1].astype(np.uint64) & np.uint64(0x7F)) << (7 * pos).astype(np.uint64)
+    vals = np.add.reduceat(parts, starts)
+    return vals.astype(np.int64), offset + last + 1
+
+
+def _read_varints_py(buf: memoryview, offset: int, count: int) -> tuple[NDArray[np.int64], int]:
+    out = []
+    end = len(buf)
+    for _ in range(count):
+        value = shift = 0
+        while True:
+            if offset >= end:
+                raise CodecError(f"truncated: {count} varints expected")
+            byte = buf[offset]
+            offset += 1
+            value |= (byte & 0x7F) << shift
+            if byte < 0x80:
+                break
+            shift += 7
+            if shift > 56:
+                raise CodecError("implausible varint (over 9 bytes)")
+        out.append(value)
+    return np.array(out, dtype=np.int64), offset
+
+
+def _one_varint(buf: memoryview, offset: int) -> tuple[int, int]:
+    vals, offset = read_varints(buf, offset, 1)
+    return int(vals[0]), offset
+
+
+# ------------------------------------------------------------------------------- models
+
+
+def entropy_bits(counts: NDArray[np.integer]) -> float:
+    """sum_s c_s log2(n / c_s): the zeroth-order bound of a histogram, in bits."""
+    c = np.asarray(counts, dtype=np.float64).ravel()
+    c = c[c > 0]
+    if c.size == 0:
+        return 0.0
+    n = float(c.sum())
+    return float(n * math.log2(n) - float(np.sum(c * np.log2(c))))
+
+
+def _xlog2x(c: NDArray[np.int64]) -> float:
+    """sum c log2 c over an integer array (0 log 0 = 0)."""
+    f = c.astype(np.float64)
+    return float(np.sum(f * np.log2(np.maximum(f, 1.0))))
+
+
+def _table_bits(table: NDArray[np.int64]) -> float:
+    """Entropy bound of every row of a count table, summed: sum_b n_b log2 n_b - sum c log2 c."""
+    return _xlog2x(table.sum(axis=1)) - _xlog2x(table)
+
+
+def band_edges(n: int, bands: int) -> NDArray[np.int64]:
+    """Start of every band and the end: floor(b n / B) for b = 0..B."""
+    return (np.arange(bands + 1, dtype=np.int64) * n) // bands
+
+
+def _varint_bytes(counts: NDArray[np.int64]) -> int:
+    c = counts.ravel()
+    return int(c.size + np.count_nonzero(c >= 128) + np.count_nonzero(c >= 16384)) + int(
+        np.count_nonzero(c >= 1 << 21)
+    )
+
+
+def _bands_upto(n: int, limit: int) -> int:
+    top = 1
+    while top * 2 <= limit and n // (top * 2) >= MIN_BAND:
+        top *= 2
+    return top
+
+
+def _histograms(codes: NDArray[np.int64], used: int, bands: int) -> NDArray[np.int64]:
+    """B x A histogram of the bands of ``codes``."""
+    if bands == 1:
+        return np.bincount(codes, minlength=used)[None, :]
+    band = np.repeat(np.arange(bands), np.diff(band_edges(codes.size, bands)))
+    return np.bincount(band * used + codes, minlength=bands * used).reshape(bands, used)
+
+
+def _row_bytes(table: NDArray[np.int64]) -> int:
+    """Bytes of the trimmed rows of a count table (t, then t counts)."""
+    nz = table > 0
+    t = np.where(nz.any(axis=1), table.shape[1] - np.argmax(nz[:, ::-1], axis=1), 0)
+    inside = np.arange(table.shape[1])[None, :] < t[:, None]
+    return _varint_bytes(t) + _varint_bytes(table[inside])
+
+
+def adaptive_models(table: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Model of every band of the adaptive mode: row 0 its own counts, row b > 0 the
+    decayed histogram of rows 0..b-1 plus ``ADAPTIVE_FLOOR``."""
+    models = np.empty(table.shape, np.float64)
+    models[0] = table[0]
+    hist = table[0].astype(np.float64)
+    for b in range(1, table.shape[0]):
+        models[b] = hist + ADAPTIVE_FLOOR
+        hist = hist * ADAPTIVE_DECAY + table[b]
+    return models
+
+
+def _coded_bits(table: NDArray[np.int64], models: NDArray[np.float64]) -> float:
+    """sum_b sum_s c_bs log2(sum_s m_bs / m_bs): the bits of the bands under their models."""
+    m = np.where(table > 0, models, 1.0)
+    totals = models.sum(axis=1, keepdims=True)
+    return float(np.sum(table * (np.log2(totals) - np.log2(m))))
+
+
+def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray[np.int64]]:
+    """(mode, B, B x A table) of the smallest estimated block.
+
+    ``codes`` are symbol ranks 0..used-1. Static: the bands' entropy plus their tables;
+    bands of B = 64, 32, ... nest, so one histogram of the finest split gives them all.
+    Adaptive (streams of at least ``ADAPTIVE_MIN`` symbols): the bands' cost under their
+    adaptive models plus the first band's table.
+    """
+    n = codes.size
+    top = _bands_upto(n, MAX_BANDS)
+    table = _histograms(codes, used, top)
+    best: tuple[float, int, int, NDArray[np.int64]] | None = None
+    b = top
+    while b >= 1:
+        cost = _table_bits(table) / 8.0 + _row_bytes(table)
+        if best is None or cost < best[0]:
+            best = (cost, STATIC, b, table)
+        if b > 1:
+            table = table[0::2] + table[1::2]
+        b //= 2
+    assert best is not None
+    if n >= ADAPTIVE_MIN:
+        top = _bands_upto(n, MAX_ADAPTIVE_BANDS)
+        table = _histograms(codes, used, top)
+        b = top
+        while b >= 2:
+            cost = _coded_bits(table, adaptive_models(table)) / 8.0 + _row_bytes(table[:1])
+            if cost < best[0]:
+                best = (cost, ADAPTIVE, b, table)
+            table = table[0::2] + table[1::2]
+            b //= 2
+    return best[1], best[2], best[3]
+
+
+def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:
+    """The static mode's band count B with the smallest estimated size, and its table."""
+    n = codes.size
+    top = _bands_upto(n, MAX_BANDS)
+    table = _histograms(codes, used, top)
+    best = None
+    b = top
+    while b >= 1:
+        cost = _table_bits(table) / 8.0 + _row_bytes(table)
+        if best is None or cost < best[0]:
+            best = (cost, b, table)
+        if b > 1:
+            table = table[0::2] + table[1::2]
+        b //= 2
+    assert best is not None
+    return best[1], best[2]
+
+
+# ------------------------------------------------------------------------------- blocks
+
+
+def _rows(table: NDArray[np.int64]) -> bytes:
+    out = []
+    for row in table:
+        nz = np.flatnonzero(row)
+        t = int(nz[-1]) + 1 if nz.size else 0
+        out.append(np.concatenate([[t], row[:t]]))
+    return varints(np.concatenate(out))
+
+
+def _read_rows(
+    buf: memoryview, off: int, rows: int, used: int, lengths: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], int]:
+    table = np.zeros((rows, used), np.int64)
+    for r in range(rows):
+        (t,), off = read_varints(buf, off, 1)
+        if not 0 <= t <= used:
+            raise CodecError(f"rANS table row of {t} counts for {used} symbols")
+        table[r, :t], off = read_varints(buf, off, int(t))
+        if int(table[r].sum()) != int(lengths[r]):
+            raise CodecError("rANS band counts do not add up to the band length")
+    return table, off
+
+
+def _model(model_mod, weights: NDArray[np.float64]):
+    return model_mod.Categorical(weights, perfect=False)
+
+
+def rans_block(
+    symbols: NDArray[np.integer], bands: int | None = None, mode: int | None = None
+) -> bytes:
+    """rANS block of non-negative integer ``symbols`` (see the module docstring).
+
+    ``bands`` and ``mode`` force the band count (a power of two) and the model mode; by
+    default both come from :func:`choose_model`.
+    """
+    s = np.asarray(symbols, dtype=np.int64)
+    if s.size == 0:
+        raise CodecError("no symbols to code")
+    if int(s.min()) < 0:
+        raise CodecError("rANS symbols must be non-negative")
+    present = np.bincount(s) if int(s.max()) < (1 << 20) else None
+    if present is not None:
+        values = np.flatnonzero(present)
+        rank = np.zeros(present.size, np.int64)
+        rank[values] = np.arange(values.size)
+        codes = rank[s]
+    else:
+        values, codes = np.unique(s, return_inverse=True)
+    used = int(values.size)
+    head = varints(np.concatenate([[used, values[0]], np.diff(values) - 1]))
+    if used == 1:
+        return head + bytes([STATIC]) + varints(np.array([1, 0]))
+    if bands is None:
+        mode, nb, table = choose_model(codes, used)
+    else:
+        nb, mode = int(bands), STATIC if mode is None else int(mode)
+        table = _histograms(codes, used, nb)
+    models = table.astype(np.float64) if mode == STATIC else adaptive_models(table)
+    model_mod, stack = _constriction()
+    coder = stack.AnsCoder()
+    edges = band_edges(s.size, nb)
+    c32 = codes.astype(np.int32)
+    for b in range(nb - 1, -1, -1):  # a stack: the last band in is the first out
+        coder.encode_reverse(c32[edges[b] : edges[b + 1]], _model(model_mod, models[b]))
+    words = coder.get_compressed()
+    return b"".join(
+        [
+            head,
+            bytes([mode]),
+            varints(np.array([nb])),
+            _rows(table if mode == STATIC else table[:1]),
+            varints(np.array([words.size])),
+            words.astype("<u4").tobytes(),
+        ]
+    )
+
+
+def read_rans_block(buf: memoryview, alphabet: int, count: int) -> NDArray[np.int64]:
+    """The ``count`` symbols (each < ``alphabet``) of a block written by :func:`rans_block`."""
+    if count <= 0:
+        raise CodecError(f"rANS block for {count} symbols")
+    (used,), off = read_varints(buf, 0, 1)
+    if not 1 <= used <= min(alphabet, count):
+        raise CodecError(f"rANS block uses {used} symbols (alphabet {alphabet}, {count} coded)")
+    raw, off = read_varints(buf, off, int(used))
+    values = np.cumsum(raw + 1) - 1
+    if int(values[-1]) >= alphabet:
+        raise CodecError(f"rANS symbol {int(values[-1])} outside the alphabet 0..{alphabet - 1}")
+    if off >= len(buf):
+        raise CodecError("truncated rANS block (no mode)")
+    mode = buf[off]
+    (nb,), off = read_varints(buf, off + 1, 1)
+    if used == 1:
+        (nwords,), off = read_varints(buf, off, 1)
+        if mode != STATIC or nb != 1 or nwords != 0 or off != len(buf):
+            raise CodecError("malformed single-symbol rANS block")
+        return np.full(count, int(values[0]), np.int64)
+    limit = MAX_BANDS if mode == STATIC else MAX_ADAPTIVE_BANDS
+    if mode not in (STATIC, ADAPTIVE) or not 1 <= nb <= min(limit, count) or nb & (nb - 1):
+        raise CodecError(f"implausible rANS model (mode {mode}, {nb} bands)")
+    edges = band_edges(count, int(nb))
+    lengths = np.diff(edges)
+    table, off = _read_rows(buf, off, int(nb) if mode == STATIC else 1, int(used), lengths)
+    (nwords,), off = read_varints(buf, off, 1)
+    if off + 4 * int(nwords) != len(buf):
+        raise CodecError(f"rANS payload of {int(nwords)} words does not fill its section")
+    words = np.frombuffer(buf, "<u4", count=int(nwords), offset=off).astype(np.uint32)
+    model_mod, stack = _constriction()
+    coder = stack.AnsCoder(words)
+    out = np.empty(count, np.int64)
+    hist = table[0].astype(np.float64)
+    try:
+        for b in range(int(nb)):
+            if mode == STATIC:
+                weights = table[b].astype(np.float64)
+            elif b == 0:
+                weights = hist
+            else:
+                weights = hist + ADAPTIVE_FLOOR
+            band = coder.decode(_model(model_mod, weights), int(lengths[b]))
+            out[edges[b] : edges[b + 1]] = band
+            if mode == ADAPTIVE and b > 0:
+                hist = hist * ADAPTIVE_DECAY + np.bincount(band, minlength=int(used))
+    except (ValueError, RuntimeError) as exc:
+        raise CodecError(f"corrupt rANS payload ({exc})") from None
+    if not coder.is_empty():
+        raise CodecError("rANS payload holds more than the header's symbols")
+    return values[out]
