@@ -17,6 +17,10 @@ METHODS = [
     CodecParams("threshold+linear", 8, shift_db=0.0),
     CodecParams("threshold+log", 8, shift_db=0.0),
     CodecParams("linear", 14, entropy="fixed"),
+    CodecParams("linear", 14, entropy="huffman"),
+    CodecParams("linear", 14, entropy="rans"),
+    CodecParams("perceptual", step=0.3),
+    CodecParams("perceptual", step=0.3, skin_limit_hz=None, entropy="huffman"),
 ]
 IDS = [f"{p.method}-{p.quantizer}-{p.entropy}" for p in METHODS]
 
@@ -50,7 +54,7 @@ def test_single_spike(params):
     c = dct(x)
     k = rep.encoded.header.k
     in_band = np.dot(c[:k], c[:k])
-    assert in_band < np.dot(c, c)
+    assert in_band < np.dot(c, c) or (k == tex.n and params.skin_limit_hz is None)
     if params.method == "none":
         assert rep.errors.snr_in_band_db == float("inf")  # exact within the band
         assert rep.errors.as_dict()["snr_in_band_db"] is None  # JSON has no inf
@@ -62,7 +66,7 @@ def test_dynamic_range(params, scale):
     base = synthetic("sandpaper", seed=3).values[:4000]
     base = base / np.abs(base).max()
     tex, rep, dec = roundtrip(base * scale, params)
-    if params.method in ("linear",) and params.entropy == "huffman":
+    if params.method in ("linear",) and params.entropy != "fixed":
         # linear quantization is scale-invariant: the same indices at every scale
         ref = encode(Texture(values=base, dx_um=0.5), params)
         np.testing.assert_allclose(

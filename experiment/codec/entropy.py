@@ -17,9 +17,11 @@ K in-band components they are). Candidates, each a zero map plus a symbol sectio
     unlisted position says which of the two it takes (header ``fill`` and ``fill2``).
 
 The symbol section of each is coded by canonical Huffman (:mod:`experiment.codec.huffman`;
-its size is exact from the code lengths, so it is packed only when it wins) or by rANS
-(:mod:`experiment.codec.rans`; encoded to be measured), the smaller winning. ``fixed`` (the
-paper-style fixed-length code) and a forced ``huffman`` or ``rans`` are honoured as asked.
+its size is exact from the code lengths, so it is packed only when it wins), by rANS
+(:mod:`experiment.codec.rans`; encoded to be measured) or by the fixed-length code
+(ceil(log2 L) bits an index, exact by formula), the smallest winning. A forced ``fixed``,
+``huffman`` or ``rans`` is honoured as asked (``fixed`` without the fill variants, as in the
+paper).
 The choice is recorded in the header: the coder (``entropy``), the zero-map encoding
 (``zeromap``) and the fill levels.
 """
@@ -104,6 +106,9 @@ def _symbols(symbols: NDArray[np.int64], alphabet: int, coder: str) -> tuple[str
     if coder == "rans":
         return "rans", rans
     hsize, _ = huffman_size(symbols, alphabet)
+    fsize = 1 + (symbols.size * max(1, math.ceil(math.log2(alphabet))) + 7) // 8
+    if fsize < min(hsize, len(rans)):
+        return "fixed", fixed_block(symbols, alphabet)
     if hsize < len(rans):
         return "huffman", huffman_block(symbols, alphabet)
     return "rans", rans

@@ -427,12 +427,13 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
     thr = threshold_db(texture, k, params, load_curve(params.curve))
     side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
-    delta = float(params.step) * pq.sigma(c, n)
-    if delta == 0.0:
-        delta = 1.0  # a constant signal: every component but the mean is zero
+    sigma = pq.sigma(c, n)
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
+    # a constant signal (its AC part at the round-off floor): every step above its components
+    delta = float(params.step) * sigma if sigma > floor else 1.0 + abs(float(c[0]))
     steps = delta * pq.multipliers(side.steps, k)
-    q = pq.quantize(c, steps)
-    q[0] = 0  # the mean travels exactly in the header
+    q = np.zeros(k, np.int64)
+    q[1:] = pq.quantize(c[1:], steps[1:])  # the mean travels exactly in the header
     z = pq.zigzag(q)
     levels = max(2, int(z.max()) + 1)
     mask = np.ones(k, dtype=bool)
