@@ -74,6 +74,8 @@ LEVELS: tuple[int, ...] = (4, 6, 8, 10, 12, 14)
 SHIFTS_DB: tuple[float, ...] = (-10.0, -5.0, 0.0, 2.0, 4.0, 6.0, 10.0)
 #: Truncation + linear quantization pairs (b0 dB, L), as the paper combined them.
 COMBOS: tuple[tuple[float, int], ...] = ((0.0, 14), (4.0, 8))
+#: Relative steps w of the perceptual quantizer (issue 13).
+STEPS: tuple[float, ...] = (0.1, 0.3, 1.0)
 SYNTHETIC: tuple[str, ...] = ("wood", "sandpaper", "leather")
 REAL_FILE = "G1EpoxyRasterPlate_Movement_X_test1.txt"
 REAL_RATE_HZ = 10_000.0
@@ -144,6 +146,11 @@ def case_specs(quick: bool = False) -> list[Spec]:
     specs.append(
         Spec("linear/L14/fixed", {"method": "linear", "levels": 14, "entropy": "fixed"}, both)
     )
+    specs.append(
+        Spec("linear/L14/huffman", {"method": "linear", "levels": 14, "entropy": "huffman"}, both)
+    )
+    steps = STEPS[1:2] if quick else STEPS
+    specs += [Spec(f"perceptual/w={w:g}", {"method": "perceptual", "step": w}, both) for w in steps]
     return specs
 
 
@@ -410,7 +417,7 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
 
     texture = tex.texture
     x = texture.values
-    report = compress(texture, case.params)  # also checks decode is bit exact
+    report = compress(texture, case.params, quality=True)  # also checks decode is bit exact
     data = report.encoded.data
     rounds = interleaved(
         {
@@ -449,4 +456,7 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
         **s,
         "zero_components": s["kept_components"] - s["nonzero_components"],
         **e,
+        "stsim": report.quality.stsim,
+        "spqi": report.quality.spqi,
+        "step": p.step,
     }

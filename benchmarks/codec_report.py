@@ -8,6 +8,7 @@ function a section. Column meanings are stated in the report itself.
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Sequence
 from typing import Any
@@ -15,11 +16,30 @@ from typing import Any
 from .codec_cases import BANDS
 from .common import fmt, markdown_table, ratio
 
-__all__ = ["GOAL", "GOAL_N", "midtread_vs_paper", "report_markdown", "summary"]
+__all__ = [
+    "ENTROPY_GOAL",
+    "GOAL",
+    "GOALS",
+    "GOAL_N",
+    "REAL_GOAL",
+    "entropy_summary",
+    "midtread_vs_paper",
+    "report_markdown",
+    "summary",
+]
 
-#: Goal of issue 2: encode + decode of a 20,000-sample profile within 2x a bare DCT + IDCT.
+#: Goals of issue 13 for encode + decode against a bare DCT + IDCT, worst case over every
+#: method and level on the three synthetic 20,000-sample profiles, per band.
+GOALS = {"default": 1.3, "full": 3.0}
+#: Goal of issue 2 (the median then); kept for the "within 2x" counts.
 GOAL = 2.0
 GOAL_N = 20_000
+#: Entropy stage (zero map + symbol section) within this factor of K H0 on every index
+#: stream with H0 >= ENTROPY_MIN_H0 bits a symbol.
+ENTROPY_GOAL = 1.02
+ENTROPY_MIN_H0 = 0.5
+#: The real recording at the paper's L = 14 over the full band: at most this share.
+REAL_GOAL = 0.0735
 
 
 # ---------------------------------------------------------------------------------------------
@@ -60,9 +80,14 @@ def midtread_vs_paper(cases: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per band, how the 20,000-sample profiles meet the goal; the paper ratio of linear L."""
+    """Per band, the speed goal on the synthetic 20,000-sample profiles (worst case and
+    median); the entropy-stage goal; the real recording at L = 14; the paper ratio."""
     out: dict[str, Any] = {
-        "goal": f"(encode + decode) <= {GOAL:g} x (bare DCT + IDCT) for a {GOAL_N}-sample profile",
+        "goal": " and ".join(
+            f"worst (encode + decode) <= {g:g} x (bare DCT + IDCT) in band {b}"
+            for b, g in GOALS.items()
+        )
+        + f", over every case on the {GOAL_N}-sample synthetic profiles",
     }
     for band in BANDS:
         sel = [
@@ -75,25 +100,86 @@ def summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
         ]
         if not sel:
             continue
+        goal = GOALS[band]
         vals = [c["encode_decode_vs_dct"] for c in sel]
         mins = [c["encode_decode_vs_dct_min"] for c in sel if c["encode_decode_vs_dct_min"]]
         worst = max(sel, key=lambda c: c["encode_decode_vs_dct"])
-        out[band] = {
+        row = {
             "cases": len(sel),
+            "goal": goal,
             "median_encode_decode_vs_dct": statistics.median(vals),
             "max_encode_decode_vs_dct": worst["encode_decode_vs_dct"],
             "worst_case": worst["id"],
-            "cases_within_goal": sum(v <= GOAL for v in vals),
+            "cases_within_goal": sum(v <= goal for v in vals),
+            "goal_met": worst["encode_decode_vs_dct"] <= goal,
+            "cases_within_2x": sum(v <= GOAL for v in vals),
             "median_encode_decode_vs_dct_min": statistics.median(mins) if mins else None,
             "max_encode_decode_vs_dct_min": max(mins) if mins else None,
-            "cases_within_goal_min": sum(v <= GOAL for v in mins),
+            "cases_within_goal_min": sum(v <= goal for v in mins),
         }
+        disp = [c for c in sel if c.get("encode_display_vs_dct") is not None]
+        if disp:
+            wd = max(disp, key=lambda c: c["encode_display_vs_dct"])
+            row["max_encode_display_vs_dct"] = wd["encode_display_vs_dct"]
+            row["worst_display_case"] = wd["id"]
+        out[band] = row
+    out["entropy"] = entropy_summary(cases)
+    real = [c for c in cases if c["kind"] == "time" and c["spec"] == "linear/L14"]
+    for c in real:
+        if c["band"] == "full":
+            out["real_linear_L14_full"] = {
+                "id": c["id"],
+                "ratio": c["ratio"],
+                "compressed_bytes": c["compressed_bytes"],
+                "goal": REAL_GOAL,
+                "goal_met": c["ratio"] <= REAL_GOAL,
+            }
     paper = {}
     for c in cases:
         if c["spec"].startswith("linear/L") and c["spec"].count("/") == 1:
             paper[str(c["levels"])] = c["paper_ratio"]
     out["paper_ratio_linear"] = dict(sorted(paper.items(), key=lambda kv: int(kv[0])))
     return out
+
+
+def entropy_summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The entropy-stage goal: streams with H0 >= 0.5 bit within 2 % of K H0.
+
+    ``attainable`` says whether any order-0 code can meet the goal on that stream: the
+    minimax redundancy of coding K symbols of an unknown A-letter source is about
+    (A - 1)/2 log2 K bits (Rissanen 1984; Krichevsky & Trofimov 1981), so a stream whose
+    2 % margin, 0.02 K H0 bits, is below that cannot be within 2 % once the model travels.
+    """
+    rows = []
+    for c in cases:
+        ratio = c.get("entropy_vs_bound")
+        h0 = c.get("index_entropy_bits") or 0.0
+        if ratio is None or h0 < ENTROPY_MIN_H0 or c["entropy"] == "fixed":
+            continue
+        k = c["kept_components"]
+        alphabet = (c["levels"] or 2) + 1
+        regret = 0.5 * (alphabet - 1) * math.log2(max(k, 2))
+        rows.append(
+            {
+                "id": c["id"],
+                "kept_components": k,
+                "h0_bits": h0,
+                "entropy_vs_bound": ratio,
+                "within_goal": ratio <= ENTROPY_GOAL,
+                "attainable": (ENTROPY_GOAL - 1.0) * k * h0 >= regret,
+            }
+        )
+    att = [r for r in rows if r["attainable"]]
+    return {
+        "goal": f"(zero map + symbols) <= {ENTROPY_GOAL:g} x K H0 on streams with "
+        f"H0 >= {ENTROPY_MIN_H0:g} bit",
+        "streams": len(rows),
+        "within_goal": sum(r["within_goal"] for r in rows),
+        "attainable_streams": len(att),
+        "attainable_within_goal": sum(r["within_goal"] for r in att),
+        "worst_attainable": max(att, key=lambda r: r["entropy_vs_bound"]) if att else None,
+        "rows": rows,
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,7 +293,10 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
         "kept components); `paper` = the paper's accounting, log2(L)/16 (x M/N when "
         "truncating). Band `default`: the codec's band limit (display and skin, 1 kHz at "
         "50 mm/s); `full`: every component (`skin_limit_hz=None`). `perc.` = error "
-        "components above the detection threshold.",
+        "components above the detection threshold. `coder`: the entropy coder chosen "
+        "(`auto`: the smallest of Huffman, rANS, fixed and the fill variants); `/H0` = (zero "
+        "map + symbol section) / (K H0 of the quantizer's K in-band indices). ST-SIM and "
+        "SPQI: vibromaf at 8 kHz (profiles played at 50 mm/s).",
         "",
     ]
     rows = []
@@ -228,6 +317,10 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 fmt(c["snr_db"], ".2f", none="exact"),
                 fmt(c["max_abs_error"], ".3g"),
                 c["perceptual_error_components"],
+                c.get("entropy_coder", c.get("entropy")),
+                fmt(c.get("entropy_vs_bound"), ".3f"),
+                fmt(c.get("stsim"), ".4f"),
+                fmt(c.get("spqi"), ".3f"),
             ]
         )
     lines.append(
@@ -247,9 +340,13 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 "SNR dB",
                 "max abs err",
                 "perc.",
+                "coder",
+                "/H0",
+                "ST-SIM",
+                "SPQI",
             ],
             rows,
-            align="lll" + "r" * 11,
+            align="lll" + "r" * 11 + "lrrr",
         )
     )
     lines.append("")
@@ -390,19 +487,43 @@ def _stages_section(result: dict[str, Any]) -> list[str]:
 
 
 def _summary_section(summ: dict[str, Any]) -> list[str]:
-    """The goal, and per band how many cases meet it; the paper accounting of linear L."""
+    """The goals, and how the cases meet them."""
     lines = ["### Summary", "", f"Goal: {summ['goal']}."]
     for band in BANDS:
         if band in summ:
             s = summ[band]
+            disp = ""
+            if s.get("max_encode_display_vs_dct") is not None:
+                disp = (
+                    f" Decoding to the display's resolution instead: worst "
+                    f"{s['max_encode_display_vs_dct']:.2f}x ({s['worst_display_case']})."
+                )
             lines.append(
-                f"- band `{band}`: median {s['median_encode_decode_vs_dct']:.2f}x, worst "
-                f"{s['max_encode_decode_vs_dct']:.2f}x ({s['worst_case']}); "
-                f"{s['cases_within_goal']} of {s['cases']} cases within {GOAL:g}x "
-                f"(from the minima: median {fmt(s['median_encode_decode_vs_dct_min'], '.2f')}x, "
-                f"worst {fmt(s['max_encode_decode_vs_dct_min'], '.2f')}x, "
-                f"{s['cases_within_goal_min']} within {GOAL:g}x)."
+                f"- band `{band}` (goal {s['goal']:g}x, "
+                f"{'met' if s['goal_met'] else 'NOT met'}): worst "
+                f"{s['max_encode_decode_vs_dct']:.2f}x ({s['worst_case']}), median "
+                f"{s['median_encode_decode_vs_dct']:.2f}x; {s['cases_within_goal']} of "
+                f"{s['cases']} cases within the goal (from the minima: worst "
+                f"{fmt(s['max_encode_decode_vs_dct_min'], '.2f')}x, "
+                f"{s['cases_within_goal_min']} within).{disp}"
             )
+    ent = summ.get("entropy")
+    if ent and ent["streams"]:
+        worst = ent["worst_attainable"]
+        tail = f"; worst of those {worst['entropy_vs_bound']:.3f} ({worst['id']})" if worst else ""
+        lines.append(
+            f"- entropy stage ({ent['goal']}): {ent['within_goal']} of {ent['streams']} "
+            f"streams; of the {ent['attainable_streams']} where any order-0 code can be "
+            f"within 2 % (margin above the minimax redundancy (A-1)/2 log2 K), "
+            f"{ent['attainable_within_goal']}{tail}."
+        )
+    real = summ.get("real_linear_L14_full")
+    if real:
+        lines.append(
+            f"- real recording, paper L = 14, full band: {100 * real['ratio']:.2f} % "
+            f"({real['compressed_bytes']} bytes, header included; goal <= "
+            f"{100 * real['goal']:.2f} %, {'met' if real['goal_met'] else 'NOT met'})."
+        )
     if summ.get("paper_ratio_linear"):
         pr = ", ".join(f"L={k}: {100 * v:.2f} %" for k, v in summ["paper_ratio_linear"].items())
         lines.append(f"- paper accounting, linear: {pr}.")

@@ -150,18 +150,25 @@ def _prepared(
     return ref / peak, dist / peak
 
 
-def _score(fn: Any, dist: NDArray, ref: NDArray) -> float:
+def _score(fn: Any, dist: NDArray, ref: NDArray) -> float | None:
+    """The metric, or None where it is not a real number (ST-SIM raises a negative temporal
+    similarity, a decoded signal anti-correlated with the reference, to the power 2/3)."""
     with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # log10(0) of exact bins inside vibromaf
-        value = float(fn(dist, ref))
-    return value if math.isfinite(value) else float("nan")
+        value = fn(dist, ref)
+    if isinstance(value, complex):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 def objective_quality(original: Texture, decoded: Texture, velocity_mm_s: float = 50.0) -> Quality:
     """ST-SIM and SPQI of ``decoded`` against ``original`` (both in the texture's unit).
 
     Returns ``Quality(None, None, reason)`` when vibromaf is missing or the signal cannot be
-    scored (shorter than one 512-sample block at 8 kHz, or zero).
+    scored (shorter than one 512-sample block at 8 kHz, or zero); a single score is None
+    where it is not a real number (ST-SIM of a decoded signal anti-correlated with the
+    reference).
     """
     try:
         st_sim, spqi_fn = _vibromaf()
@@ -175,20 +182,24 @@ def objective_quality(original: Texture, decoded: Texture, velocity_mm_s: float 
 
 
 def stsim(original: Texture, decoded: Texture, velocity_mm_s: float = 50.0) -> float:
-    """ST-SIM alone; raises :class:`InputError` where it cannot be computed."""
+    """ST-SIM alone (NaN where not real); raises :class:`InputError` where it cannot be
+    computed."""
     st_sim, _ = _vibromaf()
     prepared = _prepared(original, decoded, velocity_mm_s)
     if isinstance(prepared, str):
         raise InputError(f"ST-SIM: {prepared}")
     ref, dist = prepared
-    return _score(st_sim, dist, ref)
+    value = _score(st_sim, dist, ref)
+    return float("nan") if value is None else value
 
 
 def spqi(original: Texture, decoded: Texture, velocity_mm_s: float = 50.0) -> float:
-    """SPQI alone; raises :class:`InputError` where it cannot be computed."""
+    """SPQI alone (NaN where not real); raises :class:`InputError` where it cannot be
+    computed."""
     _, spqi_fn = _vibromaf()
     prepared = _prepared(original, decoded, velocity_mm_s)
     if isinstance(prepared, str):
         raise InputError(f"SPQI: {prepared}")
     ref, dist = prepared
-    return _score(spqi_fn, dist, ref)
+    value = _score(spqi_fn, dist, ref)
+    return float("nan") if value is None else value

@@ -216,7 +216,7 @@ def _meets(target: Target, figures: dict[str, Any]) -> bool:
     value = figures.get("snr_db" if target.kind == "snr" else "stsim")
     if value is None:
         return target.kind == "snr"  # exact reconstruction: infinite SNR
-    return value >= target.value
+    return value >= target.value  # NaN (an undefined ST-SIM) never meets
 
 
 def _fail(target, parameter, seen, trace) -> Outcome:
@@ -244,5 +244,6 @@ def _evaluate(texture: Texture, params: Any, kind: str) -> tuple[Any, dict[str, 
         "stsim": None,
     }
     if kind == "stsim":
-        figures["stsim"] = metrics.stsim(texture, report.decoded, params.velocity_mm_s)
+        value = metrics.stsim(texture, report.decoded, params.velocity_mm_s)
+        figures["stsim"] = None if math.isnan(value) else value
     return report, figures
