@@ -146,3 +146,74 @@ def test_cli_device_table_reports_the_derivation(capsys):
     assert main(["device", "table", "synthetic:wood"]) == 0
     assert "10 % of the raw profile" in capsys.readouterr().out
     assert main(["device", "table", "synthetic:nope"]) == 2
+
+
+_SCENES = [
+    {"v_min_mm_s": 10.0, "v_max_mm_s": 200.0},
+    {"v_min_mm_s": 50.0, "v_max_mm_s": 50.0},
+    {"v_min_mm_s": 0.5, "v_max_mm_s": 5.0, "band_hz": 1000.0},  # table as fine as the source
+]
+
+
+@pytest.mark.parametrize("scene", _SCENES)
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"method": "linear", "levels": 14},
+        {"method": "log", "levels": 10, "skin_limit_hz": None},
+        {"method": "threshold", "shift_db": 0.0},
+        {"method": "perceptual", "step": 0.3},
+        {"method": "none", "skin_limit_hz": None},
+    ],
+    ids=lambda p: p["method"],
+)
+def test_table_from_vtc_equals_the_table_of_the_decoded_profile(scene, params):
+    """The display-resolution decoder (an IDCT of N_out points from the in-band spectrum)
+    gives the table that decoding to N samples and re-transforming gives, to one count."""
+    from experiment.codec.pipeline import CodecParams, decode, encode
+    from experiment.codec.textures import synthetic
+    from experiment.display.table import table_from_vtc
+
+    tex = synthetic("sandpaper")
+    data = encode(tex, CodecParams(**params)).data
+    ref = make_table(decode(data).texture, **scene)
+    fast = table_from_vtc(data, **scene)
+    assert (fast.n, fast.dx_um) == (ref.n, ref.dx_um)
+    # the perceptual envelope multiplies after resampling: a few counts, not round-off
+    rel, counts = (1e-3, 8) if params["method"] == "perceptual" else (1e-9, 1)
+    assert fast.um_per_count == pytest.approx(ref.um_per_count, rel=rel)
+    assert fast.offset_um == pytest.approx(ref.offset_um, abs=rel * ref.um_per_count * 32767)
+    diff = np.abs(fast.heights.astype(int) - ref.heights.astype(int))
+    assert diff.max() <= counts
+    assert fast.meta["source_samples"] == ref.meta["source_samples"] == tex.n
+
+
+def test_table_from_vtc_refuses_time_signals():
+    from experiment.codec.pipeline import CodecParams, encode
+    from experiment.display.table import table_from_vtc
+
+    sig = Texture(values=np.random.default_rng(0).normal(size=3000), kind="time", rate_hz=1e4)
+    with pytest.raises(InputError, match="height profile"):
+        table_from_vtc(encode(sig, CodecParams("linear", 8)).data, v_min_mm_s=10, v_max_mm_s=20)
+
+
+def test_render_runs_no_full_length_inverse_transform(monkeypatch):
+    """render() must not call the N-point inverse DCT (or any forward DCT)."""
+    from experiment.codec import dct as dctmod
+    from experiment.codec.decoder import render
+    from experiment.codec.pipeline import CodecParams, encode
+    from experiment.codec.textures import synthetic
+
+    tex = synthetic("wood")
+    data = encode(tex, CodecParams("linear", 14)).data
+    sizes = []
+    real_idct = dctmod.idct
+
+    def spy(c, n=None):
+        sizes.append(n if n is not None else len(c))
+        return real_idct(c, n=n)
+
+    monkeypatch.setattr(dctmod, "idct", spy)
+    monkeypatch.setattr(dctmod, "dct", lambda x: pytest.fail("forward DCT in render"))
+    out = render(data, 400)
+    assert out.values.size == 400 and sizes == [400]

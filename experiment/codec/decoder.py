@@ -5,6 +5,11 @@ container (:mod:`experiment.codec.bitstream`), the entropy stage
 (:func:`experiment.codec.entropy.read_indices`), the dequantization and the fill levels
 (:func:`spectrum_of`), then the inverse DCT zero-padded to N, times the perceptual
 quantizer's envelope gain where there is one (:func:`synthesize`).
+
+:func:`render` decodes straight to another resolution, the display's: the in-band spectrum
+goes through an inverse DCT of the output's N_out points (band-limited resampling,
+:func:`experiment.codec.dct.resample`), so neither the N-point inverse DCT nor a second
+forward DCT of the decoded profile runs. ``vibrotex decompress`` still writes the full N.
 """
 
 from __future__ import annotations
@@ -22,7 +27,17 @@ from experiment.codec.streams import dequantize_checked, fill_value, read_zeroma
 from experiment.codec.textures import Texture
 from experiment.errors import CodecError
 
-__all__ = ["Decoded", "decode", "decode_spectrum", "spectrum_of", "synthesize"]
+__all__ = [
+    "Decoded",
+    "Rendered",
+    "decode",
+    "decode_parts",
+    "decode_spectrum",
+    "render",
+    "render_at",
+    "spectrum_of",
+    "synthesize",
+]
 
 
 @dataclass(frozen=True)
@@ -56,7 +71,7 @@ def spectrum_of(
     return spectrum
 
 
-def _decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
+def decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
     """Header, the K in-band spectral components and the perceptual side information."""
     header, zbuf, sbuf, side_buf = unpack_all(data)
     k, m = header.k, header.m
@@ -86,7 +101,7 @@ def _decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | N
 
 def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
     """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
-    header, spectrum, _ = _decode_parts(data)
+    header, spectrum, _ = decode_parts(data)
     return header, spectrum
 
 
@@ -109,7 +124,7 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
     CodecError
         One-line reason when the file is corrupt, truncated or implausible.
     """
-    header, spectrum, side = _decode_parts(data)
+    header, spectrum, side = decode_parts(data)
     values = synthesize(spectrum, header.n, side)
     profile = header.kind == "profile"
     texture = Texture(
@@ -122,3 +137,40 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
         unit=header.unit,
     )
     return Decoded(texture=texture, spectrum=spectrum, header=header, side=side)
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """Result of :func:`render`: N_out samples on the output grid, and the file's header."""
+
+    values: NDArray[np.float64]
+    header: Header
+
+
+def render_at(
+    header: Header, spectrum: NDArray[np.float64], side: pq.Side | None, n_out: int
+) -> NDArray[np.float64]:
+    """The signal of a decoded spectrum at N_out cell centres, t_m = (m + 1/2) N / N_out - 1/2.
+
+    ``resample(C, N, N_out)`` = IDCT_{N_out}(C_0..C_{N_out - 1} sqrt(N_out / N)): exact for
+    the components below the new grid's Nyquist limit, the others dropped (anti-aliasing by
+    truncation in the DCT domain). The perceptual envelope g is evaluated at t_m and
+    multiplied in after resampling; g varies over tens of milliseconds, so the spectrum it
+    adds above the new limit (which exact resampling of g u would drop) is negligible.
+    """
+    n = header.n
+    if n_out == n:
+        return synthesize(spectrum, n, side)
+    values = dctmod.resample(spectrum, n, n_out)
+    if side is not None:
+        t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
+        values *= pq.gain_at(side.gains, side.block, t)
+    return values
+
+
+def render(data: bytes, n_out: int) -> Rendered:
+    """Decode a ``.vtc`` file straight to ``n_out`` samples (see :func:`render_at`)."""
+    header, spectrum, side = decode_parts(data)
+    if not 1 <= n_out <= header.n:
+        raise CodecError(f"cannot render {header.n} samples to {n_out}")
+    return Rendered(render_at(header, spectrum, side, int(n_out)), header)

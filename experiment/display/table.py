@@ -55,11 +55,12 @@ from experiment.errors import InputError
 
 #: Version of the table layout and resampling. Bump it whenever a table could change for the
 #: same texture and scene; stimulus caches are keyed by it (with the codec version).
-TABLE_VERSION = "1"
+TABLE_VERSION = "2"
 
 __all__ = [
     "DisplayTable",
     "make_table",
+    "table_from_vtc",
     "table_resolution_um",
     "sample_mirrored",
     "INT16_MAX",
@@ -269,54 +270,118 @@ def make_table(
         raise InputError(
             f"texture {texture.name!r}: a display table needs a height profile (kind='profile')"
         )
-    dx_target, u_max = table_resolution_um(
-        refresh_hz=refresh_hz,
-        v_min_mm_s=v_min_mm_s,
-        v_max_mm_s=v_max_mm_s,
-        band_hz=band_hz,
-        alias_free=alias_free,
-    )
-    n_src = texture.n
-    n_out, dx = _table_grid(texture, dx_target, max_samples)
-    if n_out == n_src:
+    scene = _Scene(refresh_hz, v_min_mm_s, v_max_mm_s, band_hz, alias_free)
+    u_max, n_out, dx = scene.grid(texture.n, texture.dx_um, texture.name, max_samples)
+    if n_out == texture.n:
         values = texture.values.astype(np.float64)
     else:
-        values = _dct.resample(_dct.dct(texture.values), n_src, n_out)
-    counts, scale, offset = _to_counts(values, um_per_count, texture.name)
+        values = _dct.resample(_dct.dct(texture.values), texture.n, n_out)
+    src = (texture.source, texture.n, texture.dx_um)
+    return _finish(values, dx, um_per_count, texture.name, scene, u_max, *src)
+
+
+def table_from_vtc(
+    data: bytes,
+    *,
+    refresh_hz: float = 3000.0,
+    v_min_mm_s: float,
+    v_max_mm_s: float,
+    band_hz: float = 1000.0,
+    alias_free: bool = False,
+    um_per_count: float | None = None,
+    max_samples: int = MAX_TABLE_SAMPLES,
+    name: str = "table",
+    source: str = "",
+) -> DisplayTable:
+    """The display table of a ``.vtc`` profile, rendered straight from its spectrum.
+
+    The same table as ``make_table(decode(data).texture, ...)`` (the same grid, scale and
+    rounding), but the decoder goes from the in-band spectrum to the table's N_out samples
+    with one inverse DCT of N_out points (:func:`experiment.codec.decoder.render_at`): no
+    N-point inverse DCT, and no forward DCT of the decoded profile. The two agree to
+    round-off (a count where a value sits on a rounding boundary).
+    """
+    from experiment.codec.decoder import decode_parts, render_at
+
+    header, spectrum, side = decode_parts(data)
+    if header.kind != "profile":
+        raise InputError(f"{name!r}: a display table needs a height profile, not a time signal")
+    scene = _Scene(refresh_hz, v_min_mm_s, v_max_mm_s, band_hz, alias_free)
+    u_max, n_out, dx = scene.grid(header.n, header.spacing, name, max_samples)
+    values = render_at(header, spectrum, side, n_out)
+    return _finish(values, dx, um_per_count, name, scene, u_max, source, header.n, header.spacing)
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """The scene a table is made for (see :func:`make_table`)."""
+
+    refresh_hz: float
+    v_min_mm_s: float
+    v_max_mm_s: float
+    band_hz: float
+    alias_free: bool
+
+    def grid(self, n_src: int, dx_src: float, name: str, max_samples: int):
+        """(u_max, N_out, dx) of a source of N samples at ``dx_src`` in this scene."""
+        dx_target, u_max = table_resolution_um(
+            refresh_hz=self.refresh_hz,
+            v_min_mm_s=self.v_min_mm_s,
+            v_max_mm_s=self.v_max_mm_s,
+            band_hz=self.band_hz,
+            alias_free=self.alias_free,
+        )
+        n_out, dx = _grid(n_src, dx_src, dx_target, name, max_samples)
+        return u_max, n_out, dx
+
+
+def _finish(
+    values: NDArray[np.float64],
+    dx: float,
+    um_per_count: float | None,
+    name: str,
+    scene: _Scene,
+    u_max: float,
+    source: str,
+    n_src: int,
+    dx_src: float,
+) -> DisplayTable:
+    """Scale to int16 and record how the table was derived."""
+    counts, scale, offset = _to_counts(values, um_per_count, name)
+    n_out = values.size
     raw_bytes = 2 * n_src
     meta = {
-        "source": texture.source,
+        "source": source,
         "source_samples": n_src,
-        "source_dx_um": texture.dx_um,
+        "source_dx_um": dx_src,
         "raw_bytes": raw_bytes,
         "table_bytes": 2 * n_out,
         "size_ratio": (2 * n_out) / raw_bytes,
-        "refresh_hz": refresh_hz,
-        "v_min_mm_s": v_min_mm_s,
-        "v_max_mm_s": v_max_mm_s,
-        "band_hz": band_hz,
-        "alias_free": alias_free,
+        "refresh_hz": scene.refresh_hz,
+        "v_min_mm_s": scene.v_min_mm_s,
+        "v_max_mm_s": scene.v_max_mm_s,
+        "band_hz": scene.band_hz,
+        "alias_free": scene.alias_free,
         "u_max_per_mm": u_max,
-        "alias_free_up_to_mm_s": refresh_hz / (2.0 * min(u_max, 500.0 / dx)),
-        "max_step_per_refresh_um": 1000.0 * v_max_mm_s / refresh_hz,
+        "alias_free_up_to_mm_s": scene.refresh_hz / (2.0 * min(u_max, 500.0 / dx)),
+        "max_step_per_refresh_um": 1000.0 * scene.v_max_mm_s / scene.refresh_hz,
     }
     return DisplayTable(
-        heights=counts, dx_um=dx, um_per_count=scale, offset_um=offset, name=texture.name, meta=meta
+        heights=counts, dx_um=dx, um_per_count=scale, offset_um=offset, name=name, meta=meta
     )
 
 
-def _table_grid(texture: Texture, dx_target: float, max_samples: int) -> tuple[int, float]:
+def _grid(
+    n_src: int, dx_src: float, dx_target: float, name: str, max_samples: int
+) -> tuple[int, float]:
     """Table size N_out = round(L / dx) (no finer than the source) and its spacing L / N_out."""
-    assert texture.dx_um is not None
-    n_src = texture.n
-    length = texture.length_um
-    assert length is not None
-    dx_target = max(dx_target, texture.dx_um)
+    length = n_src * dx_src
+    dx_target = max(dx_target, dx_src)
     n_out = max(2, int(round(length / dx_target)))
     n_out = min(n_out, n_src) if n_src >= 2 else n_out
     if n_out > max_samples:
         raise InputError(
-            f"texture {texture.name!r}: the table would need {n_out} samples, more than the "
+            f"texture {name!r}: the table would need {n_out} samples, more than the "
             f"limit of {max_samples}; raise v_min_mm_s or lower band_hz"
         )
     return n_out, length / n_out

@@ -259,20 +259,22 @@ def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
 
 
 def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs: dict) -> dict:
-    from experiment.codec.pipeline import CodecParams, decode, encode
-    from experiment.display.table import make_table
+    from experiment.codec.pipeline import CodecParams, encode
+    from experiment.display.table import table_from_vtc
 
     params = CodecParams(**kwargs)
     texture = protocol.load_texture(texture_id)
     enc = encode(texture, params)
-    dec = decode(enc.data, source=sid).texture
     v_min, v_max = params.velocities
-    table = make_table(
-        dec,
+    # straight from the spectrum to the display's grid: one inverse DCT of the table's size
+    table = table_from_vtc(
+        enc.data,
         refresh_hz=params.refresh_hz,
         v_min_mm_s=v_min,
         v_max_mm_s=v_max,
         band_hz=params.skin_limit_hz if params.skin_limit_hz is not None else 1000.0,
+        name="decoded",
+        source=sid,
     )
     vtc, table_path, meta = _entry_paths(cache, sid)
     table_data = _table_bytes(table)
