@@ -84,6 +84,12 @@ def test_side_section_round_trip_and_checks():
         pq.Side.from_bytes(memoryview(raw), 1600, 1500)  # envelope does not cover N
     with pytest.raises(CodecError):
         pq.Side.from_bytes(memoryview(raw[:-1]), 1500, 1500)
+    # big jumps between bands: one byte a band; no envelope: block 0, no codes
+    nb = pq.band_edges(1500).size - 1
+    jumpy = pq.Side(block=0, gains=np.zeros(0, np.int64), steps=np.arange(nb) * 20 % 256)
+    back = pq.Side.from_bytes(memoryview(jumpy.to_bytes()), 1500, 1500)
+    assert not back.has_envelope and back.steps.tolist() == jumpy.steps.tolist()
+    np.testing.assert_array_equal(pq.gain(back.gains, back.block, 7), np.ones(7))
 
 
 @pytest.mark.parametrize("band", [1000.0, None])

@@ -111,7 +111,7 @@ def synthesize(
     """The N-sample signal of an in-band spectrum: inverse DCT zero-padded to N, times the
     perceptual quantizer's envelope gain where there is one."""
     values = dctmod.idct(spectrum, n=n)
-    if side is not None:
+    if side is not None and side.has_envelope:
         values *= pq.gain(side.gains, side.block, n)
     return values
 
@@ -162,7 +162,7 @@ def render_at(
     if n_out == n:
         return synthesize(spectrum, n, side)
     values = dctmod.resample(spectrum, n, n_out)
-    if side is not None:
+    if side is not None and side.has_envelope:
         t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
         values *= pq.gain_at(side.gains, side.block, t)
     return values

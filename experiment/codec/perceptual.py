@@ -36,8 +36,11 @@ without envelope.
 
 Side section layout (``.vtc`` v2, the quantizer side section)::
 
-    varint block length (samples), varint J (envelope blocks), J x int8 gain codes,
-    varint B (bands), B x u8 step codes
+    varint block length (samples), varint J (envelope blocks; 0 and block 0: no envelope,
+    g = 1), J x int8 gain codes, then the step table of the B bands (B follows from K):
+    u8 mode 0 and B x u8 codes, or mode 1, the first code (u8) and B - 1 signed 4-bit deltas
+    packed two a byte, high nibble first. A signal of fewer than 8 envelope blocks (a
+    20,000-sample profile played at 50 mm/s spans 4) has no envelope.
 """
 
 from __future__ import annotations
@@ -92,13 +95,16 @@ class Side:
     gains: NDArray[np.int64]  # J int8 envelope codes
     steps: NDArray[np.int64]  # B u8 step codes of the half-octave bands
 
+    @property
+    def has_envelope(self) -> bool:
+        return self.gains.size > 0
+
     def to_bytes(self) -> bytes:
         return b"".join(
             [
                 varints(np.array([self.block, self.gains.size])),
                 self.gains.astype(np.int8).tobytes(),
-                varints(np.array([self.steps.size])),
-                self.steps.astype(np.uint8).tobytes(),
+                _pack_steps(self.steps),
             ]
         )
 
@@ -106,19 +112,50 @@ class Side:
     def from_bytes(cls, buf: memoryview, n: int, k: int) -> Side:
         """Parse and check the side section of an N-sample signal with K in-band components."""
         (block, count), off = read_varints(buf, 0, 2)
-        if not 1 <= block <= n or count != -(-n // block):
+        if count == 0:
+            if block != 0:
+                raise CodecError("perceptual side section: block length without an envelope")
+        elif not 1 <= block <= n or count != -(-n // block):
             raise CodecError(f"perceptual envelope of {count} blocks of {block} for N={n}")
         if off + count > len(buf):
             raise CodecError("truncated perceptual envelope")
         gains = np.frombuffer(buf, np.int8, count=count, offset=off).astype(np.int64)
-        off += count
-        (nb,), off = read_varints(buf, off, 1)
-        if nb != band_edges(k).size - 1:
-            raise CodecError(f"perceptual step table of {nb} bands for K={k}")
-        if off + nb != len(buf):
-            raise CodecError("perceptual step table does not fill the side section")
-        steps = np.frombuffer(buf, np.uint8, count=nb, offset=off).astype(np.int64)
+        steps = _unpack_steps(buf, off + count, band_edges(k).size - 1)
         return cls(block=int(block), gains=gains, steps=steps)
+
+
+def _pack_steps(steps: NDArray[np.int64]) -> bytes:
+    """The step table: mode 1 (the first code, then 4-bit signed deltas, two a byte, high
+    nibble first) when every delta lies in -8..7, else mode 0 (one u8 a band)."""
+    d = np.diff(steps)
+    if d.size == 0 or np.any(d < -8) or np.any(d > 7):
+        return bytes([0]) + steps.astype(np.uint8).tobytes()
+    nib = (d & 0xF).astype(np.uint8)
+    if nib.size % 2:
+        nib = np.append(nib, np.uint8(0))
+    return bytes([1, int(steps[0])]) + ((nib[0::2] << 4) | nib[1::2]).tobytes()
+
+
+def _unpack_steps(buf: memoryview, off: int, bands: int) -> NDArray[np.int64]:
+    """Inverse of :func:`_pack_steps`; the table must fill the rest of the section."""
+    if off >= len(buf):
+        raise CodecError("perceptual step table missing")
+    mode = buf[off]
+    if mode == 0:
+        if off + 1 + bands != len(buf):
+            raise CodecError(f"perceptual step table does not hold {bands} bands")
+        return np.frombuffer(buf, np.uint8, count=bands, offset=off + 1).astype(np.int64)
+    nbytes = (bands - 1 + 1) // 2
+    if mode != 1 or bands < 2 or off + 2 + nbytes != len(buf):
+        raise CodecError(f"perceptual step table does not hold {bands} bands")
+    packed = np.frombuffer(buf, np.uint8, count=nbytes, offset=off + 2)
+    nib = np.empty(2 * nbytes, np.int64)
+    nib[0::2], nib[1::2] = packed >> 4, packed & 0xF
+    d = np.where(nib >= 8, nib - 16, nib)[: bands - 1]
+    steps = np.concatenate([[buf[off + 1]], d]).cumsum()
+    if steps.min() < 0 or steps.max() > 255:
+        raise CodecError("perceptual step table outside 0..255")
+    return steps
 
 
 def band_edges(k: int) -> NDArray[np.int64]:
@@ -131,6 +168,22 @@ def band_edges(k: int) -> NDArray[np.int64]:
         e = max(e + 1, (181 * e) // 128)
     edges.append(k)
     return np.array(edges, dtype=np.int64)
+
+
+#: A signal of fewer envelope blocks than this has no envelope (g = 1): too short to vary.
+MIN_ENVELOPE_BLOCKS = 8
+
+
+def envelope_for(x: NDArray[np.float64], rate_hz: float) -> tuple[int, NDArray[np.int64]]:
+    """(block, gain codes) of a signal, or (0, no codes) when it gets no envelope: fewer than
+    ``MIN_ENVELOPE_BLOCKS`` blocks, or every code 0."""
+    block = envelope_block(x.size, rate_hz)
+    if -(-x.size // block) < MIN_ENVELOPE_BLOCKS:
+        return 0, np.zeros(0, np.int64)
+    codes = envelope_codes(x, block)
+    if not codes.any():
+        return 0, np.zeros(0, np.int64)
+    return block, codes
 
 
 def envelope_block(n: int, rate_hz: float) -> int:
@@ -168,7 +221,9 @@ def gain_at(codes: NDArray[np.int64], block: int, t: NDArray[np.float64]) -> NDA
 
 
 def gain(codes: NDArray[np.int64], block: int, n: int) -> NDArray[np.float64]:
-    """g at the N samples of the signal."""
+    """g at the N samples of the signal (1 without an envelope)."""
+    if codes.size == 0:
+        return np.ones(n)
     return gain_at(codes, block, np.arange(n, dtype=np.float64))
 
 

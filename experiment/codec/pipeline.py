@@ -419,10 +419,9 @@ def _scene_rate_hz(texture: Texture, params: CodecParams) -> float:
 def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     """Steps 3-5 of the perceptual method (:mod:`experiment.codec.perceptual`)."""
     n = texture.n
-    block = pq.envelope_block(n, _scene_rate_hz(texture, params))
-    gains = pq.envelope_codes(texture.values, block)
-    g = pq.gain(gains, block, n)
-    c = dctmod.dct(texture.values / g)[:k]
+    block, gains = pq.envelope_for(texture.values, _scene_rate_hz(texture, params))
+    c = dctmod.dct(texture.values / pq.gain(gains, block, n) if gains.size else texture.values)
+    c = c[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
     thr = threshold_db(texture, k, params, load_curve(params.curve))

@@ -45,8 +45,11 @@ __all__ = [
     "Target",
     "Outcome",
     "parse_target",
+    "boundary",
     "free_parameter",
+    "grid",
     "search",
+    "with_parameter",
 ]
 
 KINDS = ("stsim", "snr", "size")
@@ -160,54 +163,72 @@ def search(
     if target.kind == "stsim":
         metrics.require_metrics()
     parameter = free_parameter(params)
-    grid, _ = _grid(parameter, params)
+    values = grid(parameter, params)
     run = evaluate or _evaluate
     seen: dict[int, tuple[Any, dict[str, Any], bool]] = {}
     trace: list[dict[str, Any]] = []
 
     def ok(i: int) -> bool:
         if i not in seen:
-            p = _with(params, parameter, grid[i])
+            p = _with(params, parameter, values[i])
             report, figures = run(texture, p, target.kind)
             good = _meets(target, figures)
             seen[i] = (p, report, good)
-            trace.append({parameter: grid[i], **figures, "meets": good})
+            trace.append({parameter: values[i], **figures, "meets": good})
         return seen[i][2]
 
     # The grid runs from the coarsest setting (index 0) to the finest. Quality targets want
-    # the coarsest setting that meets them, size targets the finest that fits: both are a
-    # boundary between settings that do and settings that do not, found by bisection.
-    last = len(grid) - 1
-    if target.kind != "size":
-        if ok(0):
-            best = 0
-        elif not ok(last):
-            return _fail(target, parameter, seen, trace)
-        else:
-            lo_i, hi_i = 0, last  # lo misses, hi meets
-            while hi_i - lo_i > 1:
-                mid = (lo_i + hi_i) // 2
-                if ok(mid):
-                    hi_i = mid
-                else:
-                    lo_i = mid
-            best = hi_i
-    else:
-        if ok(last):
-            best = last
-        elif not ok(0):
-            return _fail(target, parameter, seen, trace)
-        else:
-            lo_i, hi_i = 0, last  # lo fits, hi does not
-            while hi_i - lo_i > 1:
-                mid = (lo_i + hi_i) // 2
-                if ok(mid):
-                    lo_i = mid
-                else:
-                    hi_i = mid
-            best = lo_i
+    # the coarsest setting that meets them, size targets the finest that fits.
+    best = boundary(ok, len(values), coarsest=target.kind != "size")
+    if best is None:
+        return _fail(target, parameter, seen, trace)
     p, report, _ = seen[best]
-    return Outcome(p, report, parameter, grid[best], True, trace)
+    return Outcome(p, report, parameter, values[best], True, trace)
+
+
+def boundary(ok: Callable[[int], bool], size: int, *, coarsest: bool) -> int | None:
+    """Bisection for the edge of the settings 0..size-1 (coarsest first) where ``ok`` holds.
+
+    ``coarsest``: the lowest index where ``ok`` holds (``ok`` assumed to hold from some index
+    on); otherwise the highest (``ok`` assumed to hold up to some index). Tries both ends,
+    then bisects: at most 2 + ceil(log2 size) calls. None when neither end qualifies.
+    """
+    last = size - 1
+    if coarsest:
+        if ok(0):
+            return 0
+        if not ok(last):
+            return None
+        lo, hi = 0, last  # lo misses, hi meets
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if ok(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+    if ok(last):
+        return last
+    if not ok(0):
+        return None
+    lo, hi = 0, last  # lo fits, hi does not
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def grid(parameter: str, params: Any) -> list[float]:
+    """The settings of ``parameter`` the search walks, from the coarsest to the finest."""
+    return _grid(parameter, params)[0]
+
+
+def with_parameter(params: Any, parameter: str, value: float) -> Any:
+    """``params`` with the searched parameter set to ``value``."""
+    return _with(params, parameter, value)
 
 
 def _meets(target: Target, figures: dict[str, Any]) -> bool:
