@@ -9,7 +9,7 @@ method                    parameter searched            range, resolution
 linear, log               L (levels)                    L_min..4096, integers
 threshold                 b0 (shift, dB)                -60..+60 dB, 0.25 dB
 threshold+linear / +log   L, or b0 when L is given      as above
-perceptual                w (relative step)             0.001..10, 1 % (geometric)
+perceptual                w (relative step)             0.001..100, 1 % (geometric)
 ========================  ===========================  ===================================
 
 Targets
@@ -22,7 +22,7 @@ Search
     and size falls along it as a rule, but not strictly (a finer grid can move levels so
     that one component lands worse). The search tries both ends, then bisects between a
     setting that misses the target and one that meets it, so it evaluates at most
-    2 + ceil(log2 G) settings for a grid of G (at most 14: 4095 levels, 481 shifts, 927
+    2 + ceil(log2 G) settings for a grid of G (at most 14: 4095 levels, 481 shifts, 1159
     steps), each an encode, a decode and, for ST-SIM, a score of the decoded signal. It
     returns a setting that meets the target next to one that does not; where the measure
     is not monotone a smaller file may exist elsewhere in the range, and the trace (every
@@ -55,7 +55,7 @@ __all__ = [
 KINDS = ("stsim", "snr", "size")
 _LEVELS = (2, 4096)
 _SHIFT = (-60.0, 60.0, 0.25)
-_STEP = (0.001, 10.0, 1.01)
+_STEP = (0.001, 100.0, 1.01)
 
 
 @dataclass(frozen=True)
