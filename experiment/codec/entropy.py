@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,55 +70,116 @@ class Coded:
 def huffman_size(symbols: NDArray[np.int64], alphabet: int) -> tuple[int, huffman.HuffmanTable]:
     """Exact size in bytes of :func:`~experiment.codec.streams.huffman_block` and its table."""
     table = huffman.build_table(symbols)
+    return huffman_size_of_counts(np.bincount(symbols), alphabet), table
+
+
+def huffman_size_of_counts(counts: NDArray[np.int64], alphabet: int) -> int:
+    """Exact size in bytes of the Huffman block of symbols with histogram ``counts``."""
+    freq = counts[counts > 0]
+    lengths = np.asarray(huffman.code_lengths_of(freq.tolist()), np.int64)
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    counts = np.bincount(symbols)
-    lengths = np.zeros(counts.size, np.int64)
-    lengths_of = table.lengths()
-    lengths[list(lengths_of)] = list(lengths_of.values())
-    nbits = int(np.dot(counts, lengths[: counts.size]))
-    size = 1 + 1 + 4 * table.max_length + width * len(table.symbols) + 8 + (nbits + 7) // 8
-    return size, table
+    nbits = int(np.dot(freq, lengths))
+    return 1 + 1 + 4 * int(lengths.max()) + width * int(freq.size) + 8 + (nbits + 7) // 8
 
 
-def stream_entropy_bits(idx: NDArray[np.int64], mask: NDArray[np.bool_], levels: int) -> float:
+def fixed_size(n: int, alphabet: int) -> int:
+    """Exact size in bytes of :func:`~experiment.codec.streams.fixed_block` of n indices."""
+    return 1 + (n * max(1, math.ceil(math.log2(alphabet))) + 7) // 8
+
+
+def stream_entropy_bits(
+    idx: NDArray[np.int64],
+    mask: NDArray[np.bool_],
+    levels: int,
+    counts: NDArray[np.int64] | None = None,
+) -> float:
     """Zeroth-order bound K H0 (bits) of the K in-band quantizer outputs.
 
     The positions the quantizer did not store (truncated, or exact zeros of the log
     quantizer) count as one more symbol, so streams with and without a zero map compare.
     """
     k = mask.size
-    counts = np.bincount(idx, minlength=levels + 1)
-    counts[levels] += k - int(np.count_nonzero(mask))
+    counts = np.bincount(idx, minlength=levels) if counts is None else counts
     c = counts[counts > 0].astype(np.float64)
+    unstored = k - idx.size
+    if unstored:
+        c = np.append(c, float(unstored))
     return float(k * math.log2(k) - np.sum(c * np.log2(c))) if k else 0.0
 
 
-def _symbols(symbols: NDArray[np.int64], alphabet: int, coder: str) -> tuple[str, bytes]:
-    """The symbol section of ``symbols`` with ``coder`` (``auto``: the smaller)."""
+def _estimates(
+    symbols: NDArray[np.int64], counts: NDArray[np.int64], alphabet: int, coder: str
+) -> dict[str, tuple[float, Any]]:
+    """Size in bytes of the symbol section by each allowed coder, and what realises it:
+    exact for Huffman and fixed (from the histogram), the chosen model's cost for rANS
+    (its banded or adaptive models, for streams long enough to have them)."""
+    n = symbols.size
+    if n == 0:
+        return {"huffman" if coder == "auto" else coder: (0.0, None)}
+    out: dict[str, tuple[float, Any]] = {}
+    if coder in ("auto", "fixed"):
+        out["fixed"] = (float(fixed_size(n, alphabet)), None)
+    if coder in ("auto", "huffman"):
+        out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
+    if coder in ("auto", "rans"):
+        from experiment.codec import rans
+
+        if n >= 2 * rans.MIN_BAND:
+            p = rans.plan(symbols)
+            out["rans"] = (p.estimate, p)
+        else:
+            out["rans"] = (rans.estimate_size(counts), None)
+    return out
+
+
+#: A runner-up within this factor of the best estimate is realised and measured too.
+_CLOSE = 1.02
+
+
+def _realise(symbols: NDArray[np.int64], alphabet: int, coder: str, plan: Any = None) -> bytes:
     if symbols.size == 0:
-        return ("huffman" if coder == "auto" else coder), b""
+        return b""
     if coder == "fixed":
-        return "fixed", fixed_block(symbols, alphabet)
+        return fixed_block(symbols, alphabet)
     if coder == "huffman":
-        return "huffman", huffman_block(symbols, alphabet)
-    from experiment.codec.rans import rans_block
+        return huffman_block(symbols, alphabet)
+    from experiment.codec import rans
 
-    rans = rans_block(symbols)
-    if coder == "rans":
-        return "rans", rans
-    hsize, _ = huffman_size(symbols, alphabet)
-    fsize = 1 + (symbols.size * max(1, math.ceil(math.log2(alphabet))) + 7) // 8
-    if fsize < min(hsize, len(rans)):
-        return "fixed", fixed_block(symbols, alphabet)
-    if hsize < len(rans):
-        return "huffman", huffman_block(symbols, alphabet)
-    return "rans", rans
+    return rans.encode_plan(plan) if plan is not None else rans.rans_block(symbols)
 
 
-def _plain(idx, mask, levels, coder) -> Coded:
-    zkind, zblock = zeromap_block(mask)
-    entropy, block = _symbols(idx, levels, coder)
-    return Coded(entropy, zkind, zblock, block, mask, idx)
+def _symbols(
+    symbols: NDArray[np.int64],
+    counts: NDArray[np.int64],
+    alphabet: int,
+    coder: str,
+    est: dict[str, tuple[float, Any]] | None = None,
+) -> tuple[str, bytes]:
+    """The symbol section: the coder with the smallest size (realised; two are realised and
+    measured when their estimates lie within 2 %)."""
+    est = _estimates(symbols, counts, alphabet, coder) if est is None else est
+    ranked = sorted(est, key=lambda name: est[name][0])
+    best = ranked[0]
+    block = _realise(symbols, alphabet, best, est[best][1])
+    if len(ranked) > 1 and est[ranked[1]][0] <= _CLOSE * max(est[best][0], 1.0):
+        other = _realise(symbols, alphabet, ranked[1], est[ranked[1]][1])
+        if len(other) < len(block):
+            return ranked[1], other
+    return best, block
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    name: str
+    mask: NDArray[np.bool_]
+    symbols: NDArray[np.int64]
+    counts: NDArray[np.int64]
+    zkind: str
+    zblock: bytes
+    fill: int = 0
+    fill2: int = 0
+    selector: NDArray[np.bool_] | None = None
+    prefix: bytes = b""
 
 
 def _listed(mask: NDArray[np.bool_], keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -129,39 +191,47 @@ def _listed(mask: NDArray[np.bool_], keep: NDArray[np.bool_]) -> NDArray[np.bool
     return out
 
 
-def _fill(idx, mask, levels, coder, level: int, zero_value: bool) -> Coded | None:
-    if not zero_value and not mask.all():
+def _fill(idx, mask, counts, level: int, zero_value: bool) -> _Candidate | None:
+    if (not zero_value and not mask.all()) or level >= 65535:
         return None  # a non-zero fill would also fill the truncated positions
-    if level >= 65535:
-        return None
     keep = idx != level
     new_mask = _listed(mask, keep)
     zkind, zblock = zeromap_block(new_mask)
-    entropy, block = _symbols(idx[keep], levels, coder)
+    rest = counts.copy()
+    rest[level] = 0
     fill = 0 if zero_value else level + 1
-    return Coded(entropy, zkind, zblock, block, new_mask, idx[keep], fill=fill)
+    return _Candidate("fill", new_mask, idx[keep], rest, zkind, zblock, fill=fill)
 
 
-def _fill2(idx, mask, levels, coder, first: int, second: int) -> Coded | None:
+def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
     if not mask.all() or max(first, second) >= 65535:
         return None
-    a, b = idx == first, idx == second
-    keep = ~(a | b)
+    b = idx == second
+    keep = ~((idx == first) | b)
     zkind, zblock = zeromap_block(keep)
     selector = b[~keep]
-    entropy, block = _symbols(idx[keep], levels, coder)
-    sel = np.packbits(selector).tobytes()
-    return Coded(
-        entropy,
-        zkind,
-        zblock,
-        sel + block,
+    rest = counts.copy()
+    rest[[first, second]] = 0
+    return _Candidate(
+        "fill2",
         keep,
         idx[keep],
+        rest,
+        zkind,
+        zblock,
         fill=first + 1,
         fill2=second + 1,
         selector=selector,
+        prefix=np.packbits(selector).tobytes(),
     )
+
+
+def _lower_bound(c: _Candidate, alphabet: int) -> float:
+    """Bytes a candidate costs at least: its zero map and selector, and its symbols at the
+    zeroth-order bound."""
+    from experiment.codec.rans import entropy_bits
+
+    return len(c.zblock) + len(c.prefix) + entropy_bits(c.counts) / 8.0
 
 
 def code_indices(
@@ -172,6 +242,7 @@ def code_indices(
     *,
     zero_level: int | None = None,
     dominant_nonzero: bool = False,
+    counts: NDArray[np.int64] | None = None,
 ) -> Coded:
     """Code the stored indices ``idx`` (at the True positions of ``mask``) and their map.
 
@@ -188,34 +259,66 @@ def code_indices(
     dominant_nonzero : bool
         The quantizer is mid-rise (the paper's): its dominant levels are not zero, and the
         ``fill`` and ``fill2`` candidates use them (only when every component is stored).
+    counts : ndarray, optional
+        ``bincount(idx, minlength=levels)``, when the caller has it.
 
     Returns
     -------
     Coded
-        The smallest candidate (see the module docstring).
+        The smallest candidate (see the module docstring). Every candidate's zero map is
+        built; the symbol sections are sized from their histograms (exactly for Huffman and
+        fixed) and only the best is coded, with the runner-up too when within 2 %.
     """
     if coder not in CODERS:
         raise CodecError(f"unknown entropy coder {coder!r} (choose from {', '.join(CODERS)})")
-    best = _plain(idx, mask, levels, coder)
-    if coder == "fixed" or idx.size == 0:
-        return best
-    counts = np.bincount(idx, minlength=levels)
+    if counts is None:
+        counts = np.bincount(idx, minlength=levels)
+    zkind, zblock = zeromap_block(mask)
+    cands = [_Candidate("plain", mask, idx, counts, zkind, zblock)]
     n = idx.size
-    candidates: list[Coded | None] = []
-    if zero_level is not None and 0 <= zero_level < levels:
-        if counts[zero_level] >= _FILL_SHARE * n:
-            candidates.append(_fill(idx, mask, levels, coder, zero_level, zero_value=True))
-    elif dominant_nonzero and n >= 2:
-        order = np.argsort(counts, kind="stable")[::-1]
-        first, second = int(order[0]), int(order[1])
-        if counts[first] >= _FILL_SHARE * n:
-            candidates.append(_fill(idx, mask, levels, coder, first, zero_value=False))
-        if counts[first] + counts[second] >= _FILL2_SHARE * n and counts[second] > 0:
-            candidates.append(_fill2(idx, mask, levels, coder, first, second))
-    for cand in candidates:
-        if cand is not None and cand.nbytes < best.nbytes:
-            best = cand
-    return best
+    if coder != "fixed" and n:
+        if zero_level is not None and 0 <= zero_level < levels:
+            if counts[zero_level] >= _FILL_SHARE * n:
+                cands.append(_fill(idx, mask, counts, zero_level, zero_value=True))
+        elif dominant_nonzero and n >= 2:
+            first = int(np.argmax(counts))
+            top = counts[first]
+            rest = counts.copy()
+            rest[first] = -1
+            second = int(np.argmax(rest))
+            if top >= _FILL_SHARE * n:
+                cands.append(_fill(idx, mask, counts, first, zero_value=False))
+            if top + counts[second] >= _FILL2_SHARE * n and counts[second] > 0:
+                cands.append(_fill2(idx, mask, counts, first, second))
+    sized = []
+    for c in cands:
+        if c is None:
+            continue
+        est = _estimates(c.symbols, c.counts, levels, coder)
+        total = len(c.zblock) + len(c.prefix) + min(v[0] for v in est.values())
+        sized.append((total, c, est))
+    sized.sort(key=lambda t: t[0])
+    best_total, best, best_est = sized[0]
+    entropy, block = _symbols(best.symbols, best.counts, levels, coder, best_est)
+    real = len(best.zblock) + len(best.prefix) + len(block)
+    for total, c, est in sized[1:]:
+        if _lower_bound(c, levels) >= real or total > _CLOSE * best_total + 16:
+            continue
+        e2, b2 = _symbols(c.symbols, c.counts, levels, coder, est)
+        r2 = len(c.zblock) + len(c.prefix) + len(b2)
+        if r2 < real:
+            best, entropy, block, real = c, e2, b2, r2
+    return Coded(
+        entropy,
+        best.zkind,
+        best.zblock,
+        best.prefix + block,
+        best.mask,
+        best.symbols,
+        fill=best.fill,
+        fill2=best.fill2,
+        selector=best.selector,
+    )
 
 
 def read_indices(

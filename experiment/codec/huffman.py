@@ -22,7 +22,15 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["HuffmanTable", "build_table", "encode", "decode", "code_lengths", "entropy_bits"]
+__all__ = [
+    "HuffmanTable",
+    "build_table",
+    "encode",
+    "decode",
+    "code_lengths",
+    "code_lengths_of",
+    "entropy_bits",
+]
 
 #: Longest code accepted from a file. With at most 2**32 symbols a Huffman code is never
 #: longer than 46 bits (Fibonacci bound), so anything longer is corrupt.
@@ -124,6 +132,11 @@ def _code_lengths(freq: list[int]) -> list[int]:
     for i in range(2 * n - 3, -1, -1):  # children were created before their parents
         depth[i] = depth[parent[i]] + 1
     return depth[:n]
+
+
+def code_lengths_of(freq: list[int]) -> list[int]:
+    """Huffman code length of each symbol of frequency ``freq[i]`` (> 0), as in a table."""
+    return _code_lengths(freq)
 
 
 def build_table(symbols: NDArray[np.integer]) -> HuffmanTable:

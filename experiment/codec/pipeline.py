@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -281,16 +282,33 @@ class ErrorStats:
         return d
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Encoded:
-    """Result of :func:`encode`: the ``.vtc`` bytes and what the decoder will reproduce."""
+    """Result of :func:`encode`: the ``.vtc`` bytes and what the decoder will reproduce.
+
+    ``spectrum`` (the K quantized components that :func:`decode` reproduces bit for bit) and
+    ``stats`` (the honest sizes) are computed on first access: encoding itself needs only
+    the file.
+    """
 
     data: bytes
     header: Header
-    spectrum: NDArray[np.float64]  # quantized in-band spectrum, K values
-    stats: CompressionStats
     params: CodecParams
     side: pq.Side | None = None  # the perceptual quantizer's envelope and step table
+    stage: Any = field(default=None, repr=False)  # what the stats are computed from
+
+    @cached_property
+    def spectrum(self) -> NDArray[np.float64]:
+        st = self.stage
+        spectrum = spectrum_of(self.header, st.mask, st.stored, st.selector)
+        if self.header.quantizer == "perceptual":
+            spectrum[0] = self.header.base  # the mean, stored exactly
+        return spectrum
+
+    @cached_property
+    def stats(self) -> CompressionStats:
+        h = self.header
+        return _stats(self.params, h.n, h.k, int(self.stage.stored.size), self.data, self.stage)
 
 
 def encode(texture: Texture, params: CodecParams) -> Encoded:
@@ -302,7 +320,6 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
         ``.data`` is the ``.vtc`` file; ``.spectrum`` the K quantized components that
         :func:`decode` reproduces bit for bit; ``.stats`` the honest sizes.
     """
-    n = texture.n
     k = band_limit(texture, params)
     if params.method == "perceptual":
         stage, curve_name = _perceptual_stage(texture, params, k), params.curve
@@ -315,13 +332,7 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     header = _header(texture, params, k, stage, curve_name)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
-    spectrum = spectrum_of(header, stage.mask, stage.stored, stage.selector)
-    if header.quantizer == "perceptual":
-        spectrum[0] = header.base  # the mean, stored exactly
-    stats = _stats(params, n, k, int(stage.stored.size), data, stage, spectrum)
-    return Encoded(
-        data=data, header=header, spectrum=spectrum, stats=stats, params=params, side=stage.side
-    )
+    return Encoded(data=data, header=header, params=params, side=stage.side, stage=stage)
 
 
 def _stored_mask(
@@ -490,6 +501,19 @@ def _header(
     )
 
 
+def _nonzero(stage: _Stage, k: int) -> int:
+    """Non-zero components of the decoded spectrum, without building it."""
+    stored = int(np.count_nonzero(stage.stored))
+    unlisted = k - int(stage.stored.size)
+    if stage.fill == 0 or not unlisted:
+        return stored
+    if not stage.fill2:
+        return stored + unlisted  # a non-zero fill level (a zero one is written as fill 0)
+    second = int(np.count_nonzero(stage.selector))
+    zero2 = float(dequantize(np.array([stage.fill2 - 1]), stage.qp)[0]) == 0.0
+    return stored + unlisted - (second if zero2 else 0)
+
+
 def _stats(
     params: CodecParams,
     n: int,
@@ -497,7 +521,6 @@ def _stats(
     m: int,
     data: bytes,
     stage: _Stage,
-    spectrum: NDArray[np.float64],
 ) -> CompressionStats:
     """Honest sizes of an encoding: the whole file against N 16-bit samples (and K)."""
     total = len(data)
@@ -513,7 +536,7 @@ def _stats(
         paper_ratio=paper_ratio(params, n, m),
         kept_components=k,
         dropped_components=n - k,
-        nonzero_components=int(np.count_nonzero(spectrum)),
+        nonzero_components=_nonzero(stage, k),
         total_components=n,
         header_bytes=total - payload - zbytes,
         zeromap_bytes=zbytes,

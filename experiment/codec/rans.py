@@ -11,7 +11,7 @@ Bands
     floor((b + 1) n / B) - 1, B a power of two) and each band has its own model: a DCT
     spectrum's statistics change with frequency, so B > 1 codes below the stream's own H0.
 Models (the block's mode)
-    ``static`` (0): every band's histogram travels in the block (B <= 64). ``adaptive``
+    ``static`` (0): every band's histogram travels in the block (B <= 16). ``adaptive``
     (1): only the first band's histogram travels; band b > 0 is coded with the decayed
     histogram of the bands before it, h_b = sum_{j<b} 2^-(b-1-j) c_j, plus 1/8 for every
     symbol (B <= 256), which the decoder rebuilds from the bands it has decoded. The mode
@@ -38,6 +38,7 @@ checks every size against the buffer and the expected symbol count before it all
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,20 +58,27 @@ __all__ = [
     "varints",
     "read_varints",
     "entropy_bits",
+    "estimate_size",
+    "Plan",
+    "plan",
+    "encode_plan",
 ]
 
 #: Model modes.
 STATIC, ADAPTIVE = 0, 1
 #: Largest number of bands of the static and of the adaptive mode.
-MAX_BANDS = 64
+MAX_BANDS = 16
 MAX_ADAPTIVE_BANDS = 256
-#: The adaptive mode is estimated only for streams of at least this many symbols.
-ADAPTIVE_MIN = 8192
+#: An adaptive band holds at least this many symbols (no table to pay for: only the model's lag).
+MIN_ADAPTIVE_BAND = 128
+#: The adaptive mode is considered only for streams of at least this many symbols (each band
+#: costs a model and a coder call; below this the work would outweigh what it saves).
+ADAPTIVE_MIN = 32768
 #: Decay of the adaptive histogram from one band to the next, and the floor every symbol gets.
 ADAPTIVE_DECAY = 0.5
 ADAPTIVE_FLOOR = 0.125
 #: A band holds at least this many symbols (a table per fewer symbols costs more than it saves).
-MIN_BAND = 256
+MIN_BAND = 1024
 
 
 def _constriction():  # imported on first use: the codec's other paths do not need it
@@ -201,9 +209,9 @@ def _varint_bytes(counts: NDArray[np.int64]) -> int:
     )
 
 
-def _bands_upto(n: int, limit: int) -> int:
+def _bands_upto(n: int, limit: int, min_band: int = 0) -> int:
     top = 1
-    while top * 2 <= limit and n // (top * 2) >= MIN_BAND:
+    while top * 2 <= limit and n // (top * 2) >= (min_band or MIN_BAND):
         top *= 2
     return top
 
@@ -243,8 +251,8 @@ def _coded_bits(table: NDArray[np.int64], models: NDArray[np.float64]) -> float:
     return float(np.sum(table * (np.log2(totals) - np.log2(m))))
 
 
-def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray[np.int64]]:
-    """(mode, B, B x A table) of the smallest estimated block.
+def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray[np.int64], float]:
+    """(mode, B, B x A table, estimated bytes of model and payload) of the smallest block.
 
     ``codes`` are symbol ranks 0..used-1. Static: the bands' entropy plus their tables;
     bands of B = 64, 32, ... nest, so one histogram of the finest split gives them all.
@@ -265,7 +273,7 @@ def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray
         b //= 2
     assert best is not None
     if n >= ADAPTIVE_MIN:
-        top = _bands_upto(n, MAX_ADAPTIVE_BANDS)
+        top = _bands_upto(n, MAX_ADAPTIVE_BANDS, MIN_ADAPTIVE_BAND)
         table = _histograms(codes, used, top)
         b = top
         while b >= 2:
@@ -274,7 +282,31 @@ def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray
                 best = (cost, ADAPTIVE, b, table)
             table = table[0::2] + table[1::2]
             b //= 2
-    return best[1], best[2], best[3]
+    return best[1], best[2], best[3], best[0]
+
+
+def _varint_len(v: int) -> int:
+    return max(1, (int(v).bit_length() + 6) // 7)
+
+
+def estimate_size(counts: NDArray[np.integer]) -> float:
+    """Bytes of the block of symbols with histogram ``counts`` under the single-band static
+    model: the symbol list, the table, and the zeroth-order bound in 32-bit words plus one
+    for the coder's final state (the banded models :func:`choose_model` may pick can only
+    be smaller by their estimate)."""
+    c = np.asarray(counts, dtype=np.int64)
+    values = np.flatnonzero(c)
+    used = int(values.size)
+    if used == 0:
+        return 0.0
+    head = _varint_len(used) + _varint_len(int(values[0]))
+    head += int(values.size - 1 + np.count_nonzero(np.diff(values) > 128))
+    if used == 1:
+        return float(head + 3)
+    freq = c[values]
+    table = _varint_len(used) + _varint_bytes(freq)
+    words = math.ceil(entropy_bits(freq) / 32.0) + 1
+    return float(head + 2 + table + _varint_len(words) + 4 * words)
 
 
 def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:
@@ -325,14 +357,20 @@ def _model(model_mod, weights: NDArray[np.float64]):
     return model_mod.Categorical(weights, perfect=False)
 
 
-def rans_block(
-    symbols: NDArray[np.integer], bands: int | None = None, mode: int | None = None
-) -> bytes:
-    """rANS block of non-negative integer ``symbols`` (see the module docstring).
+@dataclass(frozen=True)
+class Plan:
+    """How :func:`rans_block` will code a stream: its symbols, model and estimated size."""
 
-    ``bands`` and ``mode`` force the band count (a power of two) and the model mode; by
-    default both come from :func:`choose_model`.
-    """
+    values: NDArray[np.int64]  # the used symbols, increasing
+    codes: NDArray[np.int64]  # each symbol's rank among them
+    mode: int
+    bands: int
+    table: NDArray[np.int64]
+    estimate: float  # bytes of the whole block (the payload from the model's cost)
+
+
+def plan(symbols: NDArray[np.integer], bands: int | None = None, mode: int | None = None) -> Plan:
+    """The model of :func:`rans_block` for ``symbols`` (chosen, or forced by ``bands``/``mode``)."""
     s = np.asarray(symbols, dtype=np.int64)
     if s.size == 0:
         raise CodecError("no symbols to code")
@@ -347,19 +385,42 @@ def rans_block(
     else:
         values, codes = np.unique(s, return_inverse=True)
     used = int(values.size)
-    head = varints(np.concatenate([[used, values[0]], np.diff(values) - 1]))
     if used == 1:
-        return head + bytes([STATIC]) + varints(np.array([1, 0]))
+        return Plan(values, codes, STATIC, 1, np.zeros((1, 1), np.int64), 4.0)
     if bands is None:
-        mode, nb, table = choose_model(codes, used)
+        mode, nb, table, cost = choose_model(codes, used)
     else:
         nb, mode = int(bands), STATIC if mode is None else int(mode)
         table = _histograms(codes, used, nb)
+        models = table.astype(np.float64) if mode == STATIC else adaptive_models(table)
+        cost = _coded_bits(table, models) / 8.0
+    head = _varint_len(used) + int(used) + 2 + _varint_len(nb) + 6
+    return Plan(values, codes, int(mode), int(nb), table, head + cost)
+
+
+def rans_block(
+    symbols: NDArray[np.integer], bands: int | None = None, mode: int | None = None
+) -> bytes:
+    """rANS block of non-negative integer ``symbols`` (see the module docstring).
+
+    ``bands`` and ``mode`` force the band count (a power of two) and the model mode; by
+    default both come from :func:`choose_model`.
+    """
+    return encode_plan(plan(symbols, bands, mode))
+
+
+def encode_plan(p: Plan) -> bytes:
+    """The block of a :class:`Plan`."""
+    values, used = p.values, int(p.values.size)
+    head = varints(np.concatenate([[used, values[0]], np.diff(values) - 1]))
+    if used == 1:
+        return head + bytes([STATIC]) + varints(np.array([1, 0]))
+    table, nb, mode = p.table, p.bands, p.mode
     models = table.astype(np.float64) if mode == STATIC else adaptive_models(table)
     model_mod, stack = _constriction()
     coder = stack.AnsCoder()
-    edges = band_edges(s.size, nb)
-    c32 = codes.astype(np.int32)
+    edges = band_edges(p.codes.size, nb)
+    c32 = p.codes.astype(np.int32)
     for b in range(nb - 1, -1, -1):  # a stack: the last band in is the first out
         coder.encode_reverse(c32[edges[b] : edges[b + 1]], _model(model_mod, models[b]))
     words = coder.get_compressed()
