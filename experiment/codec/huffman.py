@@ -255,15 +255,21 @@ def encode(symbols: NDArray[np.integer], table: HuffmanTable) -> bitarray:
 
 def decode(bits: bitarray, table: HuffmanTable, n: int) -> NDArray[np.int64]:
     """Decode exactly ``n`` symbols from ``bits``; raise :class:`CodecError` otherwise."""
+    it = canonical_decode(bits, list(table.count), list(table.symbols))
     try:
-        out = np.array(
-            list(canonical_decode(bits, list(table.count), list(table.symbols))), dtype=np.int64
-        )
+        # straight into an array of the expected size: no list of n Python ints
+        out = np.fromiter(it, dtype=np.int64, count=n)
+    except ValueError as exc:
+        if "iterator too short" in str(exc):
+            raise CodecError(f"Huffman payload holds fewer than the header's {n} symbols") from None
+        raise CodecError(f"corrupt Huffman payload ({exc})") from None
+    try:
+        next(it)
+    except StopIteration:
+        return out
     except ValueError as exc:
         raise CodecError(f"corrupt Huffman payload ({exc})") from None
-    if out.size != n:
-        raise CodecError(f"Huffman payload holds {out.size} symbols, header says {n}")
-    return out
+    raise CodecError(f"Huffman payload holds more than the header's {n} symbols")
 
 
 def code_lengths(symbols: NDArray[np.integer], table: HuffmanTable) -> NDArray[np.int64]:

@@ -308,7 +308,7 @@ class Encoded:
     @cached_property
     def stats(self) -> CompressionStats:
         h = self.header
-        return _stats(self.params, h.n, h.k, int(self.stage.stored.size), self.data, self.stage)
+        return _stats(self.params, h.n, h.k, self.stage.m, self.data, self.stage)
 
 
 def encode(texture: Texture, params: CodecParams) -> Encoded:
@@ -364,22 +364,37 @@ def _stored_mask(
     return mask, curve_name
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Stage:
-    """Output of the quantization and lossless stages (steps 4-5)."""
+    """Output of the quantization and lossless stages (steps 4-5).
+
+    What only the statistics and the encoder's spectrum need (the stored values as the
+    decoder reproduces them, and the K H0 bound) is computed on first use.
+    """
 
     qp: QuantParams
     entropy: str  # "raw", "huffman", "rans" or "fixed"
     zkind: str  # zero-map encoding
     zblock: bytes  # zero-map section
     sym_block: bytes  # symbol section
-    stored: NDArray[np.float64]  # the M stored values as the decoder reproduces them
     mask: NDArray[np.bool_]  # which of the K components the zero map stores
+    m: int  # how many it stores
     fill: int  # the header's fill field (0 or level + 1)
     fill2: int = 0  # the header's fill2 field (0 or level + 1)
     selector: NDArray[np.bool_] | None = None  # fill2: which unlisted positions take fill2
-    bound_bits: float = 0.0  # K H0 of the quantizer's K in-band outputs
     side: pq.Side | None = None
+    stored_fn: Any = field(default=None, repr=False)  # () -> the M stored values
+    bound_fn: Any = field(default=None, repr=False)  # () -> K H0 in bits
+
+    @cached_property
+    def stored(self) -> NDArray[np.float64]:
+        """The M stored values as the decoder reproduces them."""
+        return self.stored_fn()
+
+    @cached_property
+    def bound_bits(self) -> float:
+        """K H0 of the quantizer's K in-band outputs (0 for raw spectra)."""
+        return self.bound_fn() if self.bound_fn is not None else 0.0
 
 
 def _entropy_stage(
@@ -390,9 +405,10 @@ def _entropy_stage(
     if qkind == "raw":
         zkind, zblock = zeromap_block(mask)
         qp = QuantParams("raw", 0)
-        return _Stage(qp, "raw", zkind, zblock, values.astype("<f8").tobytes(), values, mask, 0)
+        raw = values.astype("<f8").tobytes()
+        return _Stage(qp, "raw", zkind, zblock, raw, mask, values.size, 0, stored_fn=lambda: values)
     levels = int(params.levels or 0)
-    idx, qp = quantize(values, levels, qkind)
+    idx, qp = quantize(values, levels, qkind, checked=True)
     zero_level = None
     if qkind == "midtread" and qp.step > 0 and 0 <= -round(qp.base / qp.step) < levels:
         zero_level = -round(qp.base / qp.step)
@@ -400,18 +416,20 @@ def _entropy_stage(
     coded = code_indices(
         idx, mask, levels, params.entropy, zero_level=zero_level, dominant_nonzero=paper_fill
     )
+    stored_idx = coded.idx
     return _Stage(
         qp,
         coded.entropy,
         coded.zkind,
         coded.zblock,
         coded.sym_block,
-        dequantize(coded.idx, qp),
         coded.mask,
+        int(stored_idx.size),
         coded.fill,
         coded.fill2,
         coded.selector,
-        stream_entropy_bits(idx, mask, levels),
+        stored_fn=lambda: dequantize(stored_idx, qp),
+        bound_fn=lambda: stream_entropy_bits(idx, mask, levels),
     )
 
 
@@ -449,20 +467,19 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     mask = np.ones(k, dtype=bool)
     coded = code_indices(z, mask, levels, params.entropy, zero_level=0)
     qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
-    stored = pq.dequantize(pq.unzigzag(coded.idx), steps[coded.mask])
+    listed, listed_mask = coded.idx, coded.mask
     return _Stage(
         qp,
         coded.entropy,
         coded.zkind,
         coded.zblock,
         coded.sym_block,
-        stored,
-        coded.mask,
+        listed_mask,
+        int(listed.size),
         coded.fill,
-        0,
-        None,
-        stream_entropy_bits(z, mask, levels),
-        side,
+        side=side,
+        stored_fn=lambda: pq.dequantize(pq.unzigzag(listed), steps[listed_mask]),
+        bound_fn=lambda: stream_entropy_bits(z, mask, levels),
     )
 
 
@@ -480,7 +497,7 @@ def _header(
         zeromap=stage.zkind,
         n=texture.n,
         k=k,
-        m=int(stage.stored.size),
+        m=stage.m,
         levels=qp.levels if params.method == "perceptual" else (params.levels or 0),
         n_neg=qp.n_neg,
         spacing=texture.dx if texture.kind == "profile" else texture.fs,
@@ -504,7 +521,7 @@ def _header(
 def _nonzero(stage: _Stage, k: int) -> int:
     """Non-zero components of the decoded spectrum, without building it."""
     stored = int(np.count_nonzero(stage.stored))
-    unlisted = k - int(stage.stored.size)
+    unlisted = k - stage.m
     if stage.fill == 0 or not unlisted:
         return stored
     if not stage.fill2:

@@ -139,7 +139,7 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
 
 
 def quantize(
-    values: NDArray[np.floating], levels: int, kind: str = "paper"
+    values: NDArray[np.floating], levels: int, kind: str = "paper", *, checked: bool = False
 ) -> tuple[NDArray[np.int64], QuantParams]:
     """Quantize ``values`` into ``levels`` levels with quantizer ``kind``.
 
@@ -151,6 +151,8 @@ def quantize(
         Number of levels L, 2 <= L <= 65536 (3 for ``midtread``).
     kind : {"paper", "midtread", "log"}
         See the module docstring for the formulas.
+    checked : bool
+        The caller has checked that every value is finite (the encoder checks its spectrum).
 
     Returns
     -------
@@ -160,7 +162,7 @@ def quantize(
     """
     _check_levels(levels, kind)
     c = np.asarray(values, dtype=np.float64)
-    if not np.all(np.isfinite(c)):
+    if not checked and not np.isfinite(c).all():
         raise CodecError("cannot quantize NaN or Inf")
     if kind == "log":
         return _log(c, int(levels))

@@ -294,18 +294,18 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     model: the symbol list, the table, and the zeroth-order bound in 32-bit words plus one
     for the coder's final state (the banded models :func:`choose_model` may pick can only
     be smaller by their estimate)."""
-    c = np.asarray(counts, dtype=np.int64)
-    values = np.flatnonzero(c)
-    used = int(values.size)
-    if used == 0:
+    c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
+    used = [(i, v) for i, v in enumerate(c) if v > 0]
+    if not used:
         return 0.0
-    head = _varint_len(used) + _varint_len(int(values[0]))
-    head += int(values.size - 1 + np.count_nonzero(np.diff(values) > 128))
-    if used == 1:
+    head = _varint_len(len(used)) + _varint_len(used[0][0])
+    head += sum(_varint_len(b[0] - a[0] - 1) for a, b in zip(used[:-1], used[1:], strict=True))
+    if len(used) == 1:
         return float(head + 3)
-    freq = c[values]
-    table = _varint_len(used) + _varint_bytes(freq)
-    words = math.ceil(entropy_bits(freq) / 32.0) + 1
+    n = sum(v for _, v in used)
+    bits = n * math.log2(n) - sum(v * math.log2(v) for _, v in used)
+    table = _varint_len(len(used)) + sum(_varint_len(v) for _, v in used)
+    words = math.ceil(bits / 32.0) + 1
     return float(head + 2 + table + _varint_len(words) + 4 * words)
 
 
@@ -331,12 +331,14 @@ def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[n
 
 
 def _rows(table: NDArray[np.int64]) -> bytes:
-    out = []
-    for row in table:
-        nz = np.flatnonzero(row)
-        t = int(nz[-1]) + 1 if nz.size else 0
-        out.append(np.concatenate([[t], row[:t]]))
-    return varints(np.concatenate(out))
+    out: list[int] = []
+    for row in table.tolist():
+        t = len(row)
+        while t and row[t - 1] == 0:
+            t -= 1
+        out.append(t)
+        out.extend(row[:t])
+    return _varints_py(out) if len(out) <= 4096 else varints(np.array(out))
 
 
 def _read_rows(
@@ -387,6 +389,9 @@ def plan(symbols: NDArray[np.integer], bands: int | None = None, mode: int | Non
     used = int(values.size)
     if used == 1:
         return Plan(values, codes, STATIC, 1, np.zeros((1, 1), np.int64), 4.0)
+    if bands is None and s.size < 2 * MIN_BAND:  # one band: no choice to make
+        freq = present[values] if present is not None else np.bincount(codes)
+        return Plan(values, codes, STATIC, 1, freq[None, :], estimate_size(freq))
     if bands is None:
         mode, nb, table, cost = choose_model(codes, used)
     else:
@@ -412,7 +417,11 @@ def rans_block(
 def encode_plan(p: Plan) -> bytes:
     """The block of a :class:`Plan`."""
     values, used = p.values, int(p.values.size)
-    head = varints(np.concatenate([[used, values[0]], np.diff(values) - 1]))
+    if used <= 128:
+        v = values.tolist()
+        head = _varints_py([used, v[0], *(b - a - 1 for a, b in zip(v[:-1], v[1:], strict=True))])
+    else:
+        head = varints(np.concatenate([[used, values[0]], np.diff(values) - 1]))
     if used == 1:
         return head + bytes([STATIC]) + varints(np.array([1, 0]))
     table, nb, mode = p.table, p.bands, p.mode
@@ -428,62 +437,113 @@ def encode_plan(p: Plan) -> bytes:
         [
             head,
             bytes([mode]),
-            varints(np.array([nb])),
+            _varints_py([nb]),
             _rows(table if mode == STATIC else table[:1]),
-            varints(np.array([words.size])),
-            words.astype("<u4").tobytes(),
+            _varints_py([int(words.size)]),
+            words.astype("<u4", copy=False).tobytes(),
         ]
     )
 
 
+class _Reader:
+    """LEB128 varints from a buffer, one at a time (the block's small fields)."""
+
+    __slots__ = ("buf", "off", "end")
+
+    def __init__(self, buf: memoryview, off: int = 0) -> None:
+        self.buf, self.off, self.end = buf, off, len(buf)
+
+    def varint(self) -> int:
+        buf, off, end = self.buf, self.off, self.end
+        value = shift = 0
+        while True:
+            if off >= end:
+                raise CodecError("truncated rANS block")
+            byte = buf[off]
+            off += 1
+            value |= (byte & 0x7F) << shift
+            if byte < 0x80:
+                self.off = off
+                return value
+            shift += 7
+            if shift > 56:
+                raise CodecError("implausible varint (over 9 bytes)")
+
+    def varints(self, count: int) -> list[int]:
+        return [self.varint() for _ in range(count)]
+
+    def byte(self) -> int:
+        if self.off >= self.end:
+            raise CodecError("truncated rANS block")
+        self.off += 1
+        return self.buf[self.off - 1]
+
+
 def read_rans_block(buf: memoryview, alphabet: int, count: int) -> NDArray[np.int64]:
-    """The ``count`` symbols (each < ``alphabet``) of a block written by :func:`rans_block`."""
+    """The ``count`` symbols (each < ``alphabet``) of a block written by :func:`rans_block`.
+
+    Every count and length is checked against ``count`` and the buffer before anything is
+    allocated from it.
+    """
     if count <= 0:
         raise CodecError(f"rANS block for {count} symbols")
-    (used,), off = read_varints(buf, 0, 1)
+    r = _Reader(buf)
+    used = r.varint()
     if not 1 <= used <= min(alphabet, count):
         raise CodecError(f"rANS block uses {used} symbols (alphabet {alphabet}, {count} coded)")
-    raw, off = read_varints(buf, off, int(used))
-    values = np.cumsum(raw + 1) - 1
-    if int(values[-1]) >= alphabet:
-        raise CodecError(f"rANS symbol {int(values[-1])} outside the alphabet 0..{alphabet - 1}")
-    if off >= len(buf):
-        raise CodecError("truncated rANS block (no mode)")
-    mode = buf[off]
-    (nb,), off = read_varints(buf, off + 1, 1)
+    if used > len(buf):
+        raise CodecError(f"truncated rANS block ({used} symbols listed in {len(buf)} bytes)")
+    gaps = r.varints(used)
+    last = sum(gaps) + used - 1
+    if last >= alphabet:
+        raise CodecError(f"rANS symbol {last} outside the alphabet 0..{alphabet - 1}")
+    mode = r.byte()
+    nb = r.varint()
     if used == 1:
-        (nwords,), off = read_varints(buf, off, 1)
-        if mode != STATIC or nb != 1 or nwords != 0 or off != len(buf):
+        nwords = r.varint()
+        if mode != STATIC or nb != 1 or nwords != 0 or r.off != len(buf):
             raise CodecError("malformed single-symbol rANS block")
-        return np.full(count, int(values[0]), np.int64)
+        return np.full(count, gaps[0], np.int64)
     limit = MAX_BANDS if mode == STATIC else MAX_ADAPTIVE_BANDS
     if mode not in (STATIC, ADAPTIVE) or not 1 <= nb <= min(limit, count) or nb & (nb - 1):
         raise CodecError(f"implausible rANS model (mode {mode}, {nb} bands)")
-    edges = band_edges(count, int(nb))
-    lengths = np.diff(edges)
-    table, off = _read_rows(buf, off, int(nb) if mode == STATIC else 1, int(used), lengths)
-    (nwords,), off = read_varints(buf, off, 1)
-    if off + 4 * int(nwords) != len(buf):
-        raise CodecError(f"rANS payload of {int(nwords)} words does not fill its section")
-    words = np.frombuffer(buf, "<u4", count=int(nwords), offset=off).astype(np.uint32)
+    edges = [(b * count) // nb for b in range(nb + 1)]
+    rows = []
+    for b in range(nb if mode == STATIC else 1):
+        t = r.varint()
+        if not 0 <= t <= used or t > len(buf) - r.off:
+            raise CodecError(f"rANS table row of {t} counts for {used} symbols")
+        row = r.varints(t)
+        if sum(row) != edges[b + 1] - edges[b]:
+            raise CodecError("rANS band counts do not add up to the band length")
+        rows.append(row + [0] * (used - t))
+    nwords = r.varint()
+    off = r.off
+    if off + 4 * nwords != len(buf):
+        raise CodecError(f"rANS payload of {nwords} words does not fill its section")
+    words = np.frombuffer(buf, "<u4", count=nwords, offset=off).astype(np.uint32)
     model_mod, stack = _constriction()
     coder = stack.AnsCoder(words)
-    out = np.empty(count, np.int64)
-    hist = table[0].astype(np.float64)
     try:
-        for b in range(int(nb)):
-            if mode == STATIC:
-                weights = table[b].astype(np.float64)
-            elif b == 0:
-                weights = hist
-            else:
-                weights = hist + ADAPTIVE_FLOOR
-            band = coder.decode(_model(model_mod, weights), int(lengths[b]))
-            out[edges[b] : edges[b + 1]] = band
-            if mode == ADAPTIVE and b > 0:
-                hist = hist * ADAPTIVE_DECAY + np.bincount(band, minlength=int(used))
+        if nb == 1:
+            out = coder.decode(_model(model_mod, np.array(rows[0], np.float64)), count)
+        else:
+            out = np.empty(count, np.int32)
+            hist = np.array(rows[0], np.float64)
+            for b in range(nb):
+                if mode == STATIC:
+                    weights = np.array(rows[b], np.float64)
+                else:
+                    weights = hist if b == 0 else hist + ADAPTIVE_FLOOR
+                band = coder.decode(_model(model_mod, weights), edges[b + 1] - edges[b])
+                out[edges[b] : edges[b + 1]] = band
+                if mode == ADAPTIVE and b > 0:
+                    hist = hist * ADAPTIVE_DECAY + np.bincount(band, minlength=used)
     except (ValueError, RuntimeError) as exc:
         raise CodecError(f"corrupt rANS payload ({exc})") from None
     if not coder.is_empty():
         raise CodecError("rANS payload holds more than the header's symbols")
+    if last == used - 1:  # the used symbols are 0..A-1: ranks are the symbols
+        return out.astype(np.int64)
+    values = np.cumsum(np.array(gaps, np.int64) + 1) - 1
     return values[out]
