@@ -35,7 +35,9 @@ def test_paper_linear_matches_the_formula_and_its_error_bound(c, levels):
     )
     bound, kind = max_error(qp)
     assert kind == "abs"
-    assert np.all(np.abs(q - c) <= bound * (1 + 1e-9) + 1e-12 * np.abs(c).max())
+    # as for mid-tread: a spread below the smallest normal float has a step of 0 (below)
+    slack = 1e-12 * np.abs(c).max() + np.finfo(np.float64).tiny
+    assert np.all(np.abs(q - c) <= bound * (1 + 1e-9) + slack)
 
 
 def test_paper_levels_hit_min_and_max():
@@ -128,3 +130,57 @@ def test_65536_levels_is_nearly_lossless():
 def test_nan_is_refused():
     with pytest.raises(CodecError, match="NaN"):
         quantize(np.array([0.0, np.nan]), 4, "paper")
+
+
+def _log_reference(c: np.ndarray, levels: int) -> list[int]:
+    """Log indices by the module docstring's definition, one value at a time (pure Python:
+    each sign's grid, then round-half-up and clip), against the branch-free quantizer."""
+    negs = [math.log(-v) for v in c if v < 0]
+    poss = [math.log(v) for v in c if v > 0]
+    n_neg = levels if not poss else (0 if not negs else levels // 2)
+    n_pos = levels - n_neg
+
+    def grid(side, n):
+        lo, hi = min(side), max(side)
+        if n == 1 or hi == lo:
+            return 0.5 * (lo + hi), hi - lo, True
+        return lo, (hi - lo) / (n - 1), False
+
+    out = []
+    for v in c:
+        side, n = (negs, n_neg) if v < 0 else (poss, n_pos)
+        base, step, single = grid(side, n)
+        j = 0 if single or step == 0 else math.floor((math.log(abs(v)) - base) / step + 0.5)
+        j = min(max(j, 0), n - 1)
+        out.append(n_neg - 1 - j if v < 0 else n_neg + j)
+    return out
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.floats(-1e6, 1e6, allow_nan=False).filter(lambda v: abs(v) > 1e-12),
+        min_size=1,
+        max_size=60,
+    ),
+    st.integers(2, 64),
+)
+def test_branch_free_log_quantizer_matches_the_definition(values, levels):
+    c = np.array(values)
+    idx, qp = quantize(c, levels, "log")
+    assert idx.tolist() == _log_reference(c, levels)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(2, 300), st.integers(0, 2**32 - 1))
+def test_log_table_dequantization_is_bit_identical_to_the_formula(levels, seed):
+    """Dequantization by table lookup gives the elementwise closed formula bit for bit."""
+    rng = np.random.default_rng(seed)
+    c = rng.standard_cauchy(500)
+    idx, qp = quantize(c, levels, "log")
+    i = idx.astype(np.float64)
+    with np.errstate(over="ignore"):
+        neg = -np.exp(qp.base + (qp.n_neg - 1 - i) * qp.step)
+        pos = np.exp(qp.base2 + (i - qp.n_neg) * qp.step2)
+    formula = np.where(idx < qp.n_neg, neg, pos)
+    assert dequantize(idx, qp).tobytes() == formula.tobytes()

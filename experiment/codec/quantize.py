@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["QuantParams", "quantize", "dequantize", "MAX_LEVELS", "KINDS"]
+__all__ = ["QuantParams", "quantize", "dequantize", "log_levels", "MAX_LEVELS", "KINDS"]
 
 #: Largest number of levels (indices must fit 16 bits, like the paper's uncompressed data).
 MAX_LEVELS = 65536
@@ -105,15 +105,11 @@ def _log_grid(lo: float, hi: float, n: int) -> tuple[float, float]:
     return lo, (hi - lo) / (n - 1)
 
 
-def _log_index(lmag: NDArray[np.float64], base: float, step: float, n: int) -> NDArray:
-    """Unclipped level of every value on one side's grid (the caller clips what it keeps)."""
-    if n <= 1 or step == 0.0:
-        return np.zeros(lmag.size)
-    return _round_half_up((lmag - base) / step)
-
-
 def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
-    if np.any(c == 0.0):
+    """Log quantization, branch-free: one pass for both signs (each side's base and step
+    selected per element) instead of a gather and an index per side; the same arithmetic
+    per element, so the same indices."""
+    if (c == 0.0).any():
         raise CodecError("log quantization cannot place exact zeros; code them in the zero map")
     neg = c < 0
     n_negvals = int(np.count_nonzero(neg))
@@ -127,14 +123,19 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     lmag = np.log(np.abs(c))
     base = step = base2 = step2 = 0.0
     if n_negvals:
-        side = lmag[neg]
-        base, step = _log_grid(float(side.min()), float(side.max()), n_neg)
+        lo = float(np.min(lmag, where=neg, initial=np.inf))
+        hi = float(np.max(lmag, where=neg, initial=-np.inf))
+        base, step = _log_grid(lo, hi, n_neg)
     if n_negvals < c.size:
-        side = lmag[~neg]
-        base2, step2 = _log_grid(float(side.min()), float(side.max()), n_pos)
-    j_neg = np.minimum(np.maximum(_log_index(lmag, base, step, n_neg), 0), max(n_neg - 1, 0))
-    j_pos = np.minimum(np.maximum(_log_index(lmag, base2, step2, n_pos), 0), max(n_pos - 1, 0))
-    idx = np.where(neg, n_neg - 1 - j_neg, n_neg + j_pos).astype(np.int64)
+        lo = float(np.min(lmag, where=~neg, initial=np.inf))
+        hi = float(np.max(lmag, where=~neg, initial=-np.inf))
+        base2, step2 = _log_grid(lo, hi, n_pos)
+    # a side with one level (or a zero step) puts every value on index 0: divide by inf
+    s_neg = step if n_neg > 1 and step != 0.0 else np.inf
+    s_pos = step2 if n_pos > 1 and step2 != 0.0 else np.inf
+    u = _round_half_up((lmag - np.where(neg, base, base2)) / np.where(neg, s_neg, s_pos))
+    j = np.minimum(np.maximum(u, 0), np.where(neg, max(n_neg - 1, 0), max(n_pos - 1, 0)))
+    idx = np.where(neg, n_neg - 1 - j, n_neg + j).astype(np.int64)
     return idx, QuantParams("log", levels, base, step, base2, step2, n_neg)
 
 
@@ -176,13 +177,17 @@ def dequantize(indices: NDArray[np.integer], params: QuantParams) -> NDArray[np.
         return params.base + i.astype(np.float64) * params.step
     if params.kind != "log":
         raise CodecError(f"unknown quantizer {params.kind!r}")
-    neg = i < params.n_neg
-    # both branches elementwise, then a select: the same values as masked assignment,
-    # without the cost of boolean gathers
+    return log_levels(params)[i]
+
+
+def log_levels(params: QuantParams) -> NDArray[np.float64]:
+    """The L values of a log quantizer's levels, level i at index i (dequantization is a
+    table lookup; each level is the closed formula, the same arithmetic as elementwise)."""
+    i = np.arange(params.levels, dtype=np.int64)
     with np.errstate(over="ignore"):
         negative = -np.exp(params.base + (params.n_neg - 1 - i).astype(np.float64) * params.step)
         positive = np.exp(params.base2 + (i - params.n_neg).astype(np.float64) * params.step2)
-    return np.where(neg, negative, positive)
+    return np.where(i < params.n_neg, negative, positive)
 
 
 def max_error(params: QuantParams) -> tuple[float, str]:
