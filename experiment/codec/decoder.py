@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
 from experiment.codec import perceptual as pq
@@ -110,7 +111,7 @@ def synthesize(
 ) -> NDArray[np.float64]:
     """The N-sample signal of an in-band spectrum: inverse DCT zero-padded to N, times the
     perceptual quantizer's envelope gain where there is one."""
-    values = dctmod.idct(spectrum, n=n)
+    values = _sfft.idct(spectrum, type=2, norm="ortho", n=n)  # spectrum is float64
     if side is not None and side.has_envelope:
         values *= pq.gain(side.gains, side.block, n)
     return values

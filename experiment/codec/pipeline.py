@@ -26,12 +26,14 @@ Pipeline (``encode``):
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
 from experiment.codec import perceptual as pq
@@ -41,7 +43,13 @@ from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
 from experiment.codec.quantize import QuantParams, dequantize, quantize
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
-from experiment.codec.threshold import DEFAULT_CURVE, ThresholdCurve, amplitude_db, load_curve
+from experiment.codec.threshold import (
+    CURVE_NAMES,
+    DEFAULT_CURVE,
+    ThresholdCurve,
+    amplitude_db,
+    load_curve,
+)
 from experiment.errors import CodecError
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
@@ -213,6 +221,36 @@ def threshold_db(texture: Texture, k: int, params: CodecParams, curve: Threshold
     return curve.min_over_band(_frequencies(texture, ks, v_min), _frequencies(texture, ks, v_max))
 
 
+def scene_threshold_db(texture: Texture, k: int, params: CodecParams) -> NDArray[np.float64]:
+    """:func:`threshold_db` with the curve of ``params``, remembered per scene (read-only).
+
+    Encoding the same kind of texture in the same scene again (a protocol's levels, the
+    rate control's search) looks the curve up once. A curve file enters the key by path,
+    size and modification time, so an edited file is read again.
+    """
+    spacing = texture.dx_um if texture.kind == "profile" else texture.rate_hz
+    curve_key: tuple = (params.curve,)
+    if params.curve not in CURVE_NAMES:
+        try:
+            st = os.stat(params.curve)
+            curve_key = (params.curve, st.st_size, st.st_mtime_ns)
+        except OSError:
+            pass  # load_curve gives the one-line error
+    key = (texture.kind, texture.n, spacing, k, params.velocity_mm_s, params.velocities, curve_key)
+    thr = _THRESHOLDS.get(key)
+    if thr is None:
+        thr = threshold_db(texture, k, params, load_curve(params.curve))
+        thr.flags.writeable = False
+        if len(_THRESHOLDS) >= _THRESHOLDS_MAX:
+            _THRESHOLDS.pop(next(iter(_THRESHOLDS)))  # the oldest
+        _THRESHOLDS[key] = thr
+    return thr
+
+
+_THRESHOLDS: dict[tuple, NDArray[np.float64]] = {}
+_THRESHOLDS_MAX = 64
+
+
 def supra_threshold(
     c: NDArray[np.float64], n: int, thr_db: NDArray[np.float64], shift_db: float = 0.0
 ) -> NDArray[np.bool_]:
@@ -324,11 +362,11 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     if params.method == "perceptual":
         stage, curve_name = _perceptual_stage(texture, params, k), params.curve
     else:
-        c = dctmod.dct(texture.values)[:k]
-        if not np.all(np.isfinite(c)):
+        c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 already (Texture)
+        if not np.isfinite(c).all():
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
-        mask, curve_name = _stored_mask(texture, c, params)
-        stage = _entropy_stage(c[mask], mask, params)
+        mask, curve_name, every = _stored_mask(texture, c, params)
+        stage = _entropy_stage(c if every else c[mask], mask, params)
     header = _header(texture, params, k, stage, curve_name)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
@@ -337,8 +375,9 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
 
 def _stored_mask(
     texture: Texture, c: NDArray[np.float64], params: CodecParams
-) -> tuple[NDArray[np.bool_], str]:
-    """Steps 3-4 of the pipeline: which in-band components are stored, and the curve's name.
+) -> tuple[NDArray[np.bool_], str, bool]:
+    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name, and
+    whether every component is (so that the caller need not gather them).
 
     Threshold methods keep the supra-threshold components (and always the mean); log
     quantization also drops exact zeros and the round-off floor, which have no log level.
@@ -346,22 +385,23 @@ def _stored_mask(
     k = c.size
     curve_name = ""
     if params.method.startswith("threshold"):
-        curve = load_curve(params.curve)
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
         mask = supra_threshold(
-            c, texture.n, threshold_db(texture, k, params, curve), params.shift_db
+            c, texture.n, scene_threshold_db(texture, k, params), params.shift_db
         )
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
+        if params.quantizer_kind != "log":
+            return mask, curve_name, True
     if params.quantizer_kind == "log":
         # Exact zeros travel in the zero map (log 0 has no level), and so do components at
         # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
         # are noise, and on a log scale they would stretch the level range by decades.
         floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
         mask &= np.abs(c) > floor
-    return mask, curve_name
+    return mask, curve_name, False
 
 
 @dataclass(frozen=True, eq=False)
@@ -453,7 +493,7 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     c = c[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    thr = threshold_db(texture, k, params, load_curve(params.curve))
+    thr = scene_threshold_db(texture, k, params)
     side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
     sigma = pq.sigma(c, n)
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)

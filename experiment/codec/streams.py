@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from experiment.codec import huffman
 from experiment.codec.bitstream import Header
 from experiment.codec.huffman import need
-from experiment.codec.quantize import QuantParams, dequantize
+from experiment.codec.quantize import QuantParams, dequantize, log_levels
 from experiment.errors import CodecError
 
 __all__ = [
@@ -254,7 +254,14 @@ def level_to_map(
 
 
 def dequantize_checked(idx: NDArray[np.int64], header: Header) -> NDArray[np.float64]:
-    """Dequantize with the header's parameters; refuse values that are not finite."""
+    """Dequantize with the header's parameters; refuse values that are not finite.
+
+    Linear grids whose every level is finite by construction (|base| + L |step| < 1e300)
+    skip the check; log levels are checked once each, as a table of L values.
+    """
+    if header.quantizer in ("paper", "midtread"):
+        if abs(header.base) + header.levels * abs(header.step) < 1e300:
+            return header.base + idx * header.step  # float64: base and step are floats
     qp = QuantParams(
         header.quantizer,
         header.levels,
@@ -264,9 +271,15 @@ def dequantize_checked(idx: NDArray[np.int64], header: Header) -> NDArray[np.flo
         header.step2,
         header.n_neg,
     )
+    if header.quantizer == "log":
+        table = log_levels(qp)
+        if not np.isfinite(table).all():
+            if not np.isfinite(table[np.unique(idx)]).all():
+                raise CodecError("quantizer parameters give non-finite values")
+        return table[idx]
     with np.errstate(over="ignore", invalid="ignore"):
         values = dequantize(idx, qp)
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise CodecError("quantizer parameters give non-finite values")
     return values
 
