@@ -36,7 +36,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec import huffman
-from experiment.codec.streams import fixed_block, huffman_block, zeromap_block
+from experiment.codec.streams import (
+    fixed_block,
+    huffman_block,
+    huffman_block_size,
+    zeromap_block,
+    zeromap_size,
+)
 from experiment.errors import CodecError
 
 __all__ = ["CODERS", "Coded", "code_indices", "huffman_size", "stream_entropy_bits"]
@@ -75,11 +81,7 @@ def huffman_size(symbols: NDArray[np.int64], alphabet: int) -> tuple[int, huffma
 
 def huffman_size_of_counts(counts: NDArray[np.int64], alphabet: int) -> int:
     """Exact size in bytes of the Huffman block of symbols with histogram ``counts``."""
-    freq = counts[counts > 0]
-    lengths = np.asarray(huffman.code_lengths_of(freq.tolist()), np.int64)
-    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    nbits = int(np.dot(freq, lengths))
-    return 1 + 1 + 4 * int(lengths.max()) + width * int(freq.size) + 8 + (nbits + 7) // 8
+    return huffman_block_size(counts, alphabet)
 
 
 def fixed_size(n: int, alphabet: int) -> int:
@@ -175,7 +177,7 @@ class _Candidate:
     symbols: NDArray[np.int64]
     counts: NDArray[np.int64]
     zkind: str
-    zblock: bytes
+    zsize: int  # exact size of its zero map, built only for the winner
     fill: int = 0
     fill2: int = 0
     selector: NDArray[np.bool_] | None = None
@@ -196,11 +198,11 @@ def _fill(idx, mask, counts, level: int, zero_value: bool) -> _Candidate | None:
         return None  # a non-zero fill would also fill the truncated positions
     keep = idx != level
     new_mask = _listed(mask, keep)
-    zkind, zblock = zeromap_block(new_mask)
+    zkind, zsize = zeromap_size(new_mask)
     rest = counts.copy()
     rest[level] = 0
     fill = 0 if zero_value else level + 1
-    return _Candidate("fill", new_mask, idx[keep], rest, zkind, zblock, fill=fill)
+    return _Candidate("fill", new_mask, idx[keep], rest, zkind, zsize, fill=fill)
 
 
 def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
@@ -208,7 +210,7 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
         return None
     b = idx == second
     keep = ~((idx == first) | b)
-    zkind, zblock = zeromap_block(keep)
+    zkind, zsize = zeromap_size(keep)
     selector = b[~keep]
     rest = counts.copy()
     rest[[first, second]] = 0
@@ -218,7 +220,7 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
         idx[keep],
         rest,
         zkind,
-        zblock,
+        zsize,
         fill=first + 1,
         fill2=second + 1,
         selector=selector,
@@ -231,7 +233,7 @@ def _lower_bound(c: _Candidate, alphabet: int) -> float:
     zeroth-order bound."""
     from experiment.codec.rans import entropy_bits
 
-    return len(c.zblock) + len(c.prefix) + entropy_bits(c.counts) / 8.0
+    return c.zsize + len(c.prefix) + entropy_bits(c.counts) / 8.0
 
 
 def code_indices(
@@ -273,8 +275,8 @@ def code_indices(
         raise CodecError(f"unknown entropy coder {coder!r} (choose from {', '.join(CODERS)})")
     if counts is None:
         counts = np.bincount(idx, minlength=levels)
-    zkind, zblock = zeromap_block(mask)
-    cands = [_Candidate("plain", mask, idx, counts, zkind, zblock)]
+    zkind, zsize = zeromap_size(mask)
+    cands = [_Candidate("plain", mask, idx, counts, zkind, zsize)]
     n = idx.size
     if coder != "fixed" and n:
         if zero_level is not None and 0 <= zero_level < levels:
@@ -295,23 +297,26 @@ def code_indices(
         if c is None:
             continue
         est = _estimates(c.symbols, c.counts, levels, coder)
-        total = len(c.zblock) + len(c.prefix) + min(v[0] for v in est.values())
+        total = c.zsize + len(c.prefix) + min(v[0] for v in est.values())
         sized.append((total, c, est))
     sized.sort(key=lambda t: t[0])
     best_total, best, best_est = sized[0]
     entropy, block = _symbols(best.symbols, best.counts, levels, coder, best_est)
-    real = len(best.zblock) + len(best.prefix) + len(block)
+    real = best.zsize + len(best.prefix) + len(block)
     for total, c, est in sized[1:]:
         if _lower_bound(c, levels) >= real or total > _CLOSE * best_total + 16:
             continue
         e2, b2 = _symbols(c.symbols, c.counts, levels, coder, est)
-        r2 = len(c.zblock) + len(c.prefix) + len(b2)
+        r2 = c.zsize + len(c.prefix) + len(b2)
         if r2 < real:
             best, entropy, block, real = c, e2, b2, r2
+    zkind, zblock = zeromap_block(best.mask)
+    if (zkind, len(zblock)) != (best.zkind, best.zsize):  # pragma: no cover - a sizing bug
+        raise CodecError("internal error: zero-map size estimate differs from its block")
     return Coded(
         entropy,
-        best.zkind,
-        best.zblock,
+        zkind,
+        zblock,
         best.prefix + block,
         best.mask,
         best.symbols,

@@ -295,18 +295,29 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     for the coder's final state (the banded models :func:`choose_model` may pick can only
     be smaller by their estimate)."""
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
-    used = [(i, v) for i, v in enumerate(c) if v > 0]
-    if not used:
+    log2 = math.log2
+    used = n = xlx = table = 0
+    head = gaps = 0
+    prev = -1
+    for i, v in enumerate(c):
+        if v <= 0:
+            continue
+        if used:
+            gaps += 1 if i - prev - 1 < 128 else _varint_len(i - prev - 1)
+        else:
+            head = _varint_len(i)
+        prev = i
+        used += 1
+        n += v
+        xlx += v * log2(v)
+        table += 1 if v < 128 else (2 if v < 16384 else _varint_len(v))
+    if used == 0:
         return 0.0
-    head = _varint_len(len(used)) + _varint_len(used[0][0])
-    head += sum(_varint_len(b[0] - a[0] - 1) for a, b in zip(used[:-1], used[1:], strict=True))
-    if len(used) == 1:
+    head += _varint_len(used) + gaps
+    if used == 1:
         return float(head + 3)
-    n = sum(v for _, v in used)
-    bits = n * math.log2(n) - sum(v * math.log2(v) for _, v in used)
-    table = _varint_len(len(used)) + sum(_varint_len(v) for _, v in used)
-    words = math.ceil(bits / 32.0) + 1
-    return float(head + 2 + table + _varint_len(words) + 4 * words)
+    words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
+    return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
 
 
 def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:

@@ -42,6 +42,8 @@ __all__ = [
     "read_huffman_block",
     "read_zeromap",
     "zeromap_block",
+    "zeromap_size",
+    "huffman_block_size",
 ]
 
 
@@ -145,6 +147,39 @@ def zeromap_block(mask: NDArray[np.bool_]) -> tuple[str, bytes]:
 
 #: Up to this many marked positions, a run-length zero map is a plain u32 list.
 _POSITION_LIST_MAX = 8
+
+
+def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
+    """Exact size in bytes of :func:`huffman_block` of symbols with histogram ``counts``."""
+    freq = counts[counts > 0]
+    lengths = huffman.code_lengths_of(freq.tolist())
+    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+    nbits = sum(f * n for f, n in zip(freq.tolist(), lengths, strict=True))
+    return 1 + 1 + 4 * max(lengths) + width * int(freq.size) + 8 + (nbits + 7) // 8
+
+
+def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
+    """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``, without
+    building it (the run lengths' Huffman size from their histogram)."""
+    if mask.all():
+        return "none", 0
+    k = mask.size
+    best = ("bitmap", (k + 7) // 8)
+    m = int(np.count_nonzero(mask))
+    for kind, marked, count in (("runlength", mask, m), ("zeroruns", None, k - m)):
+        if count == 0:
+            continue
+        if 1 + 4 * count < best[1] and count <= _POSITION_LIST_MAX:
+            best = (kind, 1 + 4 * count)
+            continue
+        if (count + 7) // 8 + 16 >= best[1]:
+            continue
+        pos = np.flatnonzero(mask if marked is not None else ~mask)
+        gaps = np.diff(pos, prepend=-1) - 1
+        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        if size < best[1]:
+            best = (kind, size)
+    return best
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
