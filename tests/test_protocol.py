@@ -330,6 +330,16 @@ def test_preview_json_shape(tmp_path, capsys):
     assert doc["cache_dir"] == str(tmp_path / "cache")
     # demo: a simulated participant finishes in well under two minutes
     assert doc["estimated_duration_s"] < 120
+    # every condition's stimuli carry their objective quality (issue 13), the reference 1.0
+    try:
+        import vibromaf  # noqa: F401
+    except ImportError:
+        return
+    for s in doc["stimuli"].values():
+        if s["method"] == "none":
+            assert s["stsim"] == 1.0
+        else:
+            assert 0 < s["stsim"] <= 1 and 0 < s["spqi"] <= 1
 
 
 def test_power_subcommand_is_wired_when_available():

@@ -318,6 +318,8 @@ def preview_document(
                     else s.data_size_ratio,
                     "vtc_bytes": None if s is None else s.stats.get("compressed_bytes"),
                     "kept_components": None if s is None else s.stats.get("kept_components"),
+                    "stsim": None if s is None else s.stats.get("stsim"),
+                    "spqi": None if s is None else s.stats.get("spqi"),
                 },
             )
     return {
@@ -410,6 +412,8 @@ def run_prepare(args: argparse.Namespace) -> int:
                             **{k: s.params[k] for k in ("method", "levels", "shift_db")},
                             "data_size_ratio": s.data_size_ratio,
                             "vtc_bytes": s.stats.get("compressed_bytes"),
+                            "stsim": s.stats.get("stsim"),
+                            "spqi": s.stats.get("spqi"),
                             "computed": s.computed,
                             "vtc": str(s.vtc_path),
                         }

@@ -16,7 +16,8 @@ Cache layout (``$VIBROTEX_CACHE``, else ``~/.cache/vibrotex/stimuli``)::
 
     <cache>/<id[:2]>/<id>.vtc         the encoded bitstream (experiment.codec.pipeline)
     <cache>/<id[:2]>/<id>.table.npz   the decoded display table (experiment.display.table)
-    <cache>/<id[:2]>/<id>.json        parameters, compression statistics, provenance
+    <cache>/<id[:2]>/<id>.json        parameters, compression statistics (with the ST-SIM and
+                                      SPQI of the decoded stimulus), provenance
 
 Each file is written to a temporary name and renamed into place, the ``.json`` last, so a
 crash never leaves a half entry that looks complete; the ``.json`` records the SHA-256 of the
@@ -276,6 +277,7 @@ def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs:
         name="decoded",
         source=sid,
     )
+    stats = enc.stats.as_dict() | _quality(texture, enc.data, params)
     vtc, table_path, meta = _entry_paths(cache, sid)
     table_data = _table_bytes(table)
     try:
@@ -296,7 +298,7 @@ def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs:
         "params": params.as_dict(),
         "codec_version": CODEC_VERSION,
         "vibrotex_version": __version__,
-        "stats": enc.stats.as_dict(),
+        "stats": stats,
         "vtc_bytes": len(enc.data),
         "vtc_sha256": hashlib.sha256(enc.data).hexdigest(),
         "table_sha256": hashlib.sha256(table_data).hexdigest(),
@@ -312,6 +314,19 @@ def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs:
             f"cannot write the stimulus cache: {exc.strerror}", path=cache
         ) from None
     return entry
+
+
+def _quality(texture: Any, data: bytes, params: Any) -> dict[str, Any]:
+    """ST-SIM and SPQI of the decoded stimulus against its texture (None without the
+    optional extra vibrotex[metrics], or where the signal is too short to score)."""
+    from experiment.codec.metrics import available, objective_quality
+    from experiment.codec.pipeline import decode
+
+    if params.method == "none" or not available():
+        # the uncompressed reference is its own texture: a score of 1 says nothing
+        return {"stsim": 1.0 if params.method == "none" else None, "spqi": None}
+    q = objective_quality(texture, decode(data).texture, params.velocity_mm_s)
+    return q.as_dict()
 
 
 def _json_default(o: Any) -> Any:
