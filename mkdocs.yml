@@ -92,6 +92,7 @@ nav:
   - Explanation:
       - How it fits together: explanation/design.md
       - The codec: explanation/codec.md
+      - "The codec at the limit: rate against quality": explanation/codec-limits.md
       - Synthetic textures: explanation/textures.md
       - The display: explanation/display.md
       - Sessions and storage: explanation/sessions.md
@@ -101,6 +102,7 @@ nav:
   - Benchmarks:
       - benchmarks/index.md
       - Codec: benchmarks/codec.md
+      - Rate against quality: benchmarks/ratequality.md
       - Display link: benchmarks/device.md
       - Stimulus preparation: benchmarks/stimuli.md
       - Analysis: benchmarks/analysis.md

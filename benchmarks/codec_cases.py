@@ -13,8 +13,10 @@ Cases (:func:`case_specs`, :func:`build_cases`): a texture, a method and level, 
 feels, 1 kHz at 50 mm/s: K = 400 of 20,000 for a profile); ``full`` sets
 ``skin_limit_hz=None`` and keeps every component, as the paper did. :func:`case_record`
 measures one with :func:`experiment.codec.pipeline.compress` (which also checks that decoding
-is bit exact) and times encode, decode and a bare DCT + IDCT in interleaved rounds
-(:func:`benchmarks.common.interleaved`).
+is bit exact) and times encode, decode (to all N samples, as ``vibrotex decompress``), the
+display's decode of a profile (the table of the case's scene straight from the in-band
+spectrum, :func:`experiment.display.table.table_from_vtc`) and a bare DCT + IDCT in
+interleaved rounds (:func:`benchmarks.common.interleaved`).
 
 Baselines (:func:`baselines`), measured in the same run on the same signal: a bare
 orthonormal ``scipy.fft.dct`` + ``scipy.fft.idct`` of all N samples, and zlib (level 9) and
@@ -408,6 +410,20 @@ def load_textures(names: Sequence[str], skipped: list[dict]) -> list[BenchTextur
     return out
 
 
+def _display_decoder(texture: Any, params: Any, data: bytes) -> Any:
+    """The display's decoder for a profile: the table of the scene, straight from the file's
+    spectrum (:func:`experiment.display.table.table_from_vtc`, as stimulus preparation does);
+    None for a time signal."""
+    if texture.kind != "profile":
+        return None
+    from experiment.display.table import table_from_vtc
+
+    v_min, v_max = params.velocities
+    band = params.skin_limit_hz if params.skin_limit_hz is not None else 1000.0
+    scene = {"refresh_hz": params.refresh_hz, "v_min_mm_s": v_min, "v_max_mm_s": v_max}
+    return lambda: table_from_vtc(data, band_hz=band, **scene)
+
+
 def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[str, Any]:
     """Measure one case: sizes and errors of :func:`~experiment.codec.pipeline.compress`,
     and encode, decode and the bare DCT + IDCT timed in interleaved rounds."""
@@ -419,16 +435,22 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
     x = texture.values
     report = compress(texture, case.params, quality=True)  # also checks decode is bit exact
     data = report.encoded.data
-    rounds = interleaved(
-        {
-            "dct_idct": lambda: sfft.idct(sfft.dct(x, type=2, norm="ortho"), type=2, norm="ortho"),
-            "encode": lambda: encode(texture, case.params),
-            "decode": lambda: decode(data),
-        },
-        **timing,
-    )
+    fns = {
+        "dct_idct": lambda: sfft.idct(sfft.dct(x, type=2, norm="ortho"), type=2, norm="ortho"),
+        "encode": lambda: encode(texture, case.params),
+        "decode": lambda: decode(data),
+    }
+    display = _display_decoder(texture, case.params, data)
+    if display is not None:
+        fns["display"] = display
+    rounds = interleaved(fns, **timing)
     t_enc, t_dec, t_base = (rounds.timing(k) for k in ("encode", "decode", "dct_idct"))
     vs_dct, vs_dct_min = rounds.ratio(("encode", "decode"), ("dct_idct",))
+    disp: dict[str, Any] = {"display_decode_s": None, "encode_display_vs_dct": None}
+    if display is not None:
+        disp["display_decode_s"] = rounds.timing("display").median_s
+        disp["encode_display_vs_dct"] = rounds.ratio(("encode", "display"), ("dct_idct",))[0]
+        disp["display_samples"] = display().n
     s = report.encoded.stats.as_dict()
     e = report.errors.as_dict()
     p = case.params
@@ -452,6 +474,7 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
         "dct_idct_s": t_base.median_s,
         "encode_decode_vs_dct": vs_dct,
         "encode_decode_vs_dct_min": vs_dct_min,
+        **disp,
         "timing": {"rounds": t_enc.repeats, "numbers": rounds.numbers, "interleaved": True},
         **s,
         "zero_components": s["kept_components"] - s["nonzero_components"],
@@ -459,4 +482,5 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
         "stsim": report.quality.stsim,
         "spqi": report.quality.spqi,
         "step": p.step,
+        "alphabet": report.encoded.header.levels,
     }

@@ -157,7 +157,7 @@ def entropy_summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
         if ratio is None or h0 < ENTROPY_MIN_H0 or c["entropy"] == "fixed":
             continue
         k = c["kept_components"]
-        alphabet = (c["levels"] or 2) + 1
+        alphabet = (c.get("alphabet") or c["levels"] or 2) + 1
         regret = 0.5 * (alphabet - 1) * math.log2(max(k, 2))
         rows.append(
             {
@@ -296,7 +296,9 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
         "components above the detection threshold. `coder`: the entropy coder chosen "
         "(`auto`: the smallest of Huffman, rANS, fixed and the fill variants); `/H0` = (zero "
         "map + symbol section) / (K H0 of the quantizer's K in-band indices). ST-SIM and "
-        "SPQI: vibromaf at 8 kHz (profiles played at 50 mm/s).",
+        "SPQI: vibromaf at 8 kHz (profiles played at 50 mm/s). `enc+disp / DCT`: encode plus "
+        "the display's decode of a profile (its table for the case's scene, straight from the "
+        "in-band spectrum) over the bare DCT + IDCT.",
         "",
     ]
     rows = []
@@ -310,6 +312,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 _us(c["encode_s"]),
                 _us(c["decode_s"]),
                 fmt(c["encode_decode_vs_dct"], ".2f"),
+                fmt(c.get("encode_display_vs_dct"), ".2f"),
                 c["compressed_bytes"],
                 _pct(c["ratio"]),
                 _pct(c["ratio_in_band"], ".1f"),
@@ -333,6 +336,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 "enc µs",
                 "dec µs",
                 "enc+dec / DCT",
+                "enc+disp / DCT",
                 "bytes",
                 "ratio %",
                 "in-band %",
@@ -346,7 +350,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 "SPQI",
             ],
             rows,
-            align="lll" + "r" * 11 + "lrrr",
+            align="lll" + "r" * 12 + "lrrr",
         )
     )
     lines.append("")

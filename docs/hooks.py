@@ -27,6 +27,9 @@ unknown name, or a generator that fails, stops the build (so ``mkdocs build --st
 ``benchmark AREA``
     ``docs/benchmarks/AREA.json`` (written by ``make bench``) rendered by that benchmark's own
     ``report_markdown``, the function that prints it on the command line.
+``benchmark-plot AREA``
+    The figure of ``docs/benchmarks/AREA.json``, drawn as inline SVG by that benchmark's own
+    ``plot_svg`` (the rate-quality benchmark's ST-SIM against size).
 ``demo-results``
     ``docs/demo-results.json``, if present (issue 16 generates it); else a note saying how.
 """
@@ -316,6 +319,23 @@ def benchmark(area: str | None) -> str:
     return f"{when}\n\n{text.strip()}\n"
 
 
+def benchmark_plot(area: str | None) -> str:
+    """``docs/benchmarks/AREA.json`` drawn by the benchmark's own ``plot_svg``, inline."""
+    if not area:
+        raise ValueError("the benchmark-plot generator needs an area (ratequality, ...)")
+    path = DOCS / "benchmarks" / f"{area}.json"
+    if not path.is_file():
+        return (
+            f'!!! note "Not measured yet"\n    `docs/benchmarks/{area}.json` is not in this '
+            "checkout. Run `make bench` and commit the JSON files it writes.\n"
+        )
+    from experiment.commands.bench import load_benchmark
+
+    result = json.loads(path.read_text(encoding="utf-8"))
+    svg = load_benchmark(area).plot_svg(result)
+    return f'<div class="vibrotex-figure" markdown="0">\n{svg}\n</div>\n'
+
+
 def demo_results(_: str | None = None) -> str:
     """``docs/demo-results.json`` if it exists (issue 16), else how it will be made."""
     path = DOCS / "demo-results.json"
@@ -339,6 +359,7 @@ GENERATORS: dict[str, Callable[[str | None], str]] = {
     "materials": materials,
     "observer-levels": observer_levels,
     "benchmark": benchmark,
+    "benchmark-plot": benchmark_plot,
     "demo-results": demo_results,
 }
 
