@@ -113,8 +113,8 @@ def _estimates(
     symbols: NDArray[np.int64], counts: NDArray[np.int64], alphabet: int, coder: str
 ) -> dict[str, tuple[float, Any]]:
     """Size in bytes of the symbol section by each allowed coder, and what realises it:
-    exact for Huffman and fixed (from the histogram), the chosen model's cost for rANS
-    (its banded or adaptive models, for streams long enough to have them)."""
+    exact for Huffman and fixed (from the histogram), the single-band model's cost for rANS
+    (:func:`_refine` replaces it by the banded or adaptive models' where they may matter)."""
     n = symbols.size
     if n == 0:
         return {"huffman" if coder == "auto" else coder: (0.0, None)}
@@ -126,16 +126,34 @@ def _estimates(
     if coder in ("auto", "rans"):
         from experiment.codec import rans
 
-        if n >= 2 * rans.MIN_BAND:
-            p = rans.plan(symbols)
-            out["rans"] = (p.estimate, p)
-        else:
-            out["rans"] = (rans.estimate_size(counts), None)
+        out["rans"] = (rans.estimate_size(counts), None)
     return out
+
+
+def _refine(symbols: NDArray[np.int64], est: dict[str, tuple[float, Any]]) -> None:
+    """The rANS estimate of a long stream from its chosen (banded, adaptive) model."""
+    from experiment.codec import rans
+
+    if "rans" in est and symbols.size >= 2 * rans.MIN_BAND:
+        p = rans.plan(symbols)
+        est["rans"] = (min(p.estimate, est["rans"][0]), p)
+
+
+#: A long stream's banded models are estimated when its single-band size is within this
+#: factor of the best candidate's (static bands rarely save more; the adaptive models of
+#: streams of ``rans.ADAPTIVE_MIN`` symbols or more are always estimated).
+_REFINE_WITHIN = 1.25
+#: A runner-up this close to the best estimate (bytes, or the factor) is coded and measured.
+_CLOSE_BYTES = 8
 
 
 #: A runner-up within this factor of the best estimate is realised and measured too.
 _CLOSE = 1.02
+
+
+def _close(a: float, b: float) -> bool:
+    """Estimates too close to choose between without coding both."""
+    return b - a <= max(_CLOSE_BYTES, (_CLOSE - 1.0) * a)
 
 
 def _realise(symbols: NDArray[np.int64], alphabet: int, coder: str, plan: Any = None) -> bytes:
@@ -163,7 +181,7 @@ def _symbols(
     ranked = sorted(est, key=lambda name: est[name][0])
     best = ranked[0]
     block = _realise(symbols, alphabet, best, est[best][1])
-    if len(ranked) > 1 and est[ranked[1]][0] <= _CLOSE * max(est[best][0], 1.0):
+    if len(ranked) > 1 and _close(est[best][0], est[ranked[1]][0]):
         other = _realise(symbols, alphabet, ranked[1], est[ranked[1]][1])
         if len(other) < len(block):
             return ranked[1], other
@@ -297,14 +315,21 @@ def code_indices(
         if c is None:
             continue
         est = _estimates(c.symbols, c.counts, levels, coder)
-        total = c.zsize + len(c.prefix) + min(v[0] for v in est.values())
-        sized.append((total, c, est))
+        sized.append([c.zsize + len(c.prefix) + min(v[0] for v in est.values()), c, est])
+    first = min(t[0] for t in sized)
+    from experiment.codec.rans import ADAPTIVE_MIN
+
+    for t in sized:
+        # adaptive models (long streams) can save far more than static bands: always try them
+        if t[0] <= _REFINE_WITHIN * first or t[1].symbols.size >= ADAPTIVE_MIN:
+            _refine(t[1].symbols, t[2])
+            t[0] = t[1].zsize + len(t[1].prefix) + min(v[0] for v in t[2].values())
     sized.sort(key=lambda t: t[0])
     best_total, best, best_est = sized[0]
     entropy, block = _symbols(best.symbols, best.counts, levels, coder, best_est)
     real = best.zsize + len(best.prefix) + len(block)
     for total, c, est in sized[1:]:
-        if _lower_bound(c, levels) >= real or total > _CLOSE * best_total + 16:
+        if _lower_bound(c, levels) >= real or not _close(best_total, total):
             continue
         e2, b2 = _symbols(c.symbols, c.counts, levels, coder, est)
         r2 = c.zsize + len(c.prefix) + len(b2)
