@@ -187,7 +187,8 @@ def _method_row(name: str, texture: Any, quick: bool) -> dict[str, Any]:
             point = _measure(texture, _params(base, parameter, value))
             row["points"].append({parameter: value, **point})
         probe = _params(base, parameter, base[parameter])
-        out = ratecontrol.search(texture, probe, ratecontrol.Target("stsim", TARGET))
+        target = ratecontrol.Target("stsim", TARGET)
+        out = ratecontrol.search(texture, probe, target, parameter=parameter)
         row["at_target"] = {parameter: out.value, **_measure(texture, out.params)}
         row["at_target"]["evaluations"] = len(out.trace)
     except VibrotexError as exc:

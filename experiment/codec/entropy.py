@@ -121,12 +121,14 @@ def _estimates(
     out: dict[str, tuple[float, Any]] = {}
     if coder in ("auto", "fixed"):
         out["fixed"] = (float(fixed_size(n, alphabet)), None)
-    if coder in ("auto", "huffman"):
-        out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
     if coder in ("auto", "rans"):
         from experiment.codec import rans
 
         out["rans"] = (rans.estimate_size(counts), None)
+    if coder in ("auto", "huffman"):
+        # Huffman spends at least one bit a symbol: size it exactly only when it may win
+        if coder == "huffman" or n / 8.0 < min(v[0] for v in out.values()):
+            out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
     return out
 
 

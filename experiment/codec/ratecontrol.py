@@ -151,18 +151,21 @@ def search(
     params: Any,
     target: Target,
     *,
+    parameter: str | None = None,
     evaluate: Callable[[Texture, Any], tuple[Any, dict[str, float | None]]] | None = None,
 ) -> Outcome:
     """Search the free parameter of ``params`` for ``target`` (module docstring).
 
-    ``evaluate(texture, params)`` returns ``(report, figures)`` with ``figures`` holding
-    ``ratio``, ``snr_db`` and ``stsim``; by default :func:`_evaluate` (encode, decode, score).
+    ``parameter`` overrides :func:`free_parameter` (``levels`` or ``shift_db`` of a combined
+    method). ``evaluate(texture, params)`` returns ``(report, figures)`` with ``figures``
+    holding ``ratio``, ``snr_db`` and ``stsim``; by default :func:`_evaluate` (encode,
+    decode, score).
     """
     from experiment.codec import metrics
 
     if target.kind == "stsim":
         metrics.require_metrics()
-    parameter = free_parameter(params)
+    parameter = parameter or free_parameter(params)
     values = grid(parameter, params)
     run = evaluate or _evaluate
     seen: dict[int, tuple[Any, dict[str, Any], bool]] = {}
