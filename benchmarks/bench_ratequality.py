@@ -440,9 +440,13 @@ def plot(result: dict[str, Any], path: str | Path | None = None) -> Any:
         ax.grid(True, which="both", lw=0.3, alpha=0.5)
     for ax in axes.ravel()[len(names) :]:
         ax.set_visible(False)
-    axes.ravel()[0].legend(fontsize=7, loc="lower right")
+    labels: dict[str, Any] = {}
+    for ax in axes.ravel():
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            labels.setdefault(label, handle)
     fig.suptitle("Rate against quality, every component kept; star: smallest file at ST-SIM 0.95")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.legend(list(labels.values()), list(labels), loc="lower center", ncol=6, fontsize=8)
     if path is not None:
         fig.savefig(
             path, dpi=120, metadata={"Software": None} if str(path).endswith(".png") else None

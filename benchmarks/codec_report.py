@@ -496,6 +496,8 @@ def _summary_section(summ: dict[str, Any]) -> list[str]:
     for band in BANDS:
         if band in summ:
             s = summ[band]
+            goal = s.get("goal", GOALS[band])  # results saved before issue 13 lack it
+            met = s.get("goal_met", s["max_encode_decode_vs_dct"] <= goal)
             disp = ""
             if s.get("max_encode_display_vs_dct") is not None:
                 disp = (
@@ -503,8 +505,7 @@ def _summary_section(summ: dict[str, Any]) -> list[str]:
                     f"{s['max_encode_display_vs_dct']:.2f}x ({s['worst_display_case']})."
                 )
             lines.append(
-                f"- band `{band}` (goal {s['goal']:g}x, "
-                f"{'met' if s['goal_met'] else 'NOT met'}): worst "
+                f"- band `{band}` (goal {goal:g}x, {'met' if met else 'NOT met'}): worst "
                 f"{s['max_encode_decode_vs_dct']:.2f}x ({s['worst_case']}), median "
                 f"{s['median_encode_decode_vs_dct']:.2f}x; {s['cases_within_goal']} of "
                 f"{s['cases']} cases within the goal (from the minima: worst "
