@@ -187,7 +187,7 @@ def test_real_recording_reaches_stsim_095_within_7_percent(tmp_path):
     if not REAL_FILE.is_file():
         pytest.skip(f"real recording not found at {REAL_FILE}")
     out = tmp_path / "real.vtc"
-    args = ["compress", str(REAL_FILE), "--rate", "10000", "--band-limit", "none"]
+    args = ["compress", str(REAL_FILE), "--rate", "10000", "--band-hz", "none"]
     args += ["--method", "perceptual", "--target", "stsim:0.95", "-o", str(out), "--json"]
     r = _cli(*args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
