@@ -231,6 +231,7 @@ def run(
         rows.setdefault(t, []).append(_method_row(m, tex, quick))
         bar.step(f"{t}/{m}")
     bar.close()
+    at_floor = {t: _perceptual_at_floor(dict(texs)[t], r) for t, r in rows.items()}
     result = {
         "benchmark": "ratequality",
         "provenance": provenance("ratequality", argv),
@@ -246,9 +247,38 @@ def run(
         "skipped": skipped,
         "kinds": kinds,
         "textures": rows,
+        "perceptual_at_floor": {t: v for t, v in at_floor.items() if v is not None},
     }
     result["summary"] = summary(result)
     return result
+
+
+def _perceptual_at_floor(texture: Any, rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The perceptual quantizer at the smallest size any other method reaches unnoticed
+    (D < 1): the finest step that fits that size (rate control ``size:``), and its D."""
+    from experiment.codec import ratecontrol
+    from experiment.errors import VibrotexError
+
+    others = [
+        r["undetectable"] for r in rows if r.get("undetectable") and r["method"] != "perceptual"
+    ]
+    if not others or not any(r["method"] == "perceptual" for r in rows):
+        return None
+    floor = min(u["ratio"] for u in others)
+    base, parameter, _, _ = METHODS["perceptual"]
+    probe = _params(base, parameter, base[parameter])
+    try:
+        out = ratecontrol.search(texture, probe, ratecontrol.Target("size", 100.0 * floor))
+    except VibrotexError as exc:
+        return {"floor_ratio": floor, "reached": False, "reason": exc.message}
+    point = _measure(texture, out.params)
+    return {
+        "floor_ratio": floor,
+        "reached": True,
+        parameter: out.value,
+        **point,
+        "undetectable": point["observer_d"] < 1.0,
+    }
 
 
 def summary(result: dict[str, Any]) -> dict[str, Any]:
@@ -373,6 +403,15 @@ def _summary_lines(summ: dict[str, Any]) -> list[str]:
         rel = e.get("perceptual_undetectable_vs_best_other")
         if rel is not None:
             text += f" (perceptual at {rel:.2f}x the best other method's)"
+        at = e.get("perceptual_at_floor")
+        if at is not None and at.get("reached"):
+            verdict = "not detectable" if at["undetectable"] else "DETECTABLE"
+            text += (
+                f"; perceptual within that size ({100 * at['floor_ratio']:.2f} %): "
+                f"{100 * at['ratio']:.2f} %, D = {at['observer_d']:.2f}, {verdict}"
+            )
+        elif at is not None:
+            text += f"; perceptual cannot fit {100 * at['floor_ratio']:.2f} %"
         lines.append(text + ".")
     g = summ.get("goal_real_perceptual")
     if g:

@@ -142,6 +142,7 @@ def test_the_whole_study_from_an_empty_folder(
     for method in methods:
         extra = ["--levels", "14"] if ("linear" in method or "log" in method) else []
         extra += ["--shift", "0"] if "threshold" in method else []
+        extra += ["--step", "0.3"] if method == "perceptual" else []
         out = f"wood-{method.replace('+', '-')}.vtc"
         report = json.loads(
             run("compress", "wood.csv", "-o", out, "--method", method, *extra, "--json")
