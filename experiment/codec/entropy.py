@@ -41,7 +41,7 @@ from experiment.codec.streams import (
     huffman_block,
     huffman_block_size,
     zeromap_block,
-    zeromap_size,
+    zeromap_plan,
 )
 from experiment.errors import CodecError
 
@@ -196,8 +196,17 @@ class _Candidate:
     mask: NDArray[np.bool_]
     symbols: NDArray[np.int64]
     counts: NDArray[np.int64]
-    zkind: str
-    zsize: int  # exact size of its zero map, built only for the winner
+    # streams.zeromap_plan: the zero map's kind, exact size and form; built for the winner only
+    zplan: tuple
+
+    @property
+    def zkind(self) -> str:
+        return self.zplan[0]
+
+    @property
+    def zsize(self) -> int:
+        return self.zplan[1]
+
     fill: int = 0
     fill2: int = 0
     selector: NDArray[np.bool_] | None = None
@@ -218,11 +227,10 @@ def _fill(idx, mask, counts, level: int, zero_value: bool) -> _Candidate | None:
         return None  # a non-zero fill would also fill the truncated positions
     keep = idx != level
     new_mask = _listed(mask, keep)
-    zkind, zsize = zeromap_size(new_mask)
     rest = counts.copy()
     rest[level] = 0
     fill = 0 if zero_value else level + 1
-    return _Candidate("fill", new_mask, idx[keep], rest, zkind, zsize, fill=fill)
+    return _Candidate("fill", new_mask, idx[keep], rest, zeromap_plan(new_mask), fill=fill)
 
 
 def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
@@ -230,7 +238,6 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
         return None
     b = idx == second
     keep = ~((idx == first) | b)
-    zkind, zsize = zeromap_size(keep)
     selector = b[~keep]
     rest = counts.copy()
     rest[[first, second]] = 0
@@ -239,8 +246,7 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
         keep,
         idx[keep],
         rest,
-        zkind,
-        zsize,
+        zeromap_plan(keep),
         fill=first + 1,
         fill2=second + 1,
         selector=selector,
@@ -295,8 +301,7 @@ def code_indices(
         raise CodecError(f"unknown entropy coder {coder!r} (choose from {', '.join(CODERS)})")
     if counts is None:
         counts = np.bincount(idx, minlength=levels)
-    zkind, zsize = zeromap_size(mask)
-    cands = [_Candidate("plain", mask, idx, counts, zkind, zsize)]
+    cands = [_Candidate("plain", mask, idx, counts, zeromap_plan(mask))]
     n = idx.size
     if coder != "fixed" and n:
         if zero_level is not None and 0 <= zero_level < levels:
@@ -337,8 +342,8 @@ def code_indices(
         r2 = c.zsize + len(c.prefix) + len(b2)
         if r2 < real:
             best, entropy, block, real = c, e2, b2, r2
-    zkind, zblock = zeromap_block(best.mask)
-    if (zkind, len(zblock)) != (best.zkind, best.zsize):  # pragma: no cover - a sizing bug
+    zkind, zblock = zeromap_block(best.mask, best.zplan)
+    if len(zblock) != best.zsize:  # pragma: no cover - a sizing bug
         raise CodecError("internal error: zero-map size estimate differs from its block")
     return Coded(
         entropy,

@@ -43,6 +43,7 @@ __all__ = [
     "read_zeromap",
     "zeromap_block",
     "zeromap_size",
+    "zeromap_plan",
     "huffman_block_size",
 ]
 
@@ -114,35 +115,54 @@ def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int
     return idx
 
 
-def zeromap_block(mask: NDArray[np.bool_]) -> tuple[str, bytes]:
+def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[str, bytes]:
     """Code which of the K components are stored: the smallest of a bitmap (K bits),
     Huffman-coded run lengths of the stored positions (``runlength``, for sparse spectra)
-    and of the zeroed positions (``zeroruns``, for nearly full ones).
-
-    A run-length code costs at least one bit a run plus its table, so it is only tried when
-    that lower bound beats the bitmap.
+    and of the zeroed positions (``zeroruns``, for nearly full ones), or, for a handful of
+    marks, a plain list of u32 positions. ``plan`` (from :func:`zeromap_plan`) is the choice
+    already made; only the chosen encoding is built.
     """
+    kind, _, form, marked = plan if plan is not None else zeromap_plan(mask)
+    if kind == "none":
+        return kind, b""
+    if kind == "bitmap":
+        return kind, np.packbits(mask).tobytes()
+    if form == "list":
+        return kind, b"\x01" + marked.astype("<u4").tobytes()
+    gaps = np.diff(marked, prepend=-1) - 1
+    return kind, b"\x00" + huffman_block(gaps, mask.size)
+
+
+def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
+    """(kind, exact size in bytes, form "list" or "huffman", marked positions) of the
+    smallest zero map of ``mask``; the run lengths' Huffman size comes from their histogram,
+    so nothing is packed. A run-length code costs at least one bit a run plus its table, so
+    it is only sized when that lower bound beats the best so far."""
     if mask.all():
-        return "none", b""
+        return "none", 0, "", None
     k = mask.size
-    bitmap = np.packbits(mask).tobytes()
-    best = ("bitmap", bitmap)
+    best: tuple[str, int, str, NDArray[np.int64] | None] = ("bitmap", (k + 7) // 8, "", None)
     m = int(np.count_nonzero(mask))
-    for kind, marked, count in (("runlength", mask, m), ("zeroruns", ~mask, k - m)):
-        if count == 0:
-            continue
-        if 1 + 4 * count < len(best[1]) and count <= _POSITION_LIST_MAX:
-            # a handful of marks: a plain list of u32 positions beats any table
-            best = (kind, b"\x01" + np.flatnonzero(marked).astype("<u4").tobytes())
-            continue
-        if (count + 7) // 8 + 16 >= len(best[1]):
+    for kind, count in (("runlength", m), ("zeroruns", k - m)):
+        if count == 0 or (count + 7) // 8 + 1 >= best[1]:
             continue  # even one bit a run cannot beat what we have
-        pos = np.flatnonzero(marked)
-        gaps = np.diff(pos, prepend=-1) - 1
-        block = b"\x00" + huffman_block(gaps, k)
-        if len(block) < len(best[1]):
-            best = (kind, block)
+        marked = np.flatnonzero(mask if kind == "runlength" else ~mask)
+        if count <= _POSITION_LIST_MAX and 1 + 4 * count < best[1]:
+            best = (kind, 1 + 4 * count, "list", marked)  # no table beats a handful of u32
+            continue
+        if (count + 7) // 8 + 16 >= best[1]:
+            continue
+        gaps = np.diff(marked, prepend=-1) - 1
+        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        if size < best[1]:
+            best = (kind, size, "huffman", marked)
     return best
+
+
+def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
+    """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``."""
+    kind, size, _, _ = zeromap_plan(mask)
+    return kind, size
 
 
 #: Up to this many marked positions, a run-length zero map is a plain u32 list.
@@ -156,30 +176,6 @@ def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
     nbits = sum(f * n for f, n in zip(freq.tolist(), lengths, strict=True))
     return 1 + 1 + 4 * max(lengths) + width * int(freq.size) + 8 + (nbits + 7) // 8
-
-
-def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
-    """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``, without
-    building it (the run lengths' Huffman size from their histogram)."""
-    if mask.all():
-        return "none", 0
-    k = mask.size
-    best = ("bitmap", (k + 7) // 8)
-    m = int(np.count_nonzero(mask))
-    for kind, marked, count in (("runlength", mask, m), ("zeroruns", None, k - m)):
-        if count == 0:
-            continue
-        if 1 + 4 * count < best[1] and count <= _POSITION_LIST_MAX:
-            best = (kind, 1 + 4 * count)
-            continue
-        if (count + 7) // 8 + 16 >= best[1]:
-            continue
-        pos = np.flatnonzero(mask if marked is not None else ~mask)
-        gaps = np.diff(pos, prepend=-1) - 1
-        size = 1 + huffman_block_size(np.bincount(gaps), k)
-        if size < best[1]:
-            best = (kind, size)
-    return best
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
