@@ -106,13 +106,18 @@ def _log_grid(lo: float, hi: float, n: int) -> tuple[float, float]:
 
 
 def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
-    """Log quantization, branch-free: one pass for both signs (each side's base and step
-    selected per element) instead of a gather and an index per side; the same arithmetic
-    per element, so the same indices."""
+    """Log quantization, branch-free and without gathers or ``np.where``: each element's side
+    is a 0/1 float (``negf``, ``posf``) and its base, step and top index are selected by
+    ``a * posf + b * negf``, which is exact (x * 1 = x, x * 0 = 0, x + 0 = x for finite x).
+    The per-side extremes are plain reductions of ``lmag`` pushed out of range (by 1e300)
+    on the other side. The same arithmetic per element as the definition, so the same
+    indices (``tests/test_quantize.py`` checks it against a one-value-at-a-time reference).
+    Every step writes into one of four buffers: fresh arrays cost page faults on every call.
+    """
     if (c == 0.0).any():
         raise CodecError("log quantization cannot place exact zeros; code them in the zero map")
-    neg = c < 0
-    n_negvals = int(np.count_nonzero(neg))
+    negf = (c < 0).view(np.uint8).astype(np.float64)
+    n_negvals = int(negf.sum())
     if n_negvals == 0:
         n_neg = 0
     elif n_negvals == c.size:
@@ -120,23 +125,49 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     else:
         n_neg = levels // 2
     n_pos = levels - n_neg
-    lmag = np.log(np.abs(c))
+    posf = np.subtract(1.0, negf)
+    q = np.abs(c)
+    np.log(q, out=q)  # ln|C|
+    tmp = np.empty_like(q)
+    other = np.empty_like(q)
+
+    def select(a: float, b: float) -> NDArray[np.float64]:  # a on the positive side, b negative
+        np.multiply(posf, a, out=tmp)
+        np.multiply(negf, b, out=other)
+        return np.add(tmp, other, out=tmp)
+
+    def extremes(away: NDArray[np.float64]) -> tuple[float, float]:
+        np.multiply(away, _FAR, out=tmp)
+        lo = float(np.add(q, tmp, out=tmp).min())
+        np.multiply(away, -_FAR, out=tmp)
+        return lo, float(np.add(q, tmp, out=tmp).max())
+
     base = step = base2 = step2 = 0.0
     if n_negvals:
-        lo = float(np.min(lmag, where=neg, initial=np.inf))
-        hi = float(np.max(lmag, where=neg, initial=-np.inf))
-        base, step = _log_grid(lo, hi, n_neg)
+        base, step = _log_grid(*extremes(posf), n_neg)
     if n_negvals < c.size:
-        lo = float(np.min(lmag, where=~neg, initial=np.inf))
-        hi = float(np.max(lmag, where=~neg, initial=-np.inf))
-        base2, step2 = _log_grid(lo, hi, n_pos)
-    # a side with one level (or a zero step) puts every value on index 0: divide by inf
-    s_neg = step if n_neg > 1 and step != 0.0 else np.inf
-    s_pos = step2 if n_pos > 1 and step2 != 0.0 else np.inf
-    u = _round_half_up((lmag - np.where(neg, base, base2)) / np.where(neg, s_neg, s_pos))
-    j = np.minimum(np.maximum(u, 0), np.where(neg, max(n_neg - 1, 0), max(n_pos - 1, 0)))
-    idx = np.where(neg, n_neg - 1 - j, n_neg + j).astype(np.int64)
-    return idx, QuantParams("log", levels, base, step, base2, step2, n_neg)
+        base2, step2 = _log_grid(*extremes(negf), n_pos)
+    # a side with one level (or a zero step) puts every value on index 0
+    live_neg = n_neg > 1 and step != 0.0
+    live_pos = n_pos > 1 and step2 != 0.0
+    np.subtract(q, select(base2, base), out=q)
+    np.divide(q, select(step2 if live_pos else 1.0, step if live_neg else 1.0), out=q)
+    if not (live_neg and live_pos):
+        np.multiply(q, select(float(live_pos), float(live_neg)), out=q)
+    q += 0.5
+    np.floor(q, out=q)  # round half up
+    np.maximum(q, 0.0, out=q)
+    np.minimum(q, select(float(max(n_pos - 1, 0)), float(max(n_neg - 1, 0))), out=q)
+    # negative side: n_neg - 1 - j; positive side: n_neg + j (small integers, exact in float)
+    np.subtract(posf, negf, out=tmp)
+    q *= tmp
+    q += float(n_neg)
+    q -= negf
+    return q.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+#: Pushes the other side's log-magnitudes (|ln| < 800) out of a per-side min or max.
+_FAR = 1e300
 
 
 def quantize(

@@ -220,8 +220,67 @@ def _histograms(codes: NDArray[np.int64], used: int, bands: int) -> NDArray[np.i
     """B x A histogram of the bands of ``codes``."""
     if bands == 1:
         return np.bincount(codes, minlength=used)[None, :]
-    band = np.repeat(np.arange(bands), np.diff(band_edges(codes.size, bands)))
-    return np.bincount(band * used + codes, minlength=bands * used).reshape(bands, used)
+    keyed = _band_index(codes.size, bands) * used
+    keyed += codes
+    return np.bincount(keyed, minlength=bands * used).reshape(bands, used)
+
+
+def _band_index(n: int, bands: int) -> NDArray[np.int64]:
+    """The band of each of n positions (a fresh array: the caller may write into it)."""
+    key = (n, bands)
+    band = _BAND_INDEX.get(key)
+    if band is None:
+        band = np.repeat(np.arange(bands, dtype=np.int64), np.diff(band_edges(n, bands)))
+        band.flags.writeable = False
+        if len(_BAND_INDEX) >= 16:
+            _BAND_INDEX.pop(next(iter(_BAND_INDEX)))
+        _BAND_INDEX[key] = band
+    return band.copy()
+
+
+_BAND_INDEX: dict[tuple[int, int], NDArray[np.int64]] = {}
+
+
+def _static_search(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int64]]:
+    """(estimated bytes, B, B x A table) of the best static split, from the finest table:
+    every coarser split halves it (bands nest). Each split costs its bands' entropy plus
+    their trimmed rows (:func:`_row_bytes`). Plain Python: the table has at most
+    ``MAX_BANDS`` rows of a few symbols, where NumPy's per-call cost would dominate."""
+    rows = table.tolist()
+    log2 = math.log2
+    best: tuple[float, int, list[list[int]]] | None = None
+    while True:
+        bits = 0.0
+        nbytes = 0
+        for row in rows:
+            t = len(row)
+            while t and row[t - 1] == 0:
+                t -= 1
+            nbytes += _vlen(t)
+            total = 0
+            for v in row[:t]:
+                nbytes += _vlen(v)
+                if v > 1:
+                    bits -= v * log2(v)
+                total += v
+            if total > 1:
+                bits += total * log2(total)
+        cost = bits / 8.0 + nbytes
+        if best is None or cost < best[0]:
+            best = (cost, len(rows), rows)
+        if len(rows) == 1:
+            break
+        rows = [
+            [a + b for a, b in zip(r0, r1, strict=True)]
+            for r0, r1 in zip(rows[0::2], rows[1::2], strict=True)
+        ]
+    cost, nb, rows = best
+    return cost, nb, np.array(rows, dtype=np.int64).reshape(nb, table.shape[1])
+
+
+def _vlen(v: int) -> int:
+    """Bytes of the LEB128 varint of a non-negative v < 2**28."""
+    return 1 if v < 128 else (2 if v < 16384 else (3 if v < 2097152 else 4))
 
 
 def _row_bytes(table: NDArray[np.int64]) -> int:
@@ -260,18 +319,8 @@ def choose_model(codes: NDArray[np.int64], used: int) -> tuple[int, int, NDArray
     adaptive models plus the first band's table.
     """
     n = codes.size
-    top = _bands_upto(n, MAX_BANDS)
-    table = _histograms(codes, used, top)
-    best: tuple[float, int, int, NDArray[np.int64]] | None = None
-    b = top
-    while b >= 1:
-        cost = _table_bits(table) / 8.0 + _row_bytes(table)
-        if best is None or cost < best[0]:
-            best = (cost, STATIC, b, table)
-        if b > 1:
-            table = table[0::2] + table[1::2]
-        b //= 2
-    assert best is not None
+    cost, nb, table = _static_search(_histograms(codes, used, _bands_upto(n, MAX_BANDS)))
+    best: tuple[float, int, int, NDArray[np.int64]] = (cost, STATIC, nb, table)
     if n >= ADAPTIVE_MIN:
         top = _bands_upto(n, MAX_ADAPTIVE_BANDS, MIN_ADAPTIVE_BAND)
         table = _histograms(codes, used, top)
@@ -322,20 +371,8 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
 
 def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:
     """The static mode's band count B with the smallest estimated size, and its table."""
-    n = codes.size
-    top = _bands_upto(n, MAX_BANDS)
-    table = _histograms(codes, used, top)
-    best = None
-    b = top
-    while b >= 1:
-        cost = _table_bits(table) / 8.0 + _row_bytes(table)
-        if best is None or cost < best[0]:
-            best = (cost, b, table)
-        if b > 1:
-            table = table[0::2] + table[1::2]
-        b //= 2
-    assert best is not None
-    return best[1], best[2]
+    _, nb, table = _static_search(_histograms(codes, used, _bands_upto(codes.size, MAX_BANDS)))
+    return nb, table
 
 
 # ------------------------------------------------------------------------------- blocks
