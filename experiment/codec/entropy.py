@@ -177,17 +177,25 @@ def _symbols(
     coder: str,
     est: dict[str, tuple[float, Any]] | None = None,
 ) -> tuple[str, bytes]:
-    """The symbol section: the coder with the smallest size (realised; two are realised and
-    measured when their estimates lie within 2 %)."""
+    """The symbol section: the coder with the smallest size, realised. A runner-up whose
+    estimate lies within 2 % (or 8 bytes) is realised too only where a size is an estimate
+    (rANS): Huffman and fixed sizes are exact, so an exact runner-up is compared unbuilt."""
     est = _estimates(symbols, counts, alphabet, coder) if est is None else est
     ranked = sorted(est, key=lambda name: est[name][0])
     best = ranked[0]
     block = _realise(symbols, alphabet, best, est[best][1])
     if len(ranked) > 1 and _close(est[best][0], est[ranked[1]][0]):
-        other = _realise(symbols, alphabet, ranked[1], est[ranked[1]][1])
+        second = ranked[1]
+        if second in _EXACT and est[second][0] >= len(block):
+            return best, block  # its exact size does not beat what was realised
+        other = _realise(symbols, alphabet, second, est[second][1])
         if len(other) < len(block):
-            return ranked[1], other
+            return second, other
     return best, block
+
+
+#: Coders whose size :func:`_estimates` gives exactly (from the histogram).
+_EXACT = frozenset({"fixed", "huffman"})
 
 
 @dataclass(frozen=True)
