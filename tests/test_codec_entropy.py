@@ -243,3 +243,23 @@ def test_real_recording_streams_within_2_percent_of_the_bound(params):
         pytest.skip("H0 below 0.5 bit a symbol")
     st_ = encode(tex, params).stats
     assert st_.zeromap_bytes + st_.payload_bytes <= 1.02 * bound
+
+
+def _fixed_reference(indices: list[int], levels: int) -> bytes:
+    """The fixed-length block by its definition, one bit at a time: b = ceil(log2 L) (at
+    least 1) as a byte, then every index's b bits, most significant first, zero-padded."""
+    b = max(1, (levels - 1).bit_length())
+    bits = "".join(format(i, f"0{b}b") for i in indices)
+    bits += "0" * (-len(bits) % 8)
+    return bytes([b]) + bytes(int(bits[j : j + 8], 2) for j in range(0, len(bits), 8))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(2, 65536), st.data())
+def test_fixed_block_matches_its_definition_bit_for_bit(levels, data):
+    from experiment.codec.streams import fixed_block, read_fixed_block
+
+    indices = data.draw(st.lists(st.integers(0, levels - 1), max_size=200))
+    block = fixed_block(np.array(indices, dtype=np.int64), levels)
+    assert block == _fixed_reference(indices, levels)
+    assert read_fixed_block(memoryview(block), levels, len(indices)).tolist() == indices

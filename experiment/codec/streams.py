@@ -90,11 +90,18 @@ def _fixed_bits(levels: int) -> int:
 
 
 def fixed_block(indices: NDArray[np.int64], levels: int) -> bytes:
-    """Fixed-length block: b (u8), then b bits an index, most significant first, packed."""
+    """Fixed-length block: b (u8), then b bits an index, most significant first, packed.
+
+    The bits of each index come from its big-endian bytes (one or two for L <= 65536) by
+    ``np.unpackbits``, the b low ones kept: no N x b integer array of shifts and masks.
+    """
     b = _fixed_bits(levels)
-    shifts = np.arange(b - 1, -1, -1, dtype=np.int64)
-    bits = ((indices[:, None] >> shifts) & 1).astype(np.uint8)
-    return struct.pack("<B", b) + np.packbits(bits.ravel()).tobytes()
+    width = (b + 7) // 8
+    if width > 2:
+        raise CodecError(f"fixed-length code of {b} bits (at most 16: L <= 65536)")
+    raw = indices.astype(">u2" if width == 2 else np.uint8).view(np.uint8).reshape(-1, width)
+    bits = np.unpackbits(raw, axis=1)[:, 8 * width - b :]
+    return struct.pack("<B", b) + np.packbits(bits).tobytes()
 
 
 def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int64]:
@@ -107,9 +114,14 @@ def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int
         raise CodecError(
             f"fixed-length section holds {len(buf) - 1} bytes, expected {(count * b + 7) // 8}"
         )
-    bits = np.unpackbits(np.frombuffer(buf, np.uint8, offset=1))[: count * b].reshape(count, b)
-    weights = 1 << np.arange(b - 1, -1, -1, dtype=np.int64)
-    idx = bits.astype(np.int64) @ weights
+    width = (b + 7) // 8
+    if width > 2:
+        raise CodecError(f"fixed-length code of {b} bits (at most 16: L <= 65536)")
+    bits = np.unpackbits(np.frombuffer(buf, np.uint8, offset=1), count=count * b)
+    padded = np.zeros((count, 8 * width), np.uint8)  # each index's bits, left-padded to bytes
+    padded[:, 8 * width - b :] = bits.reshape(count, b)
+    packed = np.packbits(padded, axis=1)
+    idx = (packed.view(">u2")[:, 0] if width == 2 else packed[:, 0]).astype(np.int64)
     if idx.size and int(idx.max()) >= levels:
         raise CodecError(f"fixed-length index {int(idx.max())} outside 0..{levels - 1}")
     return idx
