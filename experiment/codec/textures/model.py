@@ -7,6 +7,7 @@ in ``unit``). Every other module of :mod:`experiment.codec.textures` builds on t
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Literal
@@ -69,7 +70,9 @@ class Texture:
         if not np.issubdtype(v.dtype, np.number) or np.iscomplexobj(v):
             raise InputError(f"texture {self.name!r}: samples must be real numbers")
         v = v.astype(np.float64, copy=False)
-        if not np.all(np.isfinite(v)):
+        # every sample is finite exactly when the extremes are (NaN propagates through min and
+        # max): two reductions and no N-element mask, on the decoder's hot path too
+        if not (math.isfinite(v.min()) and math.isfinite(v.max())):
             bad = int(np.flatnonzero(~np.isfinite(v))[0])
             raise InputError(
                 f"texture {self.name!r}: sample {bad} is {float(v[bad])!r}; NaN and Inf are not allowed"
