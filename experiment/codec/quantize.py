@@ -82,15 +82,23 @@ def _linear(c: NDArray[np.float64], levels: int, midtread: bool) -> tuple[NDArra
         raise CodecError("spectrum range overflows float64")
     if step == 0.0:  # constant spectrum: one level reproduces it exactly
         return np.zeros(c.size, np.int64), QuantParams(kind, levels, base=cmin, step=0.0)
+    # the formulas of the module docstring, computed in one buffer (fresh arrays cost page
+    # faults): paper floor((C - Cmin) / step + 1/2), mid-tread floor(C / step + 1/2) - j0
     if midtread:
         j0 = float(_round_half_up(np.float64(cmin / step)))
         base = j0 * step
-        idx = _round_half_up(c / step) - j0
+        u = np.divide(c, step)
     else:
         base = cmin
-        idx = _round_half_up((c - cmin) / step)
-    idx = np.minimum(np.maximum(idx, 0), levels - 1).astype(np.int64)
-    return idx, QuantParams(kind, levels, base=base, step=step)
+        u = np.subtract(c, cmin)
+        u /= step
+    u += 0.5
+    np.floor(u, out=u)
+    if midtread:
+        u -= j0
+    np.maximum(u, 0.0, out=u)
+    np.minimum(u, float(levels - 1), out=u)
+    return u.astype(np.int64), QuantParams(kind, levels, base=base, step=step)
 
 
 def _log_grid(lo: float, hi: float, n: int) -> tuple[float, float]:

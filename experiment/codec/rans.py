@@ -226,7 +226,7 @@ def _histograms(codes: NDArray[np.int64], used: int, bands: int) -> NDArray[np.i
 
 
 def _band_index(n: int, bands: int) -> NDArray[np.int64]:
-    """The band of each of n positions (a fresh array: the caller may write into it)."""
+    """The band of each of n positions (cached, read-only)."""
     key = (n, bands)
     band = _BAND_INDEX.get(key)
     if band is None:
@@ -235,7 +235,7 @@ def _band_index(n: int, bands: int) -> NDArray[np.int64]:
         if len(_BAND_INDEX) >= 16:
             _BAND_INDEX.pop(next(iter(_BAND_INDEX)))
         _BAND_INDEX[key] = band
-    return band.copy()
+    return band
 
 
 _BAND_INDEX: dict[tuple[int, int], NDArray[np.int64]] = {}
@@ -429,9 +429,12 @@ def plan(symbols: NDArray[np.integer], bands: int | None = None, mode: int | Non
     present = np.bincount(s) if int(s.max()) < (1 << 20) else None
     if present is not None:
         values = np.flatnonzero(present)
-        rank = np.zeros(present.size, np.int64)
-        rank[values] = np.arange(values.size)
-        codes = rank[s]
+        if values.size == present.size:  # every symbol 0..max is used: ranks are the symbols
+            codes = s
+        else:
+            rank = np.zeros(present.size, np.int64)
+            rank[values] = np.arange(values.size)
+            codes = rank[s]
     else:
         values, codes = np.unique(s, return_inverse=True)
     used = int(values.size)
