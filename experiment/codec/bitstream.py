@@ -97,6 +97,20 @@ KINDS = ("profile", "time")
 MAX_SAMPLES = 1 << 24
 
 _FIXED = struct.Struct("<4sBBBBBBHIIIII7d4d")
+#: Header fields stored as the 11 doubles of ``_FIXED``, in order.
+_FLOAT_FIELDS = (
+    "spacing",
+    "velocity_mm_s",
+    "v_min_mm_s",
+    "v_max_mm_s",
+    "shift_db",
+    "skin_limit_hz",
+    "refresh_hz",
+    "base",
+    "step",
+    "base2",
+    "step2",
+)
 _V2_EXTRA = struct.Struct("<H")
 
 
@@ -272,7 +286,8 @@ def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]
     )
     _check(h)
     names = ("quantizer side", "zero map", "symbol") if version >= 2 else ("zero map", "symbol")
-    sections = [] if version >= 2 else [buf[off:off]]  # a version 1 file has no side section
+    # a version 1 file has no side section
+    sections: list[memoryview] = [] if version >= 2 else [buf[off:off]]
     for what in names:
         need(buf, off, 4)
         (size,) = struct.unpack_from("<I", buf, off)
@@ -283,10 +298,10 @@ def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]
         off += size
     if off != len(buf) - 4:
         raise CodecError(f"{len(buf) - 4 - off} unexpected bytes before the CRC")
-    side, zeromap, symbols = sections
-    if len(side) and h.quantizer != "perceptual":
+    side_sec, zeromap_sec, symbol_sec = sections
+    if len(side_sec) and h.quantizer != "perceptual":
         raise CodecError(f"quantizer side section present for the {h.quantizer} quantizer")
-    return h, zeromap, symbols, side
+    return h, zeromap_sec, symbol_sec, side_sec
 
 
 def _check(h: Header) -> None:

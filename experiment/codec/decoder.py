@@ -134,7 +134,7 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
     profile = header.kind == "profile"
     texture = Texture(
         values=values,
-        kind=header.kind,
+        kind="profile" if profile else "time",
         dx_um=header.spacing if profile else None,
         rate_hz=None if profile else header.spacing,
         name="decoded",

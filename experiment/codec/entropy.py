@@ -309,7 +309,7 @@ def code_indices(
         raise CodecError(f"unknown entropy coder {coder!r} (choose from {', '.join(CODERS)})")
     if counts is None:
         counts = np.bincount(idx, minlength=levels)
-    cands = [_Candidate("plain", mask, idx, counts, zeromap_plan(mask))]
+    cands: list[_Candidate | None] = [_Candidate("plain", mask, idx, counts, zeromap_plan(mask))]
     n = idx.size
     if coder != "fixed" and n:
         if zero_level is not None and 0 <= zero_level < levels:
@@ -325,7 +325,7 @@ def code_indices(
                 cands.append(_fill(idx, mask, counts, first, zero_value=False))
             if top + counts[second] >= _FILL2_SHARE * n and counts[second] > 0:
                 cands.append(_fill2(idx, mask, counts, first, second))
-    sized = []
+    sized: list[list[Any]] = []  # [estimated bytes, candidate, its estimates]
     for c in cands:
         if c is None:
             continue

@@ -127,10 +127,10 @@ def to_metric_rate(x: NDArray[np.floating], rate_hz: float) -> NDArray[np.float6
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"sampling rate must be positive, got {rate_hz!r}")
     up, down = _ratio(rate_hz)
-    x = np.asarray(x, dtype=np.float64)
+    x64 = np.asarray(x, dtype=np.float64)
     if up == down:
-        return x.copy()
-    return resample_poly(x, up, down, window=RESAMPLE_WINDOW)
+        return x64.copy()
+    return np.asarray(resample_poly(x64, up, down, window=RESAMPLE_WINDOW), dtype=np.float64)
 
 
 def _prepared(

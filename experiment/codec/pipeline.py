@@ -498,6 +498,7 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     sigma = pq.sigma(c, n)
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
     # a constant signal (its AC part at the round-off floor): every step above its components
+    assert params.step is not None  # CodecParams requires a step for the perceptual method
     delta = float(params.step) * sigma if sigma > floor else 1.0 + abs(float(c[0]))
     steps = delta * pq.multipliers(side.steps, k)
     q = np.zeros(k, np.int64)
@@ -566,6 +567,7 @@ def _nonzero(stage: _Stage, k: int) -> int:
         return stored
     if not stage.fill2:
         return stored + unlisted  # a non-zero fill level (a zero one is written as fill 0)
+    assert stage.selector is not None  # a fill2 stage has its selector
     second = int(np.count_nonzero(stage.selector))
     zero2 = float(dequantize(np.array([stage.fill2 - 1]), stage.qp)[0]) == 0.0
     return stored + unlisted - (second if zero2 else 0)

@@ -127,8 +127,8 @@ class Outcome:
 def _grid(parameter: str, params: Any) -> tuple[list[float], bool]:
     """Candidate values from the coarsest to the finest, and whether finer = larger value."""
     if parameter == "levels":
-        lo = 3 if params.quantizer_kind == "midtread" else _LEVELS[0]
-        return [float(v) for v in range(lo, _LEVELS[1] + 1)], True
+        first = 3 if params.quantizer_kind == "midtread" else _LEVELS[0]
+        return [float(v) for v in range(first, _LEVELS[1] + 1)], True
     if parameter == "shift_db":
         lo, hi, res = _SHIFT
         n = int(round((hi - lo) / res))
@@ -152,7 +152,7 @@ def search(
     target: Target,
     *,
     parameter: str | None = None,
-    evaluate: Callable[[Texture, Any], tuple[Any, dict[str, float | None]]] | None = None,
+    evaluate: Callable[[Texture, Any, str], tuple[Any, dict[str, Any]]] | None = None,
 ) -> Outcome:
     """Search the free parameter of ``params`` for ``target`` (module docstring).
 
@@ -268,6 +268,7 @@ def _evaluate(texture: Texture, params: Any, kind: str) -> tuple[Any, dict[str, 
         "stsim": None,
     }
     if kind == "stsim":
+        assert report.decoded is not None  # compress always decodes
         value = metrics.stsim(texture, report.decoded, params.velocity_mm_s)
         figures["stsim"] = None if math.isnan(value) else value
     return report, figures

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import cast
 
 import numpy as np
 from bitarray import bitarray
@@ -304,7 +305,8 @@ def dequantize_checked(idx: NDArray[np.int64], header: Header) -> NDArray[np.flo
     """
     if header.quantizer in ("paper", "midtread"):
         if abs(header.base) + header.levels * abs(header.step) < 1e300:
-            return header.base + idx * header.step  # float64: base and step are floats
+            # float64: base and step are Python floats (NumPy types the sum as floating[Any])
+            return cast("NDArray[np.float64]", header.base + idx * header.step)
     qp = QuantParams(
         header.quantizer,
         header.levels,
