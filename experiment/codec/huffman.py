@@ -22,7 +22,15 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["HuffmanTable", "build_table", "encode", "decode", "code_lengths", "entropy_bits"]
+__all__ = [
+    "HuffmanTable",
+    "build_table",
+    "encode",
+    "decode",
+    "code_lengths",
+    "code_lengths_of",
+    "entropy_bits",
+]
 
 #: Longest code accepted from a file. With at most 2**32 symbols a Huffman code is never
 #: longer than 46 bits (Fibonacci bound), so anything longer is corrupt.
@@ -124,6 +132,11 @@ def _code_lengths(freq: list[int]) -> list[int]:
     for i in range(2 * n - 3, -1, -1):  # children were created before their parents
         depth[i] = depth[parent[i]] + 1
     return depth[:n]
+
+
+def code_lengths_of(freq: list[int]) -> list[int]:
+    """Huffman code length of each symbol of frequency ``freq[i]`` (> 0), as in a table."""
+    return _code_lengths(freq)
 
 
 def build_table(symbols: NDArray[np.integer]) -> HuffmanTable:
@@ -242,15 +255,21 @@ def encode(symbols: NDArray[np.integer], table: HuffmanTable) -> bitarray:
 
 def decode(bits: bitarray, table: HuffmanTable, n: int) -> NDArray[np.int64]:
     """Decode exactly ``n`` symbols from ``bits``; raise :class:`CodecError` otherwise."""
+    it = canonical_decode(bits, list(table.count), list(table.symbols))
     try:
-        out = np.array(
-            list(canonical_decode(bits, list(table.count), list(table.symbols))), dtype=np.int64
-        )
+        # straight into an array of the expected size: no list of n Python ints
+        out = np.fromiter(it, dtype=np.int64, count=n)
+    except ValueError as exc:
+        if "iterator too short" in str(exc):
+            raise CodecError(f"Huffman payload holds fewer than the header's {n} symbols") from None
+        raise CodecError(f"corrupt Huffman payload ({exc})") from None
+    try:
+        next(it)
+    except StopIteration:
+        return out
     except ValueError as exc:
         raise CodecError(f"corrupt Huffman payload ({exc})") from None
-    if out.size != n:
-        raise CodecError(f"Huffman payload holds {out.size} symbols, header says {n}")
-    return out
+    raise CodecError(f"Huffman payload holds more than the header's {n} symbols")
 
 
 def code_lengths(symbols: NDArray[np.integer], table: HuffmanTable) -> NDArray[np.int64]:

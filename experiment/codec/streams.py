@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import cast
 
 import numpy as np
 from bitarray import bitarray
@@ -29,7 +30,7 @@ from numpy.typing import NDArray
 from experiment.codec import huffman
 from experiment.codec.bitstream import Header
 from experiment.codec.huffman import need
-from experiment.codec.quantize import QuantParams, dequantize
+from experiment.codec.quantize import QuantParams, dequantize, log_levels
 from experiment.errors import CodecError
 
 __all__ = [
@@ -42,6 +43,9 @@ __all__ = [
     "read_huffman_block",
     "read_zeromap",
     "zeromap_block",
+    "zeromap_size",
+    "zeromap_plan",
+    "huffman_block_size",
 ]
 
 
@@ -87,11 +91,18 @@ def _fixed_bits(levels: int) -> int:
 
 
 def fixed_block(indices: NDArray[np.int64], levels: int) -> bytes:
-    """Fixed-length block: b (u8), then b bits an index, most significant first, packed."""
+    """Fixed-length block: b (u8), then b bits an index, most significant first, packed.
+
+    The bits of each index come from its big-endian bytes (one or two for L <= 65536) by
+    ``np.unpackbits``, the b low ones kept: no N x b integer array of shifts and masks.
+    """
     b = _fixed_bits(levels)
-    shifts = np.arange(b - 1, -1, -1, dtype=np.int64)
-    bits = ((indices[:, None] >> shifts) & 1).astype(np.uint8)
-    return struct.pack("<B", b) + np.packbits(bits.ravel()).tobytes()
+    width = (b + 7) // 8
+    if width > 2:
+        raise CodecError(f"fixed-length code of {b} bits (at most 16: L <= 65536)")
+    raw = indices.astype(">u2" if width == 2 else np.uint8).view(np.uint8).reshape(-1, width)
+    bits = np.unpackbits(raw, axis=1)[:, 8 * width - b :]
+    return struct.pack("<B", b) + np.packbits(bits).tobytes()
 
 
 def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int64]:
@@ -104,47 +115,80 @@ def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int
         raise CodecError(
             f"fixed-length section holds {len(buf) - 1} bytes, expected {(count * b + 7) // 8}"
         )
-    bits = np.unpackbits(np.frombuffer(buf, np.uint8, offset=1))[: count * b].reshape(count, b)
-    weights = 1 << np.arange(b - 1, -1, -1, dtype=np.int64)
-    idx = bits.astype(np.int64) @ weights
+    width = (b + 7) // 8
+    if width > 2:
+        raise CodecError(f"fixed-length code of {b} bits (at most 16: L <= 65536)")
+    bits = np.unpackbits(np.frombuffer(buf, np.uint8, offset=1), count=count * b)
+    padded = np.zeros((count, 8 * width), np.uint8)  # each index's bits, left-padded to bytes
+    padded[:, 8 * width - b :] = bits.reshape(count, b)
+    packed = np.packbits(padded, axis=1)
+    idx = (packed.view(">u2")[:, 0] if width == 2 else packed[:, 0]).astype(np.int64)
     if idx.size and int(idx.max()) >= levels:
         raise CodecError(f"fixed-length index {int(idx.max())} outside 0..{levels - 1}")
     return idx
 
 
-def zeromap_block(mask: NDArray[np.bool_]) -> tuple[str, bytes]:
+def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[str, bytes]:
     """Code which of the K components are stored: the smallest of a bitmap (K bits),
     Huffman-coded run lengths of the stored positions (``runlength``, for sparse spectra)
-    and of the zeroed positions (``zeroruns``, for nearly full ones).
-
-    A run-length code costs at least one bit a run plus its table, so it is only tried when
-    that lower bound beats the bitmap.
+    and of the zeroed positions (``zeroruns``, for nearly full ones), or, for a handful of
+    marks, a plain list of u32 positions. ``plan`` (from :func:`zeromap_plan`) is the choice
+    already made; only the chosen encoding is built.
     """
+    kind, _, form, marked = plan if plan is not None else zeromap_plan(mask)
+    if kind == "none":
+        return kind, b""
+    if kind == "bitmap":
+        return kind, np.packbits(mask).tobytes()
+    if form == "list":
+        return kind, b"\x01" + marked.astype("<u4").tobytes()
+    gaps = np.diff(marked, prepend=-1) - 1
+    return kind, b"\x00" + huffman_block(gaps, mask.size)
+
+
+def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
+    """(kind, exact size in bytes, form "list" or "huffman", marked positions) of the
+    smallest zero map of ``mask``; the run lengths' Huffman size comes from their histogram,
+    so nothing is packed. A run-length code costs at least one bit a run plus its table, so
+    it is only sized when that lower bound beats the best so far."""
     if mask.all():
-        return "none", b""
+        return "none", 0, "", None
     k = mask.size
-    bitmap = np.packbits(mask).tobytes()
-    best = ("bitmap", bitmap)
+    best: tuple[str, int, str, NDArray[np.int64] | None] = ("bitmap", (k + 7) // 8, "", None)
     m = int(np.count_nonzero(mask))
-    for kind, marked, count in (("runlength", mask, m), ("zeroruns", ~mask, k - m)):
-        if count == 0:
-            continue
-        if 1 + 4 * count < len(best[1]) and count <= _POSITION_LIST_MAX:
-            # a handful of marks: a plain list of u32 positions beats any table
-            best = (kind, b"\x01" + np.flatnonzero(marked).astype("<u4").tobytes())
-            continue
-        if (count + 7) // 8 + 16 >= len(best[1]):
+    for kind, count in (("runlength", m), ("zeroruns", k - m)):
+        if count == 0 or (count + 7) // 8 + 1 >= best[1]:
             continue  # even one bit a run cannot beat what we have
-        pos = np.flatnonzero(marked)
-        gaps = np.diff(pos, prepend=-1) - 1
-        block = b"\x00" + huffman_block(gaps, k)
-        if len(block) < len(best[1]):
-            best = (kind, block)
+        marked = np.flatnonzero(mask if kind == "runlength" else ~mask)
+        if count <= _POSITION_LIST_MAX and 1 + 4 * count < best[1]:
+            best = (kind, 1 + 4 * count, "list", marked)  # no table beats a handful of u32
+            continue
+        if (count + 7) // 8 + 16 >= best[1]:
+            continue
+        gaps = np.diff(marked, prepend=-1) - 1
+        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        if size < best[1]:
+            best = (kind, size, "huffman", marked)
     return best
+
+
+def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
+    """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``."""
+    kind, size, _, _ = zeromap_plan(mask)
+    return kind, size
 
 
 #: Up to this many marked positions, a run-length zero map is a plain u32 list.
 _POSITION_LIST_MAX = 8
+
+
+def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
+    """Exact size in bytes of :func:`huffman_block` of symbols with histogram ``counts``."""
+    freq = counts[counts > 0]
+    lengths = huffman.code_lengths_of(freq.tolist())
+    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+    nbits = sum(f * n for f, n in zip(freq.tolist(), lengths, strict=True))
+    return 1 + 1 + 4 * max(lengths) + width * int(freq.size) + 8 + (nbits + 7) // 8
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
@@ -254,7 +298,15 @@ def level_to_map(
 
 
 def dequantize_checked(idx: NDArray[np.int64], header: Header) -> NDArray[np.float64]:
-    """Dequantize with the header's parameters; refuse values that are not finite."""
+    """Dequantize with the header's parameters; refuse values that are not finite.
+
+    Linear grids whose every level is finite by construction (|base| + L |step| < 1e300)
+    skip the check; log levels are checked once each, as a table of L values.
+    """
+    if header.quantizer in ("paper", "midtread"):
+        if abs(header.base) + header.levels * abs(header.step) < 1e300:
+            # float64: base and step are Python floats (NumPy types the sum as floating[Any])
+            return cast("NDArray[np.float64]", header.base + idx * header.step)
     qp = QuantParams(
         header.quantizer,
         header.levels,
@@ -264,9 +316,15 @@ def dequantize_checked(idx: NDArray[np.int64], header: Header) -> NDArray[np.flo
         header.step2,
         header.n_neg,
     )
+    if header.quantizer == "log":
+        table = log_levels(qp)
+        if not np.isfinite(table).all():
+            if not np.isfinite(table[np.unique(idx)]).all():
+                raise CodecError("quantizer parameters give non-finite values")
+        return table[idx]
     with np.errstate(over="ignore", invalid="ignore"):
         values = dequantize(idx, qp)
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise CodecError("quantizer parameters give non-finite values")
     return values
 
