@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import errno
+import json
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from experiment.errors import InputError
 
-__all__ = ["atomic_write", "fsync_dir", "read_bounded"]
+__all__ = [
+    "atomic_write",
+    "fsync_dir",
+    "loads_json",
+    "open_regular",
+    "quote_start",
+    "read_bounded",
+]
 
 
 def _read_umask() -> int:
@@ -97,17 +107,118 @@ def atomic_write(
     return p
 
 
-def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes:
-    """Read a whole file, refusing one larger than ``limit`` bytes before reading it."""
-    p = Path(path)
+def _why(exc: OSError) -> str:
+    """A short reason for an OSError (its strerror, else its text)."""
+    if exc.errno == errno.ELOOP:
+        return "is a symbolic link; data files are opened without following links"
+    return exc.strerror or str(exc)
+
+
+def open_regular(
+    path: str | os.PathLike[str], *, follow_symlinks: bool = True, writable: bool = False
+) -> int:
+    """Open ``path`` and return its descriptor, refusing anything but a regular file.
+
+    The file is opened with ``O_NONBLOCK`` (a FIFO or a terminal cannot make the open hang)
+    and checked with :func:`os.fstat` on the descriptor itself, so what is checked is what
+    is read: FIFOs, sockets, devices (``/dev/zero``) and folders are refused. With
+    ``follow_symlinks=False`` the last component may not be a symbolic link (``O_NOFOLLOW``),
+    so that a data file replaced by a link cannot make vibrotex read or write elsewhere.
+
+    Raises
+    ------
+    InputError
+        One line naming the file: missing, a link, not a regular file, unreadable.
+    """
+    flags = (os.O_RDWR if writable else os.O_RDONLY) | os.O_NONBLOCK
+    flags |= getattr(os, "O_CLOEXEC", 0)
+    if not follow_symlinks:
+        flags |= getattr(os, "O_NOFOLLOW", 0)
     try:
-        size = p.stat().st_size
-        if size > limit:
-            raise InputError(f"file is {size} bytes; the limit is {limit}", path=p)
-        return p.read_bytes()
+        fd = os.open(path, flags)
     except FileNotFoundError:
-        raise InputError("no such file", path=p) from None
+        raise InputError("no such file", path=path) from None
     except IsADirectoryError:
-        raise InputError("is a folder, not a file", path=p) from None
-    except PermissionError:
-        raise InputError("permission denied", path=p) from None
+        raise InputError("is a directory, not a file", path=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot open: {_why(exc)}", path=path) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            if stat.S_ISDIR(st.st_mode):
+                raise InputError("is a directory, not a file", path=path)
+            raise InputError(
+                "not a regular file (FIFOs, devices and sockets are refused)", path=path
+            )
+        os.set_blocking(fd, True)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def read_bounded(
+    path: str | os.PathLike[str], limit: int, *, follow_symlinks: bool = True
+) -> bytes:
+    """Read a whole regular file, refusing one larger than ``limit`` bytes before reading it.
+
+    At most ``limit + 1`` bytes are ever read, so a file that grows while it is read (or
+    lies about its size) cannot make this allocate more. See :func:`open_regular`.
+    """
+    fd = open_regular(path, follow_symlinks=follow_symlinks)
+    try:
+        size = os.fstat(fd).st_size
+        if size > limit:
+            raise InputError(f"file is {size} bytes, larger than the limit of {limit}", path=path)
+        chunks = []
+        left = limit + 1
+        while left > 0:
+            try:
+                block = os.read(fd, min(left, 1 << 20))
+            except OSError as exc:
+                raise InputError(f"cannot read: {_why(exc)}", path=path) from None
+            if not block:
+                break
+            chunks.append(block)
+            left -= len(block)
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
+    if len(data) > limit:
+        raise InputError(f"file is larger than the limit of {limit} bytes", path=path)
+    return data
+
+
+def loads_json(text: str | bytes) -> Any:
+    """Parse JSON strictly: no NaN or Infinity, and no nesting deep enough to recurse out.
+
+    Raises
+    ------
+    ValueError
+        For malformed JSON, non-finite numbers (``NaN``, ``Infinity``) and documents nested
+        so deeply (``[`` x 100,000) that the parser would raise RecursionError, each with a
+        one-line reason (a :class:`json.JSONDecodeError` is a ValueError too).
+    """
+    if isinstance(text, bytes):
+        text = text.decode("utf-8")
+
+    def constant(name: str) -> Any:
+        raise ValueError(f"JSON holds {name}, which strict JSON does not allow")
+
+    try:
+        return json.loads(text, parse_constant=constant)
+    except RecursionError:
+        raise ValueError("JSON nested too deeply to read") from None
+
+
+def quote_start(text: str | bytes, n: int = 20) -> str:
+    """``repr`` of the first ``n`` characters of a value from a file, ``...`` if cut.
+
+    Error messages quote what they could not parse, but never more than this: a file that
+    fails to parse is not echoed back (it may hold something nobody should see in a log).
+    """
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    if len(text) <= n:
+        return repr(text)
+    return repr(text[:n]) + "..."

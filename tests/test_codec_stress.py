@@ -28,7 +28,10 @@ IDS = [f"{p.method}-{p.quantizer}-{p.entropy}" for p in METHODS]
 def roundtrip(values, params, **kw):
     tex = Texture(values=np.asarray(values), dx_um=kw.pop("dx_um", 0.5), **kw)
     rep = compress(tex, params)
-    dec = decode(rep.encoded.data)
+    # A signal truncated to its mean is a header of ~170 bytes whatever N is; a million
+    # samples of it is beyond the default expansion bound, which a decoder lifts for its own
+    # files (the bound itself is tested in tests/test_hardening_codec.py).
+    dec = decode(rep.encoded.data, max_expansion=None)
     np.testing.assert_array_equal(dec.spectrum, rep.encoded.spectrum)
     assert np.all(np.isfinite(dec.texture.values))
     return tex, rep, dec

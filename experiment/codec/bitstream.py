@@ -45,8 +45,10 @@ A Huffman block (zero map or symbols) is: u8 symbol width w (1, 2 or 4 bytes), t
 w-byte integers), u64 payload length in bits, payload bytes. A fixed-length symbol section is
 u8 bits per index b = max(1, ceil(log2 L)) followed by the indices packed MSB first.
 
-:func:`read_header` checks every field against the file's size and against fixed limits
-before anything is allocated from it.
+:func:`unpack` checks every field against the file's size and against fixed limits
+before anything is allocated from it: the method agrees with the quantizer and the entropy
+coder, every float is finite and in range, and N is at most :data:`MAX_EXPANSION` samples a
+byte of the file (:func:`check_expansion`; a decoder may raise the limit).
 """
 
 from __future__ import annotations
@@ -71,7 +73,9 @@ __all__ = [
     "pack",
     "unpack",
     "unpack_all",
+    "MAX_EXPANSION",
     "MAX_SAMPLES",
+    "check_expansion",
 ]
 
 MAGIC = b"VTC\x1a"
@@ -95,6 +99,20 @@ ZEROMAPS = ("none", "bitmap", "runlength", "zeroruns")
 KINDS = ("profile", "time")
 #: Largest signal a decoder will reconstruct (2**24 samples = 128 MiB of float64).
 MAX_SAMPLES = 1 << 24
+#: Default bound on the output of a decoder: at most this many samples per byte of the
+#: file (8 KiB of float64 a byte). A texture of 20,000 samples truncated to its mean is a
+#: 166-byte file, 120 samples a byte; 2**17 samples truncated to the mean, 790 a byte.
+MAX_EXPANSION = 1024
+#: Which quantizers each method uses (a header that pairs them otherwise is refused).
+_METHOD_QUANTIZERS = {
+    "none": ("raw",),
+    "threshold": ("raw",),
+    "linear": ("paper", "midtread"),
+    "threshold+linear": ("paper", "midtread"),
+    "log": ("log",),
+    "threshold+log": ("log",),
+    "perceptual": ("perceptual",),
+}
 
 _FIXED = struct.Struct("<4sBBBBBBHIIIII7d4d")
 #: Header fields stored as the 11 doubles of ``_FIXED``, in order.
@@ -304,8 +322,23 @@ def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]
     return h, zeromap_sec, symbol_sec, side_sec
 
 
+def check_expansion(h: Header, nbytes: int, max_expansion: float | None = MAX_EXPANSION) -> None:
+    """Refuse a header whose N exceeds ``max_expansion`` samples per byte of the file.
+
+    A few bytes of header can declare 2**24 samples; this bounds what decoding allocates by
+    the size of its input (None lifts the bound, for files this process has just encoded).
+    """
+    if max_expansion is not None and h.n > max_expansion * nbytes:
+        raise CodecError(
+            f"N={h.n} samples from a {nbytes}-byte file is more than {max_expansion:g} samples "
+            "per byte (raise the limit with --max-expansion if the file is genuine)"
+        )
+
+
 def _check(h: Header) -> None:
     """Reject implausible headers before anything is allocated from them."""
+    _check_method(h)
+    _check_floats(h)
     if not 1 <= h.n <= MAX_SAMPLES:
         raise CodecError(f"implausible sample count N={h.n} (limit {MAX_SAMPLES})")
     if not 1 <= h.k <= h.n:
@@ -335,3 +368,26 @@ def _check(h: Header) -> None:
             raise CodecError(f"quantizer parameter {name} is not finite")
     if h.step < 0 or h.step2 < 0:
         raise CodecError("negative quantizer step")
+
+
+def _check_method(h: Header) -> None:
+    """The method, quantizer and shift of a header agree (as :func:`pack` writes them)."""
+    if h.quantizer not in _METHOD_QUANTIZERS[h.method]:
+        raise CodecError(f"method {h.method} does not use the {h.quantizer} quantizer")
+    threshold = h.method.startswith("threshold")
+    if threshold and not math.isfinite(h.shift_db):
+        raise CodecError(f"method {h.method} needs a finite shift b0, got {h.shift_db!r}")
+    if not threshold and not math.isnan(h.shift_db):
+        raise CodecError(f"method {h.method} has no shift, but the header holds {h.shift_db!r}")
+
+
+def _check_floats(h: Header) -> None:
+    """Velocities, rates and limits are finite and in range."""
+    for name in ("velocity_mm_s", "v_min_mm_s", "v_max_mm_s", "refresh_hz"):
+        value = getattr(h, name)
+        if not (math.isfinite(value) and value > 0):
+            raise CodecError(f"implausible {name} {value!r} (must be finite and positive)")
+    if not h.v_min_mm_s <= h.v_max_mm_s:
+        raise CodecError(f"velocity range {h.v_min_mm_s!r}..{h.v_max_mm_s!r} is reversed")
+    if not (math.isfinite(h.skin_limit_hz) and h.skin_limit_hz >= 0):
+        raise CodecError(f"implausible skin limit {h.skin_limit_hz!r} Hz")

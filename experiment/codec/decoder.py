@@ -22,9 +22,14 @@ from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
 from experiment.codec import perceptual as pq
-from experiment.codec.bitstream import Header, unpack_all
+from experiment.codec.bitstream import MAX_EXPANSION, Header, check_expansion, unpack_all
 from experiment.codec.entropy import read_indices
-from experiment.codec.streams import dequantize_checked, fill_value, read_zeromap
+from experiment.codec.streams import (
+    check_section_sizes,
+    dequantize_checked,
+    fill_value,
+    read_zeromap,
+)
 from experiment.codec.textures import Texture
 from experiment.errors import CodecError
 
@@ -72,9 +77,20 @@ def spectrum_of(
     return spectrum
 
 
-def decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
-    """Header, the K in-band spectral components and the perceptual side information."""
+def decode_parts(
+    data: bytes, *, max_expansion: float | None = MAX_EXPANSION
+) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
+    """Header, the K in-band spectral components and the perceptual side information.
+
+    Nothing is allocated from a count before the count is bounded (issue 10): N by
+    ``max_expansion`` samples per byte of the file
+    (:func:`~experiment.codec.bitstream.check_expansion`; None lifts it, for files this
+    process has just encoded), K and M by the sizes of the sections that code them
+    (:func:`~experiment.codec.streams.check_section_sizes`).
+    """
     header, zbuf, sbuf, side_buf = unpack_all(data)
+    check_expansion(header, len(data), max_expansion)
+    check_section_sizes(header, len(zbuf), len(sbuf))
     k, m = header.k, header.m
     side = None
     if header.quantizer == "raw":
@@ -100,9 +116,11 @@ def decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | No
     return header, spectrum_of(header, pos, values, selector), side
 
 
-def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
+def decode_spectrum(
+    data: bytes, *, max_expansion: float | None = MAX_EXPANSION
+) -> tuple[Header, NDArray[np.float64]]:
     """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
-    header, spectrum, _ = decode_parts(data)
+    header, spectrum, _ = decode_parts(data, max_expansion=max_expansion)
     return header, spectrum
 
 
@@ -121,16 +139,33 @@ def synthesize(
     return values
 
 
-def decode(data: bytes, *, source: str | None = None) -> Decoded:
+def decode(
+    data: bytes, *, source: str | None = None, max_expansion: float | None = MAX_EXPANSION
+) -> Decoded:
     """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N).
+
+    Parameters
+    ----------
+    data : bytes
+        The file.
+    source : str, optional
+        Where it came from (kept in the texture).
+    max_expansion : float or None
+        Most output samples per byte of ``data`` (default
+        :data:`~experiment.codec.bitstream.MAX_EXPANSION`); None for a file this process has
+        just encoded. Peak memory is then bounded by the input: about 40 bytes per output
+        sample plus the file itself.
 
     Raises
     ------
     CodecError
         One-line reason when the file is corrupt, truncated or implausible.
     """
-    header, spectrum, side = decode_parts(data)
-    values = synthesize(spectrum, header.n, side)
+    header, spectrum, side = decode_parts(data, max_expansion=max_expansion)
+    with np.errstate(over="ignore", invalid="ignore"):
+        values = synthesize(spectrum, header.n, side)
+    if not (np.isfinite(values.min()) and np.isfinite(values.max())):
+        raise CodecError("the decoded signal overflows float64 (implausible spectrum)")
     profile = header.kind == "profile"
     texture = Texture(
         values=values,
@@ -175,7 +210,7 @@ def render_at(
 
 def render(data: bytes, n_out: int) -> Rendered:
     """Decode a ``.vtc`` file straight to ``n_out`` samples (see :func:`render_at`)."""
-    header, spectrum, side = decode_parts(data)
+    header, spectrum, side = decode_parts(data, max_expansion=None)  # n_out bounds the output
     if not 1 <= n_out <= header.n:
         raise CodecError(f"cannot render {header.n} samples to {n_out}")
     return Rendered(render_at(header, spectrum, side, int(n_out)), header)

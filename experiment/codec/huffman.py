@@ -11,6 +11,7 @@ No Python loop runs per coded symbol.
 from __future__ import annotations
 
 import heapq
+import itertools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -254,22 +255,26 @@ def encode(symbols: NDArray[np.integer], table: HuffmanTable) -> bitarray:
 
 
 def decode(bits: bitarray, table: HuffmanTable, n: int) -> NDArray[np.int64]:
-    """Decode exactly ``n`` symbols from ``bits``; raise :class:`CodecError` otherwise."""
+    """Decode exactly ``n`` symbols that fill ``bits``; raise :class:`CodecError` otherwise.
+
+    Decoding stops after ``n`` symbols (a payload longer than its count is refused, not
+    decoded to the end), and the symbols' code lengths must add up to ``len(bits)``.
+    """
     it = canonical_decode(bits, list(table.count), list(table.symbols))
     try:
-        # straight into an array of the expected size: no list of n Python ints
-        out = np.fromiter(it, dtype=np.int64, count=n)
+        out = np.fromiter(itertools.islice(it, n), dtype=np.int64, count=n)
     except ValueError as exc:
         if "iterator too short" in str(exc):
-            raise CodecError(f"Huffman payload holds fewer than the header's {n} symbols") from None
-        raise CodecError(f"corrupt Huffman payload ({exc})") from None
-    try:
-        next(it)
-    except StopIteration:
-        return out
-    except ValueError as exc:
-        raise CodecError(f"corrupt Huffman payload ({exc})") from None
-    raise CodecError(f"Huffman payload holds more than the header's {n} symbols")
+            msg = f"Huffman payload holds fewer than the {n} symbols of the header"
+        else:
+            msg = f"corrupt Huffman payload ({exc})"
+        raise CodecError(msg) from None
+    used = int(code_lengths(out, table).sum()) if n else 0
+    if used != len(bits):
+        raise CodecError(
+            f"Huffman payload has {len(bits) - used} bits beyond the {n} symbols of the header"
+        )
+    return out
 
 
 def code_lengths(symbols: NDArray[np.integer], table: HuffmanTable) -> NDArray[np.int64]:

@@ -681,7 +681,7 @@ def compress(texture: Texture, params: CodecParams, *, quality: bool = False) ->
     ``None`` values where the optional extra is missing or the signal is too short).
     """
     enc = encode(texture, params)
-    dec = decode(enc.data)
+    dec = decode(enc.data, max_expansion=None)  # just encoded here: no bound to apply
     if not np.array_equal(dec.spectrum, enc.spectrum):  # pragma: no cover - a codec bug
         raise CodecError("internal error: decoded spectrum differs from the encoder's")
     q = None

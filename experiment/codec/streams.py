@@ -34,6 +34,7 @@ from experiment.codec.quantize import QuantParams, dequantize, log_levels
 from experiment.errors import CodecError
 
 __all__ = [
+    "check_section_sizes",
     "dequantize_checked",
     "fill_value",
     "fixed_block",
@@ -79,6 +80,11 @@ def read_huffman_block(buf: memoryview, alphabet: int, count: int) -> NDArray[np
         raise CodecError(f"Huffman payload of {nbits} bits does not fill its section")
     if count > nbits:
         raise CodecError(f"{count} symbols cannot fit in {nbits} bits")
+    if nbits > count * table.max_length:
+        raise CodecError(
+            f"Huffman payload of {nbits} bits is longer than {count} symbols of at most "
+            f"{table.max_length} bits"
+        )
     bits = bitarray(endian="big")
     bits.frombytes(bytes(buf[off:]))
     del bits[nbits:]
@@ -106,7 +112,13 @@ def fixed_block(indices: NDArray[np.int64], levels: int) -> bytes:
 
 
 def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int64]:
-    """The ``count`` indices of a block written by :func:`fixed_block`, checked."""
+    """The ``count`` indices of a block written by :func:`fixed_block`, checked.
+
+    Unpacked without a count x b bit matrix: index i starts at bit o = i b, so it lies in
+    the 24-bit big-endian window of bytes o // 8 .. o // 8 + 2 (b <= 16), shifted right by
+    24 - (o mod 8) - b. Windows are built a block of indices at a time, so the temporary
+    memory is bounded whatever the count.
+    """
     need(buf, 0, 1)
     (b,) = struct.unpack_from("<B", buf, 0)
     if b != _fixed_bits(levels):
@@ -118,14 +130,27 @@ def read_fixed_block(buf: memoryview, levels: int, count: int) -> NDArray[np.int
     width = (b + 7) // 8
     if width > 2:
         raise CodecError(f"fixed-length code of {b} bits (at most 16: L <= 65536)")
-    bits = np.unpackbits(np.frombuffer(buf, np.uint8, offset=1), count=count * b)
-    padded = np.zeros((count, 8 * width), np.uint8)  # each index's bits, left-padded to bytes
-    padded[:, 8 * width - b :] = bits.reshape(count, b)
-    packed = np.packbits(padded, axis=1)
-    idx = (packed.view(">u2")[:, 0] if width == 2 else packed[:, 0]).astype(np.int64)
+    raw = np.frombuffer(buf, np.uint8, offset=1)
+    idx = np.empty(count, np.int64)
+    mask = np.uint32((1 << b) - 1)
+    for start in range(0, count, _FIXED_BLOCK):
+        o = np.arange(start, min(count, start + _FIXED_BLOCK), dtype=np.int64) * b
+        q = o >> 3
+        q0 = int(q[0])
+        seg = np.zeros(int(q[-1]) - q0 + 3, np.uint32)  # this block's bytes, zero-padded
+        part = raw[q0 : q0 + seg.size]
+        seg[: part.size] = part
+        q -= q0
+        window = (seg[q] << 16) | (seg[q + 1] << 8) | seg[q + 2]
+        shift = (24 - b - (o & 7)).astype(np.uint32)
+        idx[start : start + o.size] = (window >> shift) & mask
     if idx.size and int(idx.max()) >= levels:
         raise CodecError(f"fixed-length index {int(idx.max())} outside 0..{levels - 1}")
     return idx
+
+
+#: Indices unpacked at a time by :func:`read_fixed_block` (bounds its temporary arrays).
+_FIXED_BLOCK = 1 << 16
 
 
 def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[str, bytes]:
@@ -230,6 +255,41 @@ def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64
     if pos.size != m:
         raise CodecError(f"zero map marks {pos.size} components, header says {m}")
     return pos
+
+
+#: Fewest bits one stored value takes in each symbol coding (the Huffman code spends at
+#: least one bit a symbol, a raw value 64); a kind not listed is only checked by its reader.
+_MIN_SYMBOL_BITS = {"raw": 64, "huffman": 1}
+
+
+def check_section_sizes(header: Header, zbytes: int, sbytes: int) -> None:
+    """Refuse counts that the two sections are too small to hold, before anything is allocated.
+
+    The counts K and M come from the header; the sections' sizes bound what they can hold:
+    a bitmap takes ceil(K / 8) bytes, a run-length map at least one bit a marked position,
+    a raw spectrum 8 M bytes, a Huffman stream at least one bit a symbol and a fixed-length
+    stream ceil(M b / 8) + 1 bytes. These are lower bounds; the readers check the exact
+    layouts; this check only keeps a small file from declaring a large count.
+    """
+    k, m = header.k, header.m
+    if header.zeromap == "bitmap" and zbytes < (k + 7) // 8:
+        raise CodecError(f"zero bitmap of {zbytes} bytes for K={k} components")
+    if header.zeromap in ("runlength", "zeroruns"):
+        marked = m if header.zeromap == "runlength" else k - m
+        if marked > 8 * zbytes:
+            raise CodecError(f"zero map of {zbytes} bytes cannot mark {marked} positions")
+    if m == 0:
+        return
+    if header.entropy == "fixed":
+        need_bytes = 1 + (m * _fixed_bits(max(header.levels, 2)) + 7) // 8
+        if sbytes < need_bytes:
+            raise CodecError(
+                f"fixed-length section holds {sbytes} bytes, expected {need_bytes} for M={m}"
+            )
+        return
+    bits = _MIN_SYMBOL_BITS.get(header.entropy)
+    if bits is not None and m * bits > 8 * sbytes:
+        raise CodecError(f"symbol section of {sbytes} bytes cannot hold M={m} components")
 
 
 def _huffman_cost_bits(counts: NDArray[np.int64]) -> float:

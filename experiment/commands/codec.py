@@ -162,17 +162,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument(
         "-o", "--output", metavar="OUT.(csv|npy)", required=True, help="profile file to write"
     )
+    d.add_argument(
+        "--max-expansion",
+        type=_expansion,
+        default=None,
+        metavar="X",
+        help="most output samples per byte of IN.vtc (default "
+        f"{_default_expansion()}; a texture truncated to its mean needs more when long)",
+    )
     d.set_defaults(func=_decompress)
 
     i = sub.add_parser(
         "inspect",
         help="print the header of a .vtc file",
         description="Print the header of a .vtc file: method, levels, shift, samples, "
-        "spectrum size and the codec version that wrote it.",
+        "spectrum size and the codec version that wrote it (the CRC and the header are "
+        "checked; nothing is decoded).",
     )
     i.add_argument("input", metavar="IN.vtc", help="the .vtc file to read")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=_inspect)
+
+
+def _default_expansion() -> int:
+    from experiment.codec.bitstream import MAX_EXPANSION
+
+    return MAX_EXPANSION
+
+
+def _expansion(text: str) -> float:
+    v = _float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return v
 
 
 def resolve_method(
@@ -335,16 +357,25 @@ def _print_summary(args, texture, report, quality, rate_control) -> None:
         )
 
 
-def _read_vtc(path: str):
-    from experiment.codec.pipeline import decode
-    from experiment.errors import CodecError
+def _read_vtc_bytes(path: str) -> bytes:
     from experiment.fileio import read_bounded
 
-    data = read_bounded(path, _MAX_VTC_BYTES)
+    return read_bounded(path, _MAX_VTC_BYTES)
+
+
+def _read_vtc(path: str, max_expansion: float | None = None):
+    from experiment.codec.bitstream import MAX_EXPANSION
+    from experiment.codec.pipeline import decode
+    from experiment.errors import VibrotexError
+
+    data = _read_vtc_bytes(path)
+    limit = MAX_EXPANSION if max_expansion is None else max_expansion
     try:
-        return decode(data, source=path)
-    except CodecError as exc:
-        raise CodecError(exc.message, path=path) from None
+        return decode(data, source=path, max_expansion=limit)
+    except VibrotexError as exc:
+        if exc.path:
+            raise
+        raise type(exc)(exc.message, path=path) from None
 
 
 def _decompress(args: argparse.Namespace) -> int:
@@ -353,19 +384,26 @@ def _decompress(args: argparse.Namespace) -> int:
 
     if not args.output.lower().endswith((".csv", ".npy")):
         raise InputError("output must end in .csv or .npy", path=args.output)
-    dec = _read_vtc(args.input)
+    dec = _read_vtc(args.input, args.max_expansion)
     textures.save(dec.texture, args.output)
     print(f"{args.output}: {dec.texture.n} samples ({dec.header.method}, K={dec.header.k})")
     return 0
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    dec = _read_vtc(args.input)
-    h = dec.header.as_dict()
+    from experiment.codec.bitstream import unpack
+    from experiment.errors import CodecError
+
+    data = _read_vtc_bytes(args.input)
+    try:
+        header, _, _ = unpack(data)  # the header only: nothing is decoded
+    except CodecError as exc:
+        raise CodecError(exc.message, path=args.input) from None
+    h = header.as_dict()
     h["file"] = args.input
     if args.json:
-        json.dump(h, sys.stdout, indent=2, allow_nan=False)
-        print()
+        text = json.dumps(h, indent=2, allow_nan=False)  # whole, or not at all
+        sys.stdout.write(text + "\n")
     else:
         for key, value in h.items():
             print(f"{key:>14}: {value}")

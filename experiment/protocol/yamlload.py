@@ -275,26 +275,19 @@ def loads_yaml(text: str, source: str = "<string>") -> Loaded:
 
 
 def read_bytes(path: str | Path, *, source: str | None = None) -> bytes:
-    """Read a file of at most :data:`MAX_BYTES` bytes, or raise :class:`YamlError`."""
-    p = Path(path)
+    """Read a regular file of at most :data:`MAX_BYTES` bytes, or raise :class:`YamlError`.
+
+    FIFOs, devices and folders are refused without blocking
+    (:func:`experiment.fileio.read_bounded`).
+    """
+    from experiment.errors import InputError
+    from experiment.fileio import read_bounded
+
     name = source if source is not None else str(path)
     try:
-        size = p.stat().st_size
-        if size > MAX_BYTES:
-            raise YamlError(
-                name, None, f"file is {size} bytes, larger than the {MAX_BYTES} accepted"
-            )
-        with p.open("rb") as fh:
-            raw = fh.read(MAX_BYTES + 1)
-    except FileNotFoundError:
-        raise YamlError(name, None, "no such file") from None
-    except IsADirectoryError:
-        raise YamlError(name, None, "is a directory, not a YAML file") from None
-    except OSError as exc:
-        raise YamlError(name, None, f"cannot read: {exc.strerror or exc}") from None
-    if len(raw) > MAX_BYTES:
-        raise YamlError(name, None, f"file is larger than the {MAX_BYTES} bytes accepted")
-    return raw
+        return read_bounded(path, MAX_BYTES)
+    except InputError as exc:
+        raise YamlError(name, None, exc.message) from None
 
 
 def loads_yaml_bytes(raw: bytes, source: str) -> Loaded:

@@ -186,7 +186,11 @@ class Stimulus:
         """The decoded texture (:class:`experiment.codec.textures.Texture`)."""
         from experiment.codec.pipeline import decode
 
-        return decode(self.vtc_path.read_bytes(), source=str(self.vtc_path)).texture
+        # our own cache entry, checked against its SHA-256 when prepared: not bounded by the
+        # expansion limit for files of unknown origin (a texture truncated to its mean is a
+        # header of ~170 bytes whatever its length)
+        data = self.vtc_path.read_bytes()
+        return decode(data, source=str(self.vtc_path), max_expansion=None).texture
 
     @cached_property
     def table(self) -> Any:

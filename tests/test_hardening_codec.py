@@ -1,0 +1,175 @@
+"""Issue 10: the ``.vtc`` decoder and its command line against hostile files.
+
+Every crafted file of the issue (tests/fuzz/crafted.py) is refused with one line, or decoded
+within the memory its size justifies. Memory is the peak that :mod:`tracemalloc` sees during
+the call (NumPy reports its buffers to it), against the bounds stated here:
+
+- a crafted file is refused or decoded in at most ``CRAFTED_PEAK_PER_BYTE`` bytes per byte
+  of the file, plus ``SLACK`` (the fixed-length case decodes: 2 bytes an index in, one
+  float64 index, value and sample out);
+- any file decodes in at most ``PEAK_PER_SAMPLE`` bytes per output sample plus twice the
+  file, and a file may declare at most ``MAX_EXPANSION`` samples per byte of itself.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import tracemalloc
+
+import numpy as np
+import pytest
+from fuzz import crafted
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from experiment.cli import main
+from experiment.codec.bitstream import MAX_EXPANSION
+from experiment.codec.pipeline import CodecParams, decode, encode
+from experiment.codec.textures import Texture
+from experiment.errors import CodecError
+
+CRAFTED_PEAK_PER_BYTE = 16
+PEAK_PER_SAMPLE = 48
+SLACK = 2 << 20
+
+
+def peak_of(fn, *args, **kwargs):
+    """(result or exception, peak traced bytes) of one call."""
+    tracemalloc.start()
+    try:
+        try:
+            out = fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - returned for the caller to check
+            out = exc
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_huffman_payload_longer_than_its_count_is_refused_before_decoding():
+    data = crafted.huffman_long_payload(1 << 20)  # v1: 8 M symbols decoded, then compared
+    out, peak = peak_of(decode, data)
+    assert isinstance(out, CodecError) and "longer than 1 symbols" in str(out)
+    assert peak <= CRAFTED_PEAK_PER_BYTE * len(data) + SLACK
+    assert peak <= SLACK  # nothing was copied out of the payload
+
+
+def test_a_small_file_cannot_declare_a_huge_signal():
+    data = crafted.huge_n_header()  # ~150 bytes declaring N = 2**24 (v1: 569 MB)
+    assert len(data) < 200
+    out, peak = peak_of(decode, data)
+    assert isinstance(out, CodecError) and "samples per byte" in str(out)
+    assert peak <= CRAFTED_PEAK_PER_BYTE * len(data) + SLACK
+    # the bound can be lifted, and the file is then what it says it is
+    dec = decode(crafted.huge_n_header(4096), max_expansion=None)
+    assert dec.texture.n == 4096
+
+
+def test_the_huge_header_through_the_command_line(tmp_path, capsys):
+    f = tmp_path / "big.vtc"
+    f.write_bytes(crafted.huge_n_header())
+    out = tmp_path / "big.csv"
+    _, peak = peak_of(main, ["decompress", str(f), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(f) in err and "--max-expansion" in err
+    assert not out.exists() and peak <= SLACK  # v1 wrote 268 MB
+    # inspect parses the header only (v1 decoded the whole signal: 583 MB)
+    rc, peak = peak_of(main, ["inspect", str(f), "--json"])
+    assert rc == 0 and peak <= SLACK
+    assert json.loads(capsys.readouterr().out)["n"] == 1 << 24
+
+
+def test_fixed_length_indices_unpack_without_a_bit_matrix():
+    m = 1 << 20
+    data = crafted.fixed_many_symbols(m)  # 2 MB; v1 built an M x 16 int64 matrix (128 MB)
+    out, peak = peak_of(decode, data)
+    assert not isinstance(out, Exception), out
+    assert out.texture.n == m
+    assert peak <= CRAFTED_PEAK_PER_BYTE * len(data) + SLACK
+
+
+@pytest.mark.parametrize("levels", [2, 3, 14, 255, 256, 257, 4097, 65536])
+def test_fixed_length_unpacking_matches_the_writer(levels):
+    from experiment.codec.streams import fixed_block, read_fixed_block
+
+    rng = np.random.default_rng(levels)
+    for count in (1, 7, 8, 9, 1000, (1 << 16) + 3):
+        idx = rng.integers(0, levels, count)
+        block = fixed_block(idx, levels)
+        np.testing.assert_array_equal(read_fixed_block(memoryview(block), levels, count), idx)
+
+
+def test_a_nan_velocity_is_refused_and_no_half_json_is_printed(tmp_path, capsys):
+    f = tmp_path / "nan.vtc"
+    f.write_bytes(crafted.nan_velocity())
+    assert main(["inspect", str(f), "--json"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert cap.err.count("\n") == 1 and "velocity" in cap.err and str(f) in cap.err
+
+
+def test_the_method_must_agree_with_the_quantizer():
+    with pytest.raises(CodecError, match="does not use the paper quantizer"):
+        decode(crafted.method_quantizer_mismatch())
+
+
+def test_an_overflowing_spectrum_is_a_codec_error_naming_the_file(tmp_path, capsys):
+    f = tmp_path / "overflow.vtc"
+    f.write_bytes(crafted.overflowing_spectrum())
+    assert main(["decompress", str(f), "-o", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"vibrotex: error: {f}: ")
+
+
+def _cli(*args, timeout=30):
+    """Run the CLI in a child limited to 1 GiB of address space and ``timeout`` seconds."""
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    return subprocess.run(
+        [sys.executable, "-m", "experiment.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        preexec_fn=limit,
+    )
+
+
+def test_devices_and_fifos_are_refused_at_once(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for args in (["inspect", "/dev/zero"], ["inspect", str(fifo)]):
+        r = _cli(*args)  # v1: /dev/zero ran out of memory, the FIFO hung
+        assert r.returncode == 2 and "not a regular file" in r.stderr, r.stderr
+        assert r.stderr.count("\n") == 1
+    r = _cli("protocol", "validate", str(fifo))
+    assert r.returncode == 2 and "not a regular file" in r.stderr, r.stderr
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n=st.integers(16, 5000),
+    seed=st.integers(0, 2**32 - 1),
+    kw=st.sampled_from(
+        [
+            {},
+            {"method": "linear", "levels": 2, "skin_limit_hz": None},
+            {"method": "linear", "levels": 65536, "entropy": "fixed", "skin_limit_hz": None},
+            {"method": "log", "levels": 300, "skin_limit_hz": None},
+            {"method": "threshold", "shift_db": 20.0},
+        ]
+    ),
+)
+def test_decoding_memory_is_bounded_by_the_output_and_the_input(n, seed, kw):
+    rng = np.random.default_rng(seed)
+    tex = Texture(np.cumsum(rng.standard_normal(n)), dx_um=0.5)
+    data = encode(tex, CodecParams(**kw)).data
+    assert n <= MAX_EXPANSION * len(data)  # every file of this size is within the bound
+    out, peak = peak_of(decode, data)
+    assert not isinstance(out, Exception), out
+    assert peak <= PEAK_PER_SAMPLE * n + 2 * len(data) + (256 << 10)
