@@ -139,14 +139,14 @@ def open_regular(
     except FileNotFoundError:
         raise InputError("no such file", path=path) from None
     except IsADirectoryError:
-        raise InputError("is a directory, not a file", path=path) from None
+        raise InputError("is a directory, not a regular file", path=path) from None
     except OSError as exc:
         raise InputError(f"cannot open: {_why(exc)}", path=path) from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             if stat.S_ISDIR(st.st_mode):
-                raise InputError("is a directory, not a file", path=path)
+                raise InputError("is a directory, not a regular file", path=path)
             raise InputError(
                 "not a regular file (FIFOs, devices and sockets are refused)", path=path
             )

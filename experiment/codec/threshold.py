@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from experiment import schemas
 from experiment.errors import InputError
+from experiment.fileio import quote_start
 
 __all__ = [
     "CURVE_DIR",
@@ -151,7 +152,7 @@ def parse_curve(text: str, *, name: str = "<curve>") -> ThresholdCurve:
             if head not in (_HEADER, _HEADER + _EXTRA):
                 raise InputError(
                     f"line {lineno}: expected header 'frequency_hz,threshold_db_re_1um', "
-                    f"got {line!r}",
+                    f"got {quote_start(line)}",
                     path=name,
                 )
             header_seen = True
@@ -191,7 +192,9 @@ def _point(lineno: int, cells: list[str], width: int, name: str) -> dict:
     try:
         vals = [float(c) for c in cells]
     except ValueError:
-        raise InputError(f"line {lineno}: not a number: {','.join(cells)!r}", path=name) from None
+        raise InputError(
+            f"line {lineno}: not a number: {quote_start(','.join(cells))}", path=name
+        ) from None
     if not all(math.isfinite(v) for v in vals):
         raise InputError(f"line {lineno}: values must be finite", path=name)
     point = {"frequency_hz": vals[0], "threshold_db_re_1um": vals[1]}

@@ -5,16 +5,24 @@ Every problem is an :class:`~experiment.errors.InputError` of one line that name
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from experiment.codec.textures.model import MAX_FILE_BYTES, SPACING_TOLERANCE, Texture
+from experiment.codec.textures.model import (
+    MAX_FILE_BYTES,
+    MAX_LINE_BYTES,
+    SPACING_TOLERANCE,
+    Texture,
+)
 from experiment.errors import InputError
+from experiment.fileio import open_regular
 
 __all__ = [
     "check_file",
+    "check_line_lengths",
     "interval_from_axis",
     "make_texture",
     "rate_from_axis",
@@ -24,15 +32,13 @@ __all__ = [
 
 
 def check_file(p: Path) -> None:
-    """Refuse a path that is missing, not a regular file, empty or over :data:`MAX_FILE_BYTES`."""
+    """Refuse a path that is missing, a symbolic link, not a regular file (a FIFO, a device,
+    a folder), empty or over :data:`MAX_FILE_BYTES` (:func:`experiment.fileio.open_regular`)."""
+    fd = open_regular(p, follow_symlinks=False)
     try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise InputError("no such file", path=p) from None
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", path=p) from None
-    if not p.is_file():
-        raise InputError("not a regular file", path=p)
+        st = os.fstat(fd)
+    finally:
+        os.close(fd)
     if st.st_size == 0:
         raise InputError("empty file", path=p)
     if st.st_size > MAX_FILE_BYTES:
@@ -40,6 +46,39 @@ def check_file(p: Path) -> None:
             f"file is {st.st_size / 2**20:.0f} MiB; the limit is {MAX_FILE_BYTES // 2**20} MiB",
             path=p,
         )
+
+
+def check_line_lengths(p: Path, limit: int = MAX_LINE_BYTES) -> None:
+    """Refuse a text file with a line longer than ``limit`` bytes, before it is parsed.
+
+    The file is scanned in 1 MiB blocks for newlines (NumPy, no per-line Python objects), so
+    the check itself needs a bounded amount of memory whatever the file holds.
+    """
+    block_size = 1 << 20
+    run = 0  # length of the line in progress, carried across blocks
+    lineno = 1
+    try:
+        with open(p, "rb") as fh:
+            while block := fh.read(block_size):
+                nl = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)
+                if nl.size == 0:
+                    run += len(block)
+                else:
+                    lengths = np.diff(nl, prepend=-1) - 1
+                    lengths[0] += run
+                    worst = int(np.argmax(lengths))
+                    if lengths[worst] > limit:
+                        run = int(lengths[worst])
+                        lineno += worst
+                        break
+                    lineno += nl.size
+                    run = len(block) - int(nl[-1]) - 1
+                if run > limit:
+                    break
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", path=p) from None
+    if run > limit:
+        raise InputError(f"line {lineno} is longer than {limit} bytes; not a texture file", path=p)
 
 
 def make_texture(p: Path, **kwargs: object) -> Texture:

@@ -29,7 +29,7 @@ from experiment.codec.textures.model import MAX_SAMPLES, UNIT_RE, Texture, is_re
 from experiment.codec.textures.provenance import parse_provenance, prov_float, provenance_line
 from experiment.codec.textures.text import load_text
 from experiment.errors import InputError
-from experiment.fileio import atomic_write
+from experiment.fileio import atomic_write, quote_start
 
 __all__ = ["load", "save"]
 
@@ -143,7 +143,7 @@ def _load_npy(
     meta["t0_s"] = float(axis[0])
     the_unit = unit or (prov.get("unit") if prov else None) or "arb"
     if not UNIT_RE.match(the_unit):
-        raise InputError(f"provenance line: unit {the_unit!r} is not valid", path=p)
+        raise InputError(f"provenance line: unit {quote_start(the_unit)} is not valid", path=p)
     return make_texture(p, kind="time", rate_hz=float(rate), unit=the_unit, meta=meta, **common)
 
 

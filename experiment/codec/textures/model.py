@@ -21,6 +21,7 @@ Kind = Literal["profile", "time"]
 
 __all__ = [
     "MAX_FILE_BYTES",
+    "MAX_LINE_BYTES",
     "MAX_SAMPLES",
     "SPACING_TOLERANCE",
     "UNIT_RE",
@@ -135,6 +136,10 @@ class Texture:
 MAX_SAMPLES = 2**24
 #: Largest file any loader opens (256 MiB); checked with ``stat`` before reading.
 MAX_FILE_BYTES = 256 * 2**20
+#: Longest line a text loader accepts, in bytes (a number is ~25; a provenance line names a
+#: path). Checked before parsing: one line of a million digits made v1 allocate 540 times the
+#: file's size.
+MAX_LINE_BYTES = 8192
 #: Tolerance of the uniform-spacing check of an x (or t) column, relative to the interval.
 SPACING_TOLERANCE = 0.01
 #: What a unit may be spelled with (letters, digits, ``_.^/-``).

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote
 
 from experiment.errors import InputError
+from experiment.fileio import quote_start
 
 if TYPE_CHECKING:
     from experiment.codec.textures.model import Texture
@@ -63,8 +64,10 @@ def prov_float(prov: dict[str, str] | None, key: str, path: Path) -> float | Non
         value = float(prov[key])
     except ValueError:
         raise InputError(
-            f"provenance line: {key}={prov[key]!r} is not a number", path=path
+            f"provenance line: {key}={quote_start(prov[key])} is not a number", path=path
         ) from None
     if not math.isfinite(value) or value <= 0:
-        raise InputError(f"provenance line: {key}={prov[key]!r} must be positive", path=path)
+        raise InputError(
+            f"provenance line: {key}={quote_start(prov[key])} must be positive", path=path
+        )
     return value

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec.textures.checks import (
+    check_line_lengths,
     interval_from_axis,
     make_texture,
     rate_from_axis,
@@ -28,6 +29,7 @@ from experiment.codec.textures.checks import (
 from experiment.codec.textures.model import MAX_SAMPLES, UNIT_RE, Texture
 from experiment.codec.textures.provenance import parse_provenance, prov_float
 from experiment.errors import InputError
+from experiment.fileio import quote_start
 
 __all__ = ["load_text"]
 
@@ -52,6 +54,7 @@ def load_text(
     name: str | None,
     unit: str | None,
 ) -> Texture:
+    check_line_lengths(p)
     table = _parse_text_fast(p)
     if table is None:
         table = _parse_text_slow(p)
@@ -215,13 +218,13 @@ def _columns(p: Path, table: _Table) -> _Columns:
             )
         declared = prov.get("kind") if prov else None
         if declared not in (None, "profile", "time"):
-            raise InputError(f"provenance line: unknown kind {declared!r}", path=p)
+            raise InputError(f"provenance line: unknown kind {quote_start(declared)}", path=p)
         values = np.ascontiguousarray(data[:, 0])
         return _Columns(declared, None, values, None, "a bare column of values")
     declared, file_unit = _header_kind(p, header, table.header_line)
     values = np.ascontiguousarray(data[:, -1])
     axis = data[:, 0] if ncol == 2 else None
-    return _Columns(declared, file_unit, values, axis, f"header {','.join(header)!r}")
+    return _Columns(declared, file_unit, values, axis, f"header {quote_start(','.join(header))}")
 
 
 def _table_texture(
@@ -284,7 +287,9 @@ def _parse_numbers(p: Path, rows: list[list[str]], linenos: list[int], ncol: int
             try:
                 float(tok)
             except ValueError:
-                raise InputError(f"line {lineno}: {tok!r} is not a number", path=p) from None
+                raise InputError(
+                    f"line {lineno}: {quote_start(tok)} is not a number", path=p
+                ) from None
     raise InputError("could not parse the numbers", path=p)  # pragma: no cover
 
 
@@ -309,10 +314,13 @@ def _header_kind(p: Path, header: list[str], lineno: int) -> tuple[str, str | No
     if (lower[:-1] in ([], ["t_s"])) and (lower[-1] == "value" or lower[-1].startswith("value_")):
         unit = last[len("value_") :] if lower[-1].startswith("value_") else None
         if unit is not None and not UNIT_RE.match(unit):
-            raise InputError(f"line {lineno}: unit {unit!r} in the header is not valid", path=p)
+            raise InputError(
+                f"line {lineno}: unit {quote_start(unit)} in the header is not valid", path=p
+            )
         return "time", unit
     raise InputError(
-        f"line {lineno}: unrecognised header {','.join(header)!r}; expected 'x_um,height_um', "
+        f"line {lineno}: unrecognised header {quote_start(','.join(header))}; expected "
+        "'x_um,height_um', "
         "'height_um', 't_s,value_<unit>', 'value_<unit>' or no header",
         path=p,
     )

@@ -103,11 +103,16 @@ class ScriptedHand:
 
 def load_trajectory(path: str | Path, *, max_rows: int = 1_000_000) -> ScriptedHand:
     """Read a CSV trajectory with columns ``t_s,x_mm`` (header row required)."""
+    from experiment.fileio import read_bounded
+
     p = Path(path)
+    raw = read_bounded(p, 64 * max_rows)  # a row is "t_s,x_mm": a few dozen bytes
     try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read trajectory: {exc}", path=p) from exc
+        lines = raw.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"cannot read trajectory: not UTF-8 text (byte {exc.start})", path=p
+        ) from None
     if not lines or [c.strip() for c in lines[0].split(",")][:2] != ["t_s", "x_mm"]:
         raise InputError("line 1: expected the header 't_s,x_mm'", path=p)
     if len(lines) - 1 > max_rows:
