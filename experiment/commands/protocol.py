@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "files", nargs="+", metavar="FILE", help=f"a file, or a shipped protocol ({_names()})"
     )
     v.add_argument("-q", "--quiet", action="store_true", help="print problems only")
+    add_allow_path(v)
     v.set_defaults(func=run_validate)
 
     n = ps.add_parser(
@@ -84,6 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="do not encode stimuli (threshold data sizes stay unknown)",
     )
+    add_allow_path(pv)
     pv.set_defaults(func=run_preview)
 
     pr = ps.add_parser(
@@ -109,6 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stimulus cache (default: $VIBROTEX_CACHE or ~/.cache/vibrotex/stimuli)",
     )
     pr.add_argument("--json", action="store_true", help="print JSON")
+    add_allow_path(pr)
     pr.set_defaults(func=run_prepare)
 
     try:
@@ -120,12 +124,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         _accept_shipped_names(ps.choices["power"])
 
 
-def _load_protocol(path: str | Path, what: str = "protocol power") -> Any:
+def add_allow_path(p: argparse.ArgumentParser) -> None:
+    """The ``--allow-path DIR`` option (repeatable): where else a protocol may read files."""
+    p.add_argument(
+        "--allow-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        dest="allow_path",
+        help="let the protocol read files (textures, curves) under DIR too; repeatable "
+        "(default: only the protocol's own folder)",
+    )
+
+
+def _load_protocol(
+    path: str | Path, what: str = "protocol power", allow: Sequence[str] = ()
+) -> Any:
     """:func:`experiment.protocol.load_protocol`, imported when a handler runs; a rating
-    protocol only (``what`` names the command that needs one)."""
+    protocol only (``what`` names the command that needs one; ``allow``: ``--allow-path``)."""
     from experiment.protocol.model import load_protocol
 
-    proto = load_protocol(path)
+    proto = load_protocol(path, allow=allow)
     if proto.task != "rating":
         raise InputError(
             f"{what}: {path} is a threshold task (task: threshold), not a rating study; its "
@@ -165,7 +184,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
     bad = 0
     for f in args.files:
-        proto, problems = check_protocol(resolve_protocol(f))
+        proto, problems = check_protocol(resolve_protocol(f), allow=args.allow_path)
         for prob in problems:
             print(prob, file=sys.stderr)
         if problems:
@@ -281,7 +300,7 @@ def run_preview(args: argparse.Namespace) -> int:
     from experiment.session.schedule import build_schedule, estimate_duration_s, with_sizes
     from experiment.session.stimuli import sizes
 
-    proto = load_protocol(resolve_protocol(args.file))
+    proto = load_protocol(resolve_protocol(args.file), allow=args.allow_path)
     _check_participant(args.participant)
     if proto.task == "threshold":
         from experiment.commands._threshold_preview import preview_threshold
@@ -429,7 +448,7 @@ def run_prepare(args: argparse.Namespace) -> int:
     """Handler of ``protocol prepare``."""
     from experiment.session.schedule import build_schedule
 
-    proto = _load_protocol(resolve_protocol(args.file), "protocol prepare")
+    proto = _load_protocol(resolve_protocol(args.file), "protocol prepare", args.allow_path)
     if args.participant:
         _check_participant(args.participant)
     trials = build_schedule(proto, args.participant, args.session) if args.participant else None

@@ -129,6 +129,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "-q", "--quiet", action="store_true", help="no per-trial output (simulated runs)"
     )
+    from experiment.commands.protocol import add_allow_path
+
+    add_allow_path(p)
     p.set_defaults(func=run_session)
 
     d = sub.add_parser(
@@ -215,6 +218,7 @@ def run_session(args: argparse.Namespace) -> int:
         verbose=not args.quiet,
         allow_mixed_responders=args.allow_mixed_responders,
         observer_curve=_observer_curve(args),
+        allow_paths=tuple(args.allow_path),
     )
     previous = _install_sigterm()
     try:

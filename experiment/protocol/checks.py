@@ -35,6 +35,7 @@ from experiment.protocol.model import (
     expand_conditions,
     format_number,
 )
+from experiment.protocol.sandbox import confine, outside_message, url_problem, wav_trajectory
 from experiment.protocol.yamlload import Loaded, Mark
 
 __all__ = [
@@ -213,16 +214,20 @@ def apply_defaults(value: Any, schema: dict[str, Any], root: dict[str, Any]) -> 
 # --------------------------------------------------------------------------- semantics
 
 
-def semantic_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Problem]:
+def semantic_problems(
+    doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...] = ()
+) -> list[Problem]:
     """What the schema cannot check, on the document with defaults applied.
 
-    The design is checked only when everything else is sound, since it expands the
-    conditions; a malformed structure raises here (the caller reports the schema's view).
+    Files are looked at only inside ``base`` (the protocol's folder) and ``roots``
+    (:mod:`experiment.protocol.sandbox`). The design is checked only when everything else
+    is sound, since it expands the conditions; a malformed structure raises here (the
+    caller reports the schema's view).
     """
     out = [
-        *_texture_problems(doc, data, base),
-        *_condition_problems(doc, data, base),
-        *_display_problems(doc, data),
+        *_texture_problems(doc, data, base, roots),
+        *_condition_problems(doc, data, base, roots),
+        *_display_problems(doc, data, base, roots),
         *_finite_problems(doc, data),
         *_rating_problems(doc, data),
     ]
@@ -251,7 +256,9 @@ def _texture_file_problem(path: Path, dx_um: float | None) -> str | None:
     return None
 
 
-def _texture_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Problem]:
+def _texture_problems(
+    doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...]
+) -> list[Problem]:
     """Unique ids; exactly one of file or synthetic; files that exist and load; known names."""
     out: list[Problem] = []
     seen: dict[str, int] = {}
@@ -272,7 +279,7 @@ def _texture_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Pro
         if has_file == has_syn:
             out.append(_at(doc, p, f"textures[{i}]: give exactly one of 'file' or 'synthetic'"))
         elif has_file:
-            out += _texture_file_problems(doc, i, t, base)
+            out += _texture_file_problems(doc, i, t, base, roots)
         elif t["synthetic"] not in synth:
             out.append(
                 _at(
@@ -294,13 +301,18 @@ def _texture_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Pro
     return out
 
 
-def _texture_file_problems(doc: Loaded, i: int, t: dict[str, Any], base: Path) -> list[Problem]:
-    """Texture ``i`` names a file: it must exist, load as a height profile, and have no seed."""
+def _texture_file_problems(
+    doc: Loaded, i: int, t: dict[str, Any], base: Path, roots: tuple[Path, ...]
+) -> list[Problem]:
+    """Texture ``i`` names a file: inside the sandbox, existing, loading as a height profile,
+    and without a seed."""
     out: list[Problem] = []
     p = ("textures", i)
-    fp = Path(t["file"])
-    fp = fp if fp.is_absolute() else base / fp
-    if not fp.is_file():
+    fp, inside = confine(t["file"], base, roots)
+    if not inside:
+        msg = f"textures[{i}].file: {outside_message(t['file'], base)}"
+        out.append(_at(doc, (*p, "file"), msg))
+    elif not fp.is_file():
         msg = f"textures[{i}].file: no such file {t['file']!r} (in {fp.parent})"
         out.append(_at(doc, (*p, "file"), msg))
     else:
@@ -313,7 +325,9 @@ def _texture_file_problems(doc: Loaded, i: int, t: dict[str, Any], base: Path) -
     return out
 
 
-def _condition_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Problem]:
+def _condition_problems(
+    doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...]
+) -> list[Problem]:
     """Conditions name existing textures, finite shifts b0 and usable threshold curves."""
     out: list[Problem] = []
     tex_ids = list(dict.fromkeys(t["id"] for t in data["textures"]))
@@ -334,19 +348,22 @@ def _condition_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[P
                 msg = f"conditions.{method}.shift_db[{j}]: b0 must be finite, got {b}"
                 out.append(_at(doc, (*p, "shift_db", j), msg))
         if "curve" in entry:
-            out += _curve_problem(doc, (*p, "curve"), entry["curve"], base)
+            out += _curve_problem(doc, (*p, "curve"), entry["curve"], base, roots)
     if any(m.startswith("threshold") and "curve" not in e for m, e in data["conditions"].items()):
-        out += _curve_problem(doc, ("codec", "curve"), data["codec"]["curve"], base)
+        out += _curve_problem(doc, ("codec", "curve"), data["codec"]["curve"], base, roots)
     return out
 
 
-def _curve_problem(doc: Loaded, path: tuple[Any, ...], curve: str, base: Path) -> list[Problem]:
-    """A threshold curve is a known name or a curve file that loads."""
+def _curve_problem(
+    doc: Loaded, path: tuple[Any, ...], curve: str, base: Path, roots: tuple[Path, ...]
+) -> list[Problem]:
+    """A threshold curve is a known name or a curve file (inside the sandbox) that loads."""
     names = curve_names()
     if names is not None and curve in names:
         return []
-    p = Path(curve)
-    fp = p if p.is_absolute() else base / p
+    fp, inside = confine(curve, base, roots)
+    if not inside:
+        return [_at(doc, path, f"{_dotted(path)}: {outside_message(curve, base)}")]
     if fp.is_file():
         from experiment.codec.threshold import load_curve
         from experiment.errors import VibrotexError
@@ -368,10 +385,20 @@ def _curve_problem(doc: Loaded, path: tuple[Any, ...], curve: str, base: Path) -
     ]
 
 
-def _display_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
-    """A physically sensible display: finite values, v_min < v_max, v inside the range."""
+def _display_problems(
+    doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...]
+) -> list[Problem]:
+    """A device a protocol may name (:func:`~experiment.protocol.sandbox.url_problem`) and a
+    physically sensible display: finite values, v_min < v_max, v inside the range."""
     out: list[Problem] = []
     disp = data["display"]
+    problem = url_problem(str(disp["url"]))
+    if problem:
+        out.append(_at(doc, ("display", "url"), f"display.url: {problem}"))
+    elif (traj := wav_trajectory(str(disp["url"]))) is not None:
+        if not confine(traj, base, roots)[1]:
+            msg = f"display.url: trajectory {outside_message(traj, base)}"
+            out.append(_at(doc, ("display", "url"), msg))
     for key in ("refresh_hz", "contactor_diameter_mm", "velocity_mm_s"):
         if not math.isfinite(float(disp[key])):
             out.append(_at(doc, ("display", key), f"display.{key}: must be finite"))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -153,6 +154,9 @@ class Protocol:
     textures : tuple of TextureSpec
     conditions : tuple of Condition
         Controls and compressed conditions, grouped by texture in protocol order.
+    roots : tuple of Path
+        Where the protocol may read files: its folder and the roots allowed with
+        ``--allow-path`` (:mod:`experiment.protocol.sandbox`).
     """
 
     path: Path | None
@@ -160,6 +164,7 @@ class Protocol:
     data: dict[str, Any] = field(hash=False, compare=False)
     textures: tuple[TextureSpec, ...] = ()
     conditions: tuple[Condition, ...] = ()
+    roots: tuple[Path, ...] = ()
 
     # Convenience views of the document -----------------------------------------------
     @property
@@ -304,7 +309,7 @@ def _resolve_curve(curve: str, base: Path) -> str:
     if curve in names:
         return curve
     p = Path(curve)
-    return str(p if p.is_absolute() else (base / p).resolve())
+    return str((p if p.is_absolute() else base / p).resolve())
 
 
 def expand_conditions(data: dict[str, Any], base: Path) -> list[Condition]:
@@ -373,7 +378,7 @@ def _texture_specs(data: dict[str, Any], base: Path) -> tuple[TextureSpec, ...]:
     specs = []
     for t in data["textures"]:
         f = t.get("file")
-        fp = None if f is None else (Path(f) if Path(f).is_absolute() else (base / f).resolve())
+        fp = None if f is None else (Path(f) if Path(f).is_absolute() else base / f).resolve()
         specs.append(
             TextureSpec(t["id"], fp, t.get("synthetic"), int(t.get("seed", 0)), t.get("dx_um"))
         )
@@ -381,12 +386,13 @@ def _texture_specs(data: dict[str, Any], base: Path) -> tuple[TextureSpec, ...]:
 
 
 def _check(
-    doc: Loaded, raw: bytes, path: Path | None, base: Path
+    doc: Loaded, raw: bytes, path: Path | None, base: Path, allow: Sequence[str | Path] = ()
 ) -> tuple[Protocol | None, list[Problem]]:
     # The checks build on this module's data model (Problem, Condition), so they are
     # imported where they run; nothing in this module is needed to import them.
     from experiment.protocol import checks
 
+    roots = tuple(Path(r).resolve() for r in allow)
     problems = checks.document_problems(doc)
     if problems:
         return None, problems
@@ -401,20 +407,26 @@ def _check(
         # Report what the semantic checks can still see; a malformed structure they
         # trip over is already reported by the schema.
         try:
-            problems += checks.semantic_problems(doc, data, base)
+            problems += checks.semantic_problems(doc, data, base, roots)
         except Exception:  # noqa: BLE001
             pass
         return None, sorted(set(problems))
-    problems = checks.semantic_problems(doc, data, base)
+    problems = checks.semantic_problems(doc, data, base, roots)
     if problems:
         return None, sorted(set(problems))
     conditions = expand_conditions(data, base)
     digest = hashlib.sha256(raw).hexdigest()
-    return Protocol(path, digest, data, _texture_specs(data, base), tuple(conditions)), []
+    specs = _texture_specs(data, base)
+    return Protocol(path, digest, data, specs, tuple(conditions), (base, *roots)), []
 
 
-def check_protocol(path: str | Path) -> tuple[Protocol | None, list[Problem]]:
+def check_protocol(
+    path: str | Path, *, allow: Sequence[str | Path] = ()
+) -> tuple[Protocol | None, list[Problem]]:
     """Load and check a protocol file, collecting every problem.
+
+    ``allow`` lists folders besides the protocol's own from which it may read files
+    (``--allow-path``; see :mod:`experiment.protocol.sandbox`).
 
     Returns
     -------
@@ -429,7 +441,7 @@ def check_protocol(path: str | Path) -> tuple[Protocol | None, list[Problem]]:
         doc = loads_yaml_bytes(raw, str(path))
     except YamlError as exc:
         return None, [Problem(exc.source, exc.mark or Mark(1, 1), exc.detail)]
-    return _check(doc, raw, p, p.resolve().parent)
+    return _check(doc, raw, p, p.resolve().parent, allow)
 
 
 def protocol_task(path: str | Path) -> str:
@@ -449,28 +461,35 @@ def _raise(problems: list[Problem], hint: str) -> None:
     raise ProtocolError(f"{problems[0]}{more}")
 
 
-def load_protocol(path: str | Path) -> Protocol:
-    """Load a protocol file; the runner's entry point.
+def load_protocol(path: str | Path, *, allow: Sequence[str | Path] = ()) -> Protocol:
+    """Load a protocol file; the runner's entry point (``allow``: see :func:`check_protocol`).
 
     Raises
     ------
     ProtocolError
         With the first ``FILE:LINE:COL: message`` and the number of further problems.
     """
-    proto, problems = check_protocol(path)
+    proto, problems = check_protocol(path, allow=allow)
     if problems or proto is None:
         _raise(problems, f"run 'vibrotex protocol validate {path}'")
     assert proto is not None
     return proto
 
 
-def loads_protocol(text: str, *, source: str = "<string>", base_dir: str | Path = ".") -> Protocol:
-    """Parse a protocol from YAML text (files are resolved against ``base_dir``)."""
+def loads_protocol(
+    text: str,
+    *,
+    source: str = "<string>",
+    base_dir: str | Path = ".",
+    allow: Sequence[str | Path] = (),
+) -> Protocol:
+    """Parse a protocol from YAML text (files are resolved against, and confined to,
+    ``base_dir`` and the ``allow`` roots)."""
     try:
         doc = loads_yaml(text, source)
     except YamlError as exc:
         raise ProtocolError(str(exc)) from None
-    proto, problems = _check(doc, text.encode("utf-8"), None, Path(base_dir).resolve())
+    proto, problems = _check(doc, text.encode("utf-8"), None, Path(base_dir).resolve(), allow)
     if problems or proto is None:
         _raise(problems, "see vibrotex protocol validate")
     assert proto is not None

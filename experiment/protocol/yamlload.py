@@ -28,6 +28,7 @@ import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from experiment.errors import ProtocolError
+from experiment.fileio import quote_start
 
 #: Largest YAML file accepted, in bytes (a protocol is a few kB).
 MAX_BYTES = 1 << 20
@@ -38,6 +39,8 @@ MAX_ALIAS_NODES = 10_000
 MAX_NODES = 50_000
 #: Deepest nesting accepted.
 MAX_DEPTH = 64
+#: Longest integer literal accepted (a 64-bit number in binary with underscores is < 100).
+_MAX_INT_CHARS = 100
 
 _CORE = "tag:yaml.org,2002:"
 _SCALAR_TAGS = {f"{_CORE}{t}" for t in ("str", "int", "float", "bool", "null", "timestamp")}
@@ -196,15 +199,21 @@ class _Builder:
             if tag.endswith(":str") or tag.endswith(":timestamp"):
                 return str(node.value)
             if tag.endswith(":int"):
-                return self._scalars.construct_yaml_int(node)
+                if len(node.value) > _MAX_INT_CHARS:  # int() of it could take seconds
+                    raise ValueError(f"more than {_MAX_INT_CHARS} characters")
+                value = self._scalars.construct_yaml_int(node)
+                if not -(1 << 63) <= value < (1 << 64):
+                    raise ValueError("out of range (more than 64 bits)")
+                return value
             if tag.endswith(":float"):
                 return self._scalars.construct_yaml_float(node)
             if tag.endswith(":bool"):
                 return self._scalars.construct_yaml_bool(node)
             return None
         except (ValueError, yaml.YAMLError) as exc:
+            what = str(exc).split(";")[0]
             raise self.fail(
-                node, f"bad {tag.rsplit(':', 1)[-1]} value {node.value!r}: {exc}"
+                node, f"bad {tag.rsplit(':', 1)[-1]} value {quote_start(node.value)}: {what}"
             ) from None
 
 

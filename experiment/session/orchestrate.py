@@ -34,6 +34,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, __version__, schemas
@@ -41,6 +42,7 @@ from experiment.display.base import open_display
 from experiment.display.device_check import MAX_MISSED_FRACTION, missed_verdict, run_check
 from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
+from experiment.protocol import sandbox
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
 from experiment.session.curves import observer_params, session_curves
@@ -94,6 +96,7 @@ class RunOptions:
     on_trial: Callable[[int, int], None] | None = None
     allow_mixed_responders: bool = False
     observer_curve: str | None = None
+    allow_paths: tuple[str, ...] = ()
 
 
 def build_plan(
@@ -375,7 +378,8 @@ def _require_terminal(opts: RunOptions) -> None:
 
 def _prepare(opts: RunOptions) -> _Ready:
     """Protocol, dataset state, schedule, stimuli and plan, with their preflight checks."""
-    proto = load_protocol(opts.protocol)  # raises with every problem, FILE:LINE:COL
+    # raises with every problem, FILE:LINE:COL; files only inside the protocol's folder
+    proto = load_protocol(opts.protocol, allow=opts.allow_paths)
     checks = [
         Check(
             "protocol",
@@ -400,8 +404,33 @@ def _prepare(opts: RunOptions) -> _Ready:
         )
     )
     plan = build_plan(proto, records, opts.session)
-    url = opts.device or str(proto.display.get("url", "loop://"))
+    url = opts.device or protocol_url(proto, opts.data_dir)
     return _Ready(proto, storage, prepared, records, plan, url, checks)
+
+
+def protocol_url(proto: Protocol, data_dir: str) -> str:
+    """The display URL of a protocol, confined (:mod:`experiment.protocol.sandbox`).
+
+    A ``wav://`` sink's path is made absolute inside the data directory and its trajectory
+    inside the protocol's roots; other URLs are checked again and returned as written.
+    """
+    url = str(proto.display.get("url", "loop://")).strip()
+    problem = sandbox.url_problem(url)
+    if problem:
+        raise VibrotexError(f"display.url: {problem}")
+    if not url.lower().startswith("wav://"):
+        return url
+    traj = sandbox.wav_trajectory(url)
+    traj_path = None
+    if traj is not None:
+        base = proto.roots[0] if proto.roots else Path(".").resolve()
+        traj_path, inside = sandbox.confine(traj, base, proto.roots[1:])
+        if not inside:
+            raise VibrotexError(f"display.url: trajectory {sandbox.outside_message(traj, base)}")
+    try:
+        return sandbox.wav_in_data_dir(url, Path(data_dir), traj_path)
+    except ValueError as exc:
+        raise VibrotexError(f"display.url: {exc}") from None
 
 
 def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
