@@ -84,6 +84,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         print("vibrotex: error: out of memory (input too large?)", file=sys.stderr)
         return 2
+    except OSError as exc:  # the system refused a file operation no handler expected
+        if os.environ.get("VIBROTEX_DEBUG"):
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vibrotex: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     return int(rc or 0)
 
 

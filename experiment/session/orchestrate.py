@@ -157,10 +157,19 @@ def _sha256_file(path: Any) -> str:
     return h.hexdigest()
 
 
-def session_metadata(
-    protocol: Any, opts: RunOptions, prepared: Mapping[str, Any], n_trials: int, url: str
-) -> dict[str, Any]:
-    """Provenance of a session (``data_schema/session.schema.json``)."""
+def curve_files(protocol: Any) -> list[str]:
+    """The threshold-curve files (not shipped names) the protocol's conditions use."""
+    files = {
+        str(c.codec["curve"])
+        for c in protocol.conditions
+        if str(c.method).startswith("threshold") and Path(str(c.codec["curve"])).is_absolute()
+    }
+    return sorted(files)
+
+
+def texture_provenance(protocol: Any) -> list[dict[str, str]]:
+    """``textures`` of the session metadata: id, source, SHA-256 of the file (or, for a
+    synthetic texture, of its samples) and of the loaded samples."""
     textures = []
     for spec in protocol.textures:
         digest = st.texture_digest(protocol.load_texture(spec.id))
@@ -168,6 +177,15 @@ def session_metadata(
         textures.append(
             {"id": spec.id, "source": spec.source, "sha256": file_sha, "values_sha256": digest}
         )
+    return textures
+
+
+def session_metadata(
+    protocol: Any, opts: RunOptions, prepared: Mapping[str, Any], n_trials: int, url: str
+) -> dict[str, Any]:
+    """Provenance of a session (``data_schema/session.schema.json``)."""
+    textures = texture_provenance(protocol)
+    curves = [{"file": f, "sha256": _sha256_file(f)} for f in curve_files(protocol)]
     stim = {
         sid: {"texture": s.texture_id, "params": s.params, "stats": s.stats}
         for sid, s in prepared.items()
@@ -184,6 +202,8 @@ def session_metadata(
             "data": protocol.data,
         },
         "textures": textures,
+        "curves": curves,
+        "conditions": condition_catalogue(protocol),
         "stimuli": stim,
         "codec_version": CODEC_VERSION,
         "versions": package_versions(),
@@ -221,6 +241,54 @@ def process_entry(role: str, responder: str) -> dict[str, Any]:
         "vibrotex": __version__,
         "responder": responder,
     }
+
+
+def condition_catalogue(protocol: Any) -> list[dict[str, Any]]:
+    """``conditions`` of the session metadata: what each condition id stands for, so that
+    the analysis can check every row against the protocol (issue 10) without the protocol
+    module: id, texture, method, levels, shift_db and presentations per session."""
+    return [
+        {
+            "id": c.id,
+            "texture": c.texture,
+            "method": c.method,
+            "levels": c.levels,
+            "shift_db": c.shift_db,
+            "count": c.count,
+        }
+        for c in protocol.conditions
+    ]
+
+
+def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
+    """What changed since the session of ``meta`` started, or None: a texture (its file's
+    bytes, or a synthetic texture's samples) or a threshold-curve file, by SHA-256."""
+    specs = {t.id: t for t in protocol.textures}
+    for rec in meta.get("textures") or []:
+        spec = specs.get(rec.get("id"))
+        if spec is None:
+            return f"texture {rec.get('id')!r} of the session is no longer in the protocol"
+        if spec.file is not None:
+            try:
+                now = _sha256_file(spec.file)
+            except OSError as exc:
+                return f"texture {spec.id!r} ({spec.file}) cannot be read: {exc.strerror}"
+        else:
+            now = st.texture_digest(protocol.load_texture(spec.id))
+        if now != rec.get("sha256"):
+            return (
+                f"texture {spec.id!r} ({spec.source}) changed since the session started "
+                f"(SHA-256 {now[:12]}..., recorded {str(rec.get('sha256'))[:12]}...)"
+            )
+    for rec in meta.get("curves") or []:
+        f = str(rec.get("file"))
+        try:
+            now = _sha256_file(f)
+        except OSError as exc:
+            return f"threshold curve {f} cannot be read: {exc.strerror}"
+        if now != rec.get("sha256"):
+            return f"threshold curve {f} changed since the session started (SHA-256 differs)"
+    return None
 
 
 def _json_safe(obj: Any) -> Any:
@@ -454,7 +522,15 @@ def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
         storage.open_for_resume(*key)  # raises
     storage.ensure_idle(*key)  # before the device
     storage.ensure_current_format(*key)
-    _check_responder(storage.read_metadata(*key) or {}, opts)
+    meta = storage.read_metadata(*key) or {}
+    _check_responder(meta, opts)
+    changed = changed_provenance(proto, meta)
+    if changed:
+        nxt = storage.next_free_session(proto.study, opts.participant)
+        raise VibrotexError(
+            f"{changed}; the session cannot be resumed exactly; restore it, or start a new "
+            f"session with --session {nxt}"
+        )
     return storage
 
 

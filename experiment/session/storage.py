@@ -30,10 +30,12 @@ tail off on resume and says what it cut. Nothing here ever truncates a complete 
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import os
 import re
+import stat
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -41,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from experiment.errors import StorageError
-from experiment.fileio import atomic_write, fsync_dir
+from experiment.fileio import atomic_write, fsync_dir, loads_json
 
 __all__ = [
     "JOURNAL_EVENTS",
@@ -54,7 +56,9 @@ __all__ = [
     "file_label",
     "dataset_description",
     "format_trial_row",
+    "open_session_file",
     "read_journal",
+    "read_session_json",
     "read_trials",
     "repair_torn_tail",
     "utc_now",
@@ -94,6 +98,10 @@ JOURNAL_EVENTS = frozenset(
 _LABEL_RE = re.compile(r"^[A-Za-z0-9]+$")
 _SUBJECT_RE = re.compile(r"_subject-([A-Za-z0-9]+)_session-")
 _MAX_SESSION = 10_000
+#: Longest file-name label of a study or participant (file names stay far below 255 bytes).
+MAX_LABEL = 64
+#: Largest session metadata file read back (it is a few kB; the protocol copy included).
+_MAX_META_BYTES = 16 * 1024 * 1024
 #: Largest session file resume will read (a session of 100,000 trials is about 30 MB).
 _MAX_SESSION_BYTES = 256 * 1024 * 1024
 
@@ -112,16 +120,64 @@ def file_label(value: str, what: str) -> str:
     a participant id must already be letters and digits, because silently changing it
     could merge two participants.
     """
+    shown = value if len(value or "") <= 40 else value[:40] + "..."
     if what == "study":
         label = re.sub(r"[^A-Za-z0-9]", "", value)
         if not label:
-            raise StorageError(f"study name {value!r} has no letters or digits for a file name")
+            raise StorageError(f"study name {shown!r} has no letters or digits for a file name")
+        if len(label) > MAX_LABEL:
+            raise StorageError(f"study name {shown!r} is longer than {MAX_LABEL} characters")
         return label
     if not _LABEL_RE.match(value or ""):
         raise StorageError(
-            f"{what} id {value!r} must be letters and digits only (Psych-DS file names), e.g. P01"
+            f"{what} id {shown!r} must be letters and digits only (Psych-DS file names), e.g. P01"
         )
+    if len(value) > MAX_LABEL:
+        raise StorageError(f"{what} id {shown!r} is longer than {MAX_LABEL} characters")
     return value
+
+
+def open_session_file(path: Path, flags: int, mode: int = 0o644) -> int:
+    """Open a session file without following a symbolic link; regular files only.
+
+    A session CSV or journal replaced by a link must not make a resume read, repair or
+    append to the file it points to (``O_NOFOLLOW``, then :func:`os.fstat` of the
+    descriptor). Every refusal is a one-line :class:`StorageError` naming the file.
+    """
+    flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags, mode)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise StorageError("is a symbolic link; refusing to follow it", path=path) from None
+        what = "write" if flags & (os.O_WRONLY | os.O_RDWR) else "read"
+        raise StorageError(f"cannot {what}: {exc.strerror or exc}", path=path) from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise StorageError("not a regular file; refusing to use it", path=path)
+    return fd
+
+
+def read_session_bytes(path: Path, limit: int = 256 * 1024 * 1024) -> bytes:
+    """The bytes of a session file (no links, regular files only, at most ``limit``)."""
+    fd = open_session_file(path, os.O_RDONLY)
+    try:
+        size = os.fstat(fd).st_size
+        if size > limit:
+            raise StorageError(f"{size} bytes is far more than a session writes", path=path)
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            return fh.read(limit + 1)
+    finally:
+        os.close(fd)
+
+
+def read_session_json(path: Path) -> Any:
+    """A session JSON file (metadata), strictly parsed (:func:`experiment.fileio.loads_json`)."""
+    raw = read_session_bytes(path, _MAX_META_BYTES)
+    try:
+        return loads_json(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise StorageError(f"not valid JSON ({exc})", path=path) from None
 
 
 def _lock(fd: int, path: Path) -> None:
@@ -151,10 +207,10 @@ def _clear_stub(p: SessionPaths) -> bool:
     """
     if p.meta.exists() or not p.data.exists():
         return False
-    fd = os.open(p.data, os.O_RDONLY)
+    fd = open_session_file(p.data, os.O_RDONLY)
     try:
         _lock(fd, p.data)
-        if p.data.read_bytes().count(b"\n") > 1:  # a trial row: real data, never removed
+        if read_session_bytes(p.data).count(b"\n") > 1:  # a trial row: real data, never removed
             return False
         p.data.unlink()
         p.journal.unlink(missing_ok=True)
@@ -204,7 +260,17 @@ def repair_torn_tail(path: Path, *, kind: str = "csv", n_fields: int | None = No
     Only the tail is ever removed.
     """
     path = Path(path)
-    data = path.read_bytes()
+    fd = open_session_file(path, os.O_RDWR)
+    try:
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read()
+        return _cut_torn_tail(fd, path, data, kind)
+    finally:
+        os.close(fd)
+
+
+def _cut_torn_tail(fd: int, path: Path, data: bytes, kind: str) -> str | None:
+    """Truncate the open file ``fd`` (holding ``data``) before its torn last line, if any."""
     if not data:
         return None
     cut = len(data)
@@ -218,10 +284,11 @@ def repair_torn_tail(path: Path, *, kind: str = "csv", n_fields: int | None = No
     if cut == len(data):
         return None
     torn = data[cut:]
-    with open(path, "r+b") as fh:
-        fh.truncate(cut)
-        fh.flush()
-        os.fsync(fh.fileno())
+    try:
+        os.ftruncate(fd, cut)
+        os.fsync(fd)
+    except OSError as exc:
+        raise StorageError(f"cannot repair: {exc.strerror or exc}", path=path) from None
     preview = torn[:60].decode("utf-8", "replace")
     return f"removed a torn last line of {len(torn)} bytes from {path.name}: {preview!r}"
 
@@ -244,7 +311,8 @@ def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[di
     """Read a trial CSV as a list of string dicts; the header must match ``columns`` (default
     :data:`TRIAL_COLUMNS`)."""
     path = Path(path)
-    with open(path, encoding="utf-8", newline="") as fh:
+    fd = open_session_file(path, os.O_RDONLY)
+    with open(fd, encoding="utf-8", newline="") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None:
@@ -272,13 +340,12 @@ def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[di
 def read_journal(path: Path) -> list[dict[str, Any]]:
     """Read a JSON-lines journal (a torn last line is skipped, not an error)."""
     out = []
-    with open(path, encoding="utf-8") as fh:
-        lines = fh.read().split("\n")
+    lines = read_session_bytes(Path(path)).decode("utf-8", "replace").split("\n")
     for i, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            out.append(json.loads(line))
+            out.append(loads_json(line))
         except ValueError as exc:
             if i == len(lines):
                 break
@@ -342,7 +409,7 @@ class SessionWriter:
         self.metadata = dict(metadata)
         flags = os.O_WRONLY | os.O_APPEND | (os.O_CREAT | os.O_EXCL if new else 0)
         if csv_fd is None:
-            fd = os.open(paths.data, flags, 0o644)
+            fd = open_session_file(paths.data, flags)
             try:
                 _lock(fd, paths.data)
             except BaseException:
@@ -352,7 +419,7 @@ class SessionWriter:
             fd = csv_fd
         self._csv = os.fdopen(fd, "w", encoding="utf-8", newline="")
         self._jsonl = os.fdopen(
-            os.open(paths.journal, flags, 0o644), "w", encoding="utf-8", newline=""
+            open_session_file(paths.journal, flags), "w", encoding="utf-8", newline=""
         )
         if new:
             self._write_line(self._csv, rows.header())
@@ -388,7 +455,13 @@ class SessionWriter:
     def write_metadata(self, **updates: Any) -> None:
         """Merge ``updates`` into the session metadata and rewrite it atomically."""
         self.metadata.update(updates)
-        text = json.dumps(self.metadata, indent=2, default=str, sort_keys=False) + "\n"
+        try:
+            text = json.dumps(self.metadata, indent=2, default=str, allow_nan=False) + "\n"
+        except ValueError:
+            raise StorageError(
+                "refusing to write NaN or Infinity into the session metadata (strict JSON)",
+                path=self.paths.meta,
+            ) from None
         atomic_write_text(self.paths.meta, text)
 
     def close(self) -> None:
@@ -440,10 +513,7 @@ class Storage:
         fsync_dir(self.root)
         path = self.root / "dataset_description.json"
         if path.exists():
-            try:
-                current = json.loads(path.read_text(encoding="utf-8"))
-            except ValueError as exc:
-                raise StorageError(f"not valid JSON ({exc})", path=path) from exc
+            current = read_session_json(path)
             if not isinstance(current, dict):
                 raise StorageError("expected a JSON object", path=path)
             return path
@@ -469,22 +539,27 @@ class Storage:
     def status(self, study: str, subject: str, session: int) -> str:
         """``"absent"``, ``"complete"`` or ``"incomplete"`` for one session."""
         p = self.paths(study, subject, session)
-        if not (p.data.exists() or p.journal.exists() or p.meta.exists()):
-            return "absent"
         try:
-            meta = json.loads(p.meta.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            if not (p.data.exists() or p.journal.exists() or p.meta.exists()):
+                return "absent"
+        except OSError as exc:  # a path too long, a folder we may not enter ...
+            raise StorageError(
+                f"cannot look for the session: {exc.strerror}", path=p.data
+            ) from None
+        try:
+            meta = read_session_json(p.meta)
+        except StorageError:
             return "incomplete"
-        return "complete" if meta.get("status") == "completed" else "incomplete"
+        ok = isinstance(meta, dict) and meta.get("status") == "completed"
+        return "complete" if ok else "incomplete"
 
     def read_metadata(self, study: str, subject: str, session: int) -> dict[str, Any] | None:
-        """A session's metadata, or None when it is missing or not a JSON object."""
+        """A session's metadata, or None when it is missing or not a JSON object (read
+        strictly and without following a link, :func:`read_session_json`)."""
         p = self.paths(study, subject, session)
         try:
-            if p.meta.stat().st_size > _MAX_SESSION_BYTES:
-                return None
-            meta = json.loads(p.meta.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            meta = read_session_json(p.meta)
+        except StorageError:
             return None
         return meta if isinstance(meta, dict) else None
 
@@ -512,9 +587,10 @@ class Storage:
         header; nothing is repaired or written)."""
         p = self.paths(study, subject, session)
         try:
-            with open(p.data, encoding="utf-8", newline="") as fh:
+            fd = open_session_file(p.data, os.O_RDONLY)  # never through a link
+            with open(fd, encoding="utf-8", newline="") as fh:
                 header = next(csv.reader([fh.readline()]), [])
-        except (OSError, UnicodeDecodeError, csv.Error):
+        except (StorageError, OSError, UnicodeDecodeError, csv.Error):
             return  # missing or unreadable: open_for_resume says what is wrong
         if not header or tuple(header) == self.rows.columns or self.rows is not RATING_ROWS:
             return  # another task's rows have one format (read_trials checks the header)
@@ -581,7 +657,7 @@ class Storage:
         p = self.paths(study, subject, session)
         if not p.data.exists():
             return
-        fd = os.open(p.data, os.O_RDONLY)
+        fd = open_session_file(p.data, os.O_RDONLY)
         try:
             _lock(fd, p.data)
         finally:
@@ -635,10 +711,9 @@ class Storage:
                 f"Start session {nxt} with --session {nxt}",
                 path=p.meta,
             )
-        try:
-            meta = json.loads(p.meta.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise StorageError(f"session metadata is not valid JSON ({exc})", path=p.meta) from None
+        meta = read_session_json(p.meta)
+        if not isinstance(meta, dict):
+            raise StorageError("session metadata is not a JSON object", path=p.meta)
         self.ensure_current_format(study, subject, session)  # before any repair
         for f in (p.data, p.journal):
             if f.exists() and f.stat().st_size > _MAX_SESSION_BYTES:
@@ -648,7 +723,7 @@ class Storage:
                     path=f,
                 )
         # Lock first: never repair a file another process is still writing.
-        fd = os.open(p.data, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        fd = open_session_file(p.data, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
         try:
             _lock(fd, p.data)
             notes = []
