@@ -11,7 +11,9 @@ Every data file is checked on its own: CSV shape, each row through
 ``data_schema/trial.schema.json``), consistency with its file name, the identity of its rows
 (``(trial, attempt)`` unique, at most one ``completed`` row per trial:
 :func:`experiment.session.records.identity_errors`), and duplication of a whole session by
-another file. A bad file is reported by name with the reason (:class:`Problem`) and left out;
+another file; each row agrees with itself and with the protocol its session metadata records,
+and a dataset holds one study unless one is chosen (:mod:`analysis.consistency`). A bad file
+is reported by name with the reason (:class:`Problem`) and left out;
 the rest is still analysed. A torn last line (a session that crashed mid-write) is dropped with
 a warning, as :func:`experiment.session.storage.repair_torn_tail` would on resume. Files in
 trial format 1 (no ``attempt`` or ``responder`` column) are read with the attempts from the
@@ -34,7 +36,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import json
 import math
 import re
 from collections import Counter
@@ -55,8 +56,10 @@ from analysis.checks import (
     skip_notes,
     v1_notes,
 )
+from analysis.consistency import check_against_metadata, check_one_study, check_rows
 from analysis.multicomp import CORRECTIONS
 from experiment.errors import InputError, VibrotexError
+from experiment.fileio import loads_json, read_bounded
 from experiment.session.records import (
     TRIAL_FORMAT_VERSION,
     format_version,
@@ -226,10 +229,10 @@ def _read_session_file(
     is the session's responder (from its metadata), used for a file in format 1 (None:
     unknown, and such a file is refused).
     """
-    size = path.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise InputError(f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
-    raw = path.read_bytes()
+    try:
+        raw = read_bounded(path, MAX_FILE_BYTES, follow_symlinks=False)
+    except InputError as exc:  # the caller names the file
+        raise InputError(exc.message) from None
     digest = hashlib.sha256(raw).hexdigest()
     try:
         text = raw.decode("utf-8-sig")
@@ -338,12 +341,16 @@ def _metadata_doc(meta: Path) -> dict[str, Any] | None:
     """A session metadata JSON object, or None (missing, too large, unreadable); quiet:
     :func:`_read_metadata` reports the problems."""
     try:
-        if meta.stat().st_size > MAX_METADATA_BYTES:
-            return None
-        doc = json.loads(meta.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+        doc = _read_json(meta)
+    except (VibrotexError, UnicodeDecodeError, ValueError):
         return None
     return doc if isinstance(doc, dict) else None
+
+
+def _read_json(path: Path) -> Any:
+    """A metadata JSON file: no links, regular files only, bounded, strict (no NaN, no
+    nesting that would recurse out)."""
+    return loads_json(read_bounded(path, MAX_METADATA_BYTES, follow_symlinks=False))
 
 
 def _read_metadata(meta: Path, problems: list[Problem]) -> tuple[dict[str, Any], str | None]:
@@ -354,12 +361,11 @@ def _read_metadata(meta: Path, problems: list[Problem]) -> tuple[dict[str, Any],
         )
         return {}, None
     try:
-        if meta.stat().st_size > MAX_METADATA_BYTES:
-            raise ValueError(f"over {MAX_METADATA_BYTES} bytes")
-        doc = json.loads(meta.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        doc = _read_json(meta)
+    except (VibrotexError, UnicodeDecodeError, ValueError) as exc:
+        why = exc.message if isinstance(exc, VibrotexError) else str(exc)
         problems.append(
-            Problem(str(meta), f"unreadable session metadata ({exc}); ignored", "warning")
+            Problem(str(meta), f"unreadable session metadata ({why}); ignored", "warning")
         )
         return {}, None
     if not isinstance(doc, dict):
@@ -452,11 +458,10 @@ def _check_description(desc: Path, problems: list[Problem]) -> None:
     from experiment import schemas
 
     try:
-        if desc.stat().st_size > MAX_METADATA_BYTES:
-            raise ValueError(f"over {MAX_METADATA_BYTES} bytes")
-        doc = json.loads(desc.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        problems.append(Problem(str(desc), f"unreadable ({exc})", "warning"))
+        doc = _read_json(desc)
+    except (VibrotexError, UnicodeDecodeError, ValueError) as exc:
+        why = exc.message if isinstance(exc, VibrotexError) else str(exc)
+        problems.append(Problem(str(desc), f"unreadable ({why})", "warning"))
         return
     if (schemas.SCHEMA_DIR / "dataset_description.schema.json").exists():
         errs = schemas.errors(doc, "dataset_description")
@@ -524,6 +529,7 @@ def load_dataset(
     overrides: dict[str, Any] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     include_simulated: bool = False,
+    study: str | None = None,
 ) -> Dataset:
     """Load and validate every session of a Psych-DS dataset directory.
 
@@ -537,12 +543,17 @@ def load_dataset(
         Called as ``progress(i, n, file_name)`` after each file.
     include_simulated : bool
         Analyse simulated or mixed sessions together with people's (:func:`analysis.checks.check_responders`).
+    study : str, optional
+        Analyse this study only (files of other studies are left out with a warning).
+        Without it, a dataset holding more than one study is refused
+        (:func:`analysis.consistency.check_one_study`).
 
     Raises
     ------
     InputError
-        The directory is not a dataset, no file in it could be used, or it mixes simulated
-        and people's sessions without ``include_simulated``.
+        The directory is not a dataset, no file in it could be used, it mixes simulated
+        and people's sessions without ``include_simulated``, or it mixes studies and
+        ``study`` is not given.
     """
     if parse_row is None:  # pragma: no cover
         raise InputError("experiment.session.records is not available")
@@ -567,6 +578,13 @@ def load_dataset(
                 by_hash[digest] = path.name
                 continue
             key = _check_identity(path, records)
+            if study is not None and key[0] != study:
+                problems.append(
+                    Problem(str(path), f"study {key[0]!r}, not {study!r}; left out", "warning")
+                )
+                continue
+            check_rows(records)
+            check_against_metadata(records, doc)
             if key in by_key:
                 raise InputError(
                     f"duplicate: study {key[0]!r}, subject {key[1]!r}, "
@@ -626,6 +644,7 @@ def load_dataset(
         )
         if progress:
             progress(i, len(files), path.name)
+    check_one_study(sessions)
     if not frames:
         why = f"; {len(problems)} problem(s), first: {problems[0]}" if problems else ""
         raise InputError(f"no usable session data under {root / 'data'}{why}")

@@ -46,6 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="TOST equivalence margin in scale points (default: protocol, else 0.5)",
     )
     p.add_argument(
+        "--study",
+        metavar="NAME",
+        help="analyse this study only (default: the dataset's one study; a dataset that mixes "
+        "studies is refused)",
+    )
+    p.add_argument(
         "--out",
         metavar="FILE",
         help="write the table to FILE, ending in .md, .markdown, .tex, .csv or .json "
@@ -158,6 +164,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         overrides=overrides,
         progress=progress,
         include_simulated=args.include_simulated,
+        study=args.study,
     )
     bad = [p for p in ds.problems if p.severity == "error"]
     if not args.quiet:

@@ -1,0 +1,160 @@
+"""Issue 10: the analysis refuses mixed studies and rows that contradict themselves or their
+protocol, and reads metadata strictly."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import pytest
+
+from analysis.load import load_dataset
+from experiment.cli import main
+from experiment.errors import InputError
+from experiment.session.orchestrate import RunOptions, run_protocol
+from experiment.session.storage import Storage
+
+PROTO = """\
+format: vibrotex-protocol/1
+study: {{name: {name}}}
+display: {{url: "loop://"}}
+textures:
+  - {{id: wood, synthetic: wood}}
+conditions:
+  linear: {{levels: [4, 8]}}
+design: {{repetitions: 2, practice_trials: 0}}
+presentation: {{stimulus_s: 0.05, isi_s: 0.02, iti_s: 0.0}}
+randomisation: {{seed: 3}}
+"""
+
+
+def record(tmp_path: Path, study: str, participants=("P01", "P02", "P03")) -> Path:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    p = tmp_path / f"{study}.yaml"
+    p.write_text(PROTO.format(name=study))
+    for pid in participants:
+        opts = RunOptions(
+            protocol=str(p),
+            participant=pid,
+            responses="simulated",
+            data_dir=str(tmp_path / "data"),
+            time_scale=0.02,
+            cache_dir=str(tmp_path / "cache"),
+            device_check=False,
+            verbose=False,
+        )
+        assert run_protocol(opts, out=io.StringIO()).status == "completed"
+    return tmp_path / "data"
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return record(tmp_path_factory.mktemp("ds"), "alpha")
+
+
+def edit_rows(path: Path, change) -> None:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    fields = list(rows[0])
+    rows = change(rows)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fields, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def copy_dataset(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def first_file(ds: Path) -> Path:
+    return Storage(ds).paths("alpha", "P01", 1).data
+
+
+def test_a_session_of_another_study_is_not_merged(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "mixed")
+    record(tmp_path / "other", "beta", participants=("P01",))
+    for f in (tmp_path / "other" / "data" / "data").iterdir():
+        (ds / "data" / f.name).write_bytes(f.read_bytes())
+    with pytest.raises(InputError, match="mixes studies 'alpha' .3 file.s.., 'beta' .1 file"):
+        load_dataset(ds)  # v1: P01 of both studies counted as one person
+    one = load_dataset(ds, study="alpha")
+    assert {s.study for s in one.sessions} == {"alpha"} and len(one.sessions) == 3
+    assert any("'beta', not 'alpha'" in p.reason for p in one.problems)
+    assert len(load_dataset(ds, study="beta").sessions) == 1
+
+
+def test_analyze_takes_study(tmp_path, dataset, capsys):
+    ds = copy_dataset(dataset, tmp_path / "mixed")
+    record(tmp_path / "other", "beta", participants=("P01",))
+    for f in (tmp_path / "other" / "data" / "data").iterdir():
+        (ds / "data" / f.name).write_bytes(f.read_bytes())
+    assert main(["analyze", str(ds), "-q"]) == 2
+    assert "mixes studies" in capsys.readouterr().err
+    assert main(["analyze", str(ds), "-q", "--study", "alpha", "--format", "json"]) == 0
+
+
+def _rejected(ds: Path, match: str) -> None:
+    loaded = load_dataset(ds)
+    bad = [p for p in loaded.problems if p.severity == "error"]
+    assert len(bad) == 1 and match in bad[0].reason, loaded.problems
+    assert bad[0].path == str(first_file(ds))
+    assert len(loaded.sessions) == 2
+
+
+def test_a_condition_not_in_the_protocol_is_refused(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "l999")
+
+    def l999(rows):
+        r = next(r for r in rows if r["condition"] == "wood/linear/L4")
+        r["condition"], r["levels"] = "wood/linear/L999", "999"
+        return rows
+
+    edit_rows(first_file(ds), l999)
+    _rejected(ds, "'wood/linear/L999' is not in the session's protocol")  # v1: analysed
+
+
+def test_a_row_whose_levels_contradict_its_condition_is_refused(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "levels")
+
+    def contradict(rows):
+        next(r for r in rows if r["condition"] == "wood/linear/L4")["levels"] = "8"
+        return rows
+
+    edit_rows(first_file(ds), contradict)
+    _rejected(ds, "contradicts the row's texture, method, levels and shift")
+
+
+def test_a_row_whose_texture_contradicts_its_condition_is_refused(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "texture")
+
+    def contradict(rows):
+        rows[0]["texture"] = "leather"
+        return rows
+
+    edit_rows(first_file(ds), contradict)
+    _rejected(ds, "contradicts")
+
+
+def test_a_duplicated_row_renumbered_is_refused(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "dup")
+
+    def duplicate(rows):
+        copy = dict(next(r for r in rows if r["status"] == "completed"))
+        copy["trial"] = "500"
+        return [*rows, copy]
+
+    edit_rows(first_file(ds), duplicate)
+    _rejected(ds, "trial 500")  # v1: analysed as one more rating
+
+
+def test_a_deeply_nested_metadata_file_is_a_warning(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "nested")
+    Storage(ds).paths("alpha", "P01", 1).meta.write_text("[" * 100_000)
+    loaded = load_dataset(ds)  # v1: RecursionError
+    assert any("nested too deeply" in p.reason for p in loaded.problems)
+    assert len(loaded.sessions) == 3
