@@ -14,6 +14,7 @@ importable from here).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -54,6 +55,30 @@ def _expect_ack(reply: m.Message, req: m.Message) -> m.Ack:
             status = f"status {reply.status}"
         raise DeviceFault(f"display refused {type(req).__name__}: {status} (value {reply.value})")
     return reply
+
+
+#: Ranges a device's capabilities must lie in (anything else is a broken or hostile device).
+_CAPS_RANGES = {
+    "refresh_hz": (1.0, 1e6),
+    "dac_bits": (1, 32),
+    "travel_um": (1.0, 1e7),
+    "max_table": (1, 1 << 24),
+    "max_chunk": (1, 1 << 16),
+    "slots": (1, 255),
+    "deadline_us": (1, 10_000_000),
+}
+
+
+def caps_problem(caps: m.Caps) -> str | None:
+    """Why a handshake's capabilities cannot be used (None when they can): every number
+    finite and in :data:`_CAPS_RANGES`, the name printable text of at most 64 characters."""
+    for name, (lo, hi) in _CAPS_RANGES.items():
+        value = getattr(caps, name)
+        if not (math.isfinite(value) and lo <= value <= hi):
+            return f"implausible {name} {value!r} (expected {lo:g}..{hi:g})"
+    if not caps.name.isprintable() or len(caps.name) > 64:
+        return f"device name {caps.name[:20]!r} is not printable text"
+    return None
 
 
 def _enum_name(enum: type, value: int) -> str:
@@ -188,11 +213,20 @@ class SerialDisplay:
                 raise DeviceFault(
                     f"display speaks protocol {reply.version}, vibrotex {m.PROTOCOL_VERSION}"
                 )
+            problem = caps_problem(reply)
+            if problem:
+                raise DeviceFault(f"{self.url}: the display's capabilities are unusable: {problem}")
         except DeviceTimeout as exc:
             self._close_port()
             raise DeviceTimeout(
                 f"{self.url}: no answer to the handshake ({exc}); is a vibrotex device or "
                 "emulator on this port?"
+            ) from None
+        except DeviceDisconnected as exc:
+            self._close_port()
+            raise DeviceDisconnected(
+                f"{self.url}: the display closed the connection during the handshake (is "
+                f"another host using it?): {exc}"
             ) from None
         except DeviceError:
             self._close_port()

@@ -34,7 +34,7 @@ A device fault (any :class:`~experiment.display.framing.DeviceError`) during a t
 is stopped (zero; the device's heartbeat watchdog ramps to zero by itself if the link is
 gone), the presentation is recorded with ``status = fault`` (no rating), the session pauses
 with a message, and after reconnecting (and re-uploading) that trial starts again as its next
-attempt.
+attempt. A fault storm pauses, then aborts the session (:mod:`experiment.session.faults`).
 
 The runner knows nothing of protocols or files: :mod:`experiment.session.orchestrate` builds
 its plan and storage from a protocol (``vibrotex run`` and ``vibrotex demo``).
@@ -50,6 +50,7 @@ from typing import Any, Protocol, TextIO
 from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.session.console import Console, status_text
+from experiment.session.faults import FaultStorm, SessionAborted
 from experiment.session.plan import (
     CONFIRM_KEYS,
     CONTINUE_KEYS,
@@ -69,6 +70,7 @@ from experiment.session.slots import Slots, upload_summary
 from experiment.session.storage import SessionWriter, utc_now
 
 __all__ = ["SessionRunner", "Stimulus"]
+_Abort = SessionAborted
 
 
 class Stimulus(Protocol):
@@ -79,10 +81,6 @@ class Stimulus(Protocol):
 
     @property
     def texture(self) -> Any: ...
-
-
-class _Abort(Exception):
-    pass
 
 
 class _Fault(Exception):
@@ -165,6 +163,7 @@ class SessionRunner:
         self._attempts: dict[int, int] = {}
         self._current: dict[str, Any] | None = None  # the presentation in progress
         self.result = SessionResult(status="aborted")
+        self._storm = FaultStorm()
         self.on_trial: Callable[[int, int], None] | None = None
         missing = {
             s for t in plan.trials for s in (t["stimulus_a"], t["stimulus_b"]) if s not in stimuli
@@ -469,6 +468,7 @@ class SessionRunner:
         self.writer.journal(
             "device_fault", trial=None if trial is None else int(trial["trial"]), error=msg
         )
+        self._storm.check(self.console, trial, self.result.completed)
         what = (
             f"trial {trial['trial']} is recorded as interrupted (status fault) and presented "
             "again after the reconnect"
@@ -667,7 +667,7 @@ class SessionRunner:
             "abort",
             completed=self.result.completed,
             remaining=remaining,
-            reason="interrupt" if interrupted else "experimenter",
+            reason="interrupt" if interrupted else (exc.args[0] if exc.args else "experimenter"),
         )
         self.say(
             f"{'INTERRUPTED' if interrupted else 'ABORTED'}: {self.result.completed} of "

@@ -30,7 +30,8 @@ LOOP_BUFFER = 1 << 20
 
 
 class _TcpHost:
-    """A listening socket and at most one host: a new connection replaces the old one."""
+    """A listening socket and at most one host: while a host is connected, another
+    connection is accepted and closed at once (refused); the host is never dropped for it."""
 
     def __init__(self, host: str, port: int) -> None:
         self.srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -42,6 +43,7 @@ class _TcpHost:
             raise InputError(f"emulator: cannot listen on {host}:{port}: {exc}") from exc
         self.srv.listen(2)
         self.client: socket.socket | None = None
+        self.refused = 0
 
     @property
     def url(self) -> str:
@@ -55,13 +57,7 @@ class _TcpHost:
     def wait(self, timeout: float) -> Received:
         client = self.client
         ready, _, _ = select.select([self.srv] + ([client] if client else []), [], [], timeout)
-        if self.srv in ready:
-            new, _ = self.srv.accept()
-            new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            replaced = self._drop()
-            self.client = new
-            return Received(host_lost=replaced, new_host=True)
-        if client is not None and client in ready:
+        if client is not None and client in ready:  # first: a host that left frees the place
             try:
                 data = client.recv(65536)
             except OSError:
@@ -69,6 +65,15 @@ class _TcpHost:
             if not data:  # the host closed its end
                 return Received(host_lost=self._drop())
             return Received(data)
+        if self.srv in ready:
+            new, _ = self.srv.accept()
+            if self.client is not None:
+                self.refused += 1
+                new.close()  # one host at a time: the session's host keeps the device
+                return Received()
+            new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.client = new
+            return Received(new_host=True)
         return Received()
 
     def send(self, data: bytes) -> bool:
@@ -108,7 +113,8 @@ def serve_tcp(
 ) -> None:
     """Serve ``core`` on TCP until ``stop`` is set (or the process is signalled).
 
-    One host at a time: a new connection replaces the old one. The first line announced is
+    One host at a time: while a host is connected, other connections are closed at once
+    (a local process cannot kick the session's host off). The first line announced is
     ``socket://HOST:PORT``. Stalls and disconnects are scheduled per connection.
     """
     link = _TcpHost(host, port)
