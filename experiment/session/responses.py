@@ -14,8 +14,11 @@ None. That is the whole interface, as httpx's ``BaseTransport.handle_request`` i
 * :class:`ScriptedResponses`: a fixed list of keys, for unit tests.
 
 Keys are single characters, plus the names ``"enter"``, ``"space"``, ``"tab"``,
-``"escape"`` and ``"backspace"``. What a key does is the prompt's business (a mapping from
-key names to actions, :attr:`Prompt.keys`); a responder only produces key names.
+``"escape"`` and ``"backspace"``. The terminal's bytes become keys in :class:`KeyDecoder`:
+UTF-8 and escape sequences are parsed across reads, and function, arrow and Alt keys are
+dropped whole, so ``1`` then F1 (``ESC O P``) is ``1``, never ``1`` and ``P``. What a key does
+is the prompt's business (a mapping from key names to actions, :attr:`Prompt.keys`); a
+responder only produces key names.
 
 Every responder says who it is in :attr:`kind` (``"keyboard"``, ``"simulated"`` or
 ``"scripted"``); the runner records it in the ``responder`` column of every row.
@@ -23,6 +26,7 @@ Every responder says who it is in :attr:`kind` (``"keyboard"``, ``"simulated"`` 
 
 from __future__ import annotations
 
+import codecs
 import os
 import select
 import sys
@@ -36,6 +40,7 @@ __all__ = [
     "Key",
     "Prompt",
     "Responses",
+    "KeyDecoder",
     "KeyboardResponses",
     "SimulatedResponses",
     "ScriptedResponses",
@@ -118,6 +123,82 @@ def normalize_key(ch: str) -> str:
     return _NAMED.get(ch, ch)
 
 
+#: How long a lone ESC waits for the rest of an escape sequence before it is the Escape key
+#: (terminals send a sequence in one write; 50 ms is what most line editors wait).
+ESC_TIMEOUT_S = 0.05
+#: Longest escape sequence kept; anything longer is dropped (a malformed or hostile stream).
+_MAX_SEQUENCE = 32
+
+
+class KeyDecoder:
+    """Terminal bytes to key names, across reads (the byte-level keyboard parser).
+
+    * UTF-8 is decoded incrementally: a character split between reads waits for its rest;
+      bytes that are not UTF-8 are dropped.
+    * ``ESC`` starts an escape sequence: CSI (``ESC [`` parameters, a final byte ``@``..``~``:
+      arrows, F5-F12, Home ...), SS3 (``ESC O`` and one character: F1-F4, arrows in
+      application mode) or ``ESC`` and one character (Alt+key). Every sequence is dropped
+      whole, even when it arrives over several reads: its bytes are never keys.
+    * A lone ``ESC`` is the Escape key once :meth:`flush` says that nothing followed it.
+    * Other control characters (apart from Enter, Tab, Backspace) are dropped.
+
+    What the keys then do is the prompt's business (:attr:`Prompt.keys`).
+    """
+
+    def __init__(self) -> None:
+        self._utf8 = codecs.getincrementaldecoder("utf-8")(errors="replace")
+        self._state = "text"  # text | esc | csi | ss3
+        self._length = 0
+
+    @property
+    def in_sequence(self) -> bool:
+        """True while an escape sequence (or a lone ESC) waits for more bytes."""
+        return self._state != "text"
+
+    def feed(self, data: bytes) -> list[str]:
+        """The keys that ``data`` completes."""
+        out: list[str] = []
+        for ch in self._utf8.decode(data):
+            self._step(ch, out)
+        return out
+
+    def flush(self) -> list[str]:
+        """Nothing more came: a lone ESC is the Escape key; a cut-off sequence is dropped."""
+        out = ["escape"] if self._state == "esc" else []
+        self._state, self._length = "text", 0
+        return out
+
+    def _step(self, ch: str, out: list[str]) -> None:
+        state = self._state
+        if state == "text":
+            if ch == "\x1b":
+                self._state, self._length = "esc", 1
+            elif ch in _NAMED:
+                out.append(_NAMED[ch])
+            elif ch.isprintable() and ch != "\ufffd":
+                out.append(ch)
+            return
+        self._length += 1
+        if state == "esc":
+            if ch == "\x1b":  # ESC ESC: the first was the Escape key
+                out.append("escape")
+                self._length = 1
+            elif ch == "[":
+                self._state = "csi"
+            elif ch == "O":
+                self._state = "ss3"
+            else:  # Alt+key: dropped
+                self._state = "text"
+        elif state == "ss3":
+            self._state = "text"
+        elif state == "csi":
+            code = ord(ch)
+            if 0x40 <= code <= 0x7E or not 0x20 <= code <= 0x3F:
+                self._state = "text"  # the final byte (or a malformed sequence) ends it
+        if self._length > _MAX_SEQUENCE:
+            self._state = "text"
+
+
 class KeyboardResponses:
     """Keys from a terminal in cbreak mode (no Enter needed, no echo).
 
@@ -134,6 +215,7 @@ class KeyboardResponses:
         self.fd = sys.stdin.fileno() if fd is None else fd
         self._saved: Any = None
         self._pending: deque[str] = deque()
+        self._decoder = KeyDecoder()
         if os.isatty(self.fd):
             import termios
             import tty
@@ -142,21 +224,32 @@ class KeyboardResponses:
             tty.setcbreak(self.fd, termios.TCSANOW)
 
     def next_key(self, prompt: Prompt, timeout_s: float | None) -> Key | None:
-        """Wait up to ``timeout_s`` for one key (escape sequences such as arrows are dropped)."""
-        if self._pending:
-            return Key(self._pending.popleft())
-        ready, _, _ = select.select([self.fd], [], [], timeout_s)
-        if not ready:
-            return None
-        data = os.read(self.fd, 64)
-        if not data:  # end of input: treat as an abort request
-            return Key("Q")
-        text = data.decode("utf-8", "replace")
-        if text.startswith("\x1b") and len(text) > 1:  # arrow keys etc.: ignore
-            return None
-        keys = [normalize_key(ch) for ch in text]
-        self._pending.extend(keys[1:])
-        return Key(keys[0])
+        """Wait up to ``timeout_s`` for one key (:class:`KeyDecoder`: function and arrow keys
+        are dropped whole, a lone ESC is Escape after :data:`ESC_TIMEOUT_S` of silence)."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._pending:
+            if self._decoder.in_sequence:
+                wait: float | None = ESC_TIMEOUT_S
+            elif deadline is None:
+                wait = None
+            else:
+                wait = max(0.0, deadline - time.monotonic())
+            ready, _, _ = select.select([self.fd], [], [], wait)
+            if not ready:
+                if self._decoder.in_sequence:
+                    self._pending.extend(self._decoder.flush())
+                    continue
+                return None
+            data = os.read(self.fd, 64)
+            if not data:  # end of input: treat as an abort request
+                self._pending.extend(self._decoder.flush())
+                self._pending.append("Q")
+                break
+            self._pending.extend(self._decoder.feed(data))
+            if not self._pending and deadline is not None and time.monotonic() >= deadline:
+                if not self._decoder.in_sequence:
+                    return None
+        return Key(self._pending.popleft())
 
     def close(self) -> None:
         """Restore the terminal settings."""
