@@ -19,9 +19,10 @@ from experiment.display.framing import Frame, FrameDecoder, encode_frame
 from experiment.display.serial_link import DeviceFault, SerialDisplay
 from experiment.display.table import make_table
 from experiment.errors import StorageError
+from experiment.session.faults import FAULT_STORM
 from experiment.session.plan import SessionPlan
 from experiment.session.responses import SimulatedResponses
-from experiment.session.runner import FAULT_STORM, SessionRunner
+from experiment.session.runner import SessionRunner
 from experiment.session.storage import Storage, read_journal
 
 
