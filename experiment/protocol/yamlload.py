@@ -268,8 +268,14 @@ def loads_yaml(text: str, source: str = "<string>") -> Loaded:
         problem = exc.problem or exc.context or "malformed YAML"
         context = f" ({exc.context})" if exc.context and exc.problem else ""
         raise YamlError(source, where, f"YAML syntax error: {problem}{context}") from None
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow
+        pos = min(max(int(exc.position), 0), len(text))
+        where = Mark(text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1)
+        what = f"character {exc.character!r}" if isinstance(exc.character, str) else "a byte"
+        raise YamlError(source, where, f"{what} is not allowed in YAML text") from None
     except yaml.YAMLError as exc:
-        raise YamlError(source, None, f"YAML error: {exc}") from None
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise YamlError(source, None, f"YAML error: {first}") from None
     except RecursionError:
         raise YamlError(source, None, f"nesting deeper than {MAX_DEPTH} levels") from None
     builder = _Builder(source)
