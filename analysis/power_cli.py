@@ -11,7 +11,6 @@ planning with it keeps the power of the most stringent comparison (a conservativ
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 from analysis import DZ_STANDARDISER
 from experiment.errors import InputError
+from experiment.fileio import dumps_json
 
 __all__ = ["register", "plan", "family_sizes"]
 
@@ -165,7 +165,7 @@ def run_power(args: argparse.Namespace) -> int:
     loader = getattr(args, "load_protocol", None)
     doc = plan(_load(Path(args.file), loader), list(args.dz), args.target_power, args.alpha)
     if args.json:
-        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+        sys.stdout.write(dumps_json(doc, indent=2) + "\n")
         return 0
     fw = doc["correction"] != "none" and doc["largest_family"] > 1
     print(

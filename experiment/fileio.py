@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import stat
 import tempfile
@@ -15,6 +16,7 @@ from experiment.errors import InputError
 
 __all__ = [
     "atomic_write",
+    "dumps_json",
     "fsync_dir",
     "loads_json",
     "open_regular",
@@ -209,6 +211,24 @@ def loads_json(text: str | bytes) -> Any:
         return json.loads(text, parse_constant=constant)
     except RecursionError:
         raise ValueError("JSON nested too deeply to read") from None
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float replaced by None (JSON ``null``)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    return obj
+
+
+def dumps_json(obj: Any, **kwargs: Any) -> str:
+    """JSON text that is strictly valid (RFC 8259): a number that is NaN or infinite, which
+    no JSON reader accepts, is written as ``null``. Keyword arguments go to
+    :func:`json.dumps`."""
+    return json.dumps(strict_json(obj), allow_nan=False, **kwargs)
 
 
 def quote_start(text: str | bytes, n: int = 20) -> str:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from experiment import schemas
 from experiment.errors import InputError
-from experiment.fileio import quote_start
+from experiment.fileio import quote_start, read_bounded
 
 __all__ = [
     "CURVE_DIR",
@@ -221,20 +221,18 @@ def load_curve(name_or_path: str | Path) -> ThresholdCurve:
     if key in CURVE_NAMES:
         return _load_shipped(key)
     path = Path(key)
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError:
+    if not path.exists():
         raise InputError(
             f"threshold curve not found (shipped curves: {', '.join(CURVE_NAMES)})", path=key
-        ) from None
-    except OSError as exc:
-        raise InputError(f"cannot read threshold curve: {exc.strerror}", path=key) from None
-    if size > _MAX_CURVE_BYTES:
-        raise InputError(f"threshold curve file is {size} bytes; the limit is 1 MiB", path=key)
+        )
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read threshold curve: {exc}", path=key) from None
+        raw = read_bounded(path, _MAX_CURVE_BYTES)  # regular files only: a FIFO cannot hang
+    except InputError as exc:
+        raise InputError(f"threshold curve: {exc.message}", path=key) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"threshold curve is not UTF-8 (byte {exc.start})", path=key) from None
     return parse_curve(text, name=key)
 
 

@@ -7,10 +7,10 @@ the handlers). See ``docs/wire-protocol.md``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from experiment.errors import InputError
+from experiment.fileio import dumps_json
 
 #: Fewest samples per latency figure a device check accepts: with fewer, a p99 rests on a
 #: handful of values (issue 4: "at least 1,000 of them").
@@ -236,7 +236,7 @@ def run_check_cmd(args: argparse.Namespace) -> int:
     )
     r = result.as_dict()
     if args.json:
-        print(json.dumps(r, indent=2))
+        print(dumps_json(r, indent=2))
     else:
         print(_render(r))
     return 0 if result.passed else 1
@@ -282,7 +282,7 @@ def run_table(args: argparse.Namespace) -> int:
         **tab.meta,
     }
     if args.json:
-        print(json.dumps(info, indent=2))
+        print(dumps_json(info, indent=2))
         return 0
     m = tab.meta
     print(

@@ -10,14 +10,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from experiment.errors import InputError
-from experiment.fileio import atomic_write
+from experiment.fileio import atomic_write, dumps_json
 from experiment.resources import protocol_dir, resolve_protocol, shipped_protocols
 
 
@@ -222,7 +221,12 @@ def template_text(source: str, name: str) -> str:
                 f"--from {source!r}: neither a shipped protocol ({', '.join(shipped_names())}) "
                 "nor a file"
             )
-    text = path.read_text(encoding="utf-8")
+    from experiment.fileio import read_bounded
+
+    try:
+        text = read_bounded(path, 1 << 20).decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("--from: not UTF-8 text", path=path) from None
     header = (
         f"# New vibrotex protocol, made by 'vibrotex protocol new --from {source}'.\n"
         "# Edit it, then check it with: vibrotex protocol validate THIS_FILE\n"
@@ -319,7 +323,7 @@ def run_preview(args: argparse.Namespace) -> int:
     if args.json:
         doc = preview_document(proto, trials, prepared, cache, total_s)
         doc["truncation"] = truncation
-        print(json.dumps(doc, indent=1))
+        print(dumps_json(doc, indent=1))
         return 0
     _print_preview(proto, trials, prepared, cache, total_s, truncation)
     return 0
@@ -465,7 +469,7 @@ def run_prepare(args: argparse.Namespace) -> int:
     )
     if args.json:
         print(
-            json.dumps(
+            dumps_json(
                 {
                     "cache_dir": str(cache),
                     "stimuli": [

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from experiment.fileio import dumps_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -86,7 +87,7 @@ def _list(args: argparse.Namespace) -> int:
             }
             for name, m in MATERIALS.items()
         }
-        print(json.dumps(out, indent=2))
+        print(dumps_json(out, indent=2))
         return 0
     for name, m in MATERIALS.items():
         print(
@@ -134,7 +135,7 @@ def _info(args: argparse.Namespace) -> int:
     if "provenance" in tex.meta:
         info["provenance"] = tex.meta["provenance"]
     if args.json:
-        print(json.dumps(info, indent=2))
+        print(dumps_json(info, indent=2))
         return 0
     if tex.kind == "profile":
         line = (

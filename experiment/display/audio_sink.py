@@ -27,7 +27,6 @@ calibration.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import urllib.parse
@@ -42,7 +41,7 @@ from experiment.display.framing import DeviceError
 from experiment.display.signal import SignalTable
 from experiment.display.table import DisplayTable, sample_mirrored
 from experiment.errors import InputError
-from experiment.fileio import atomic_write
+from experiment.fileio import atomic_write, dumps_json
 
 __all__ = ["WavDisplay", "render_stroke", "write_wav_atomic"]
 
@@ -90,7 +89,7 @@ def write_wav_atomic(path: Path, rate: int, data: NDArray) -> None:
 
 
 def _write_json_atomic(path: Path, obj: dict) -> None:
-    atomic_write(path, json.dumps(obj, indent=2) + "\n")
+    atomic_write(path, dumps_json(obj, indent=2) + "\n")
 
 
 class WavDisplay:

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from experiment.errors import StorageError
-from experiment.fileio import atomic_write, fsync_dir, loads_json
+from experiment.fileio import atomic_write, dumps_json, fsync_dir, loads_json
 
 __all__ = [
     "JOURNAL_EVENTS",
@@ -450,7 +450,7 @@ class SessionWriter:
         if event not in JOURNAL_EVENTS:
             raise ValueError(f"unknown journal event {event!r}")
         entry = {"t": utc_now(), "event": event, **fields}
-        self._write_line(self._jsonl, json.dumps(entry, default=str, sort_keys=False) + "\n")
+        self._write_line(self._jsonl, dumps_json(entry, default=str) + "\n")
 
     def write_metadata(self, **updates: Any) -> None:
         """Merge ``updates`` into the session metadata and rewrite it atomically."""
