@@ -360,7 +360,7 @@ def _print_summary(args, texture, report, quality, rate_control) -> None:
 def _read_vtc_bytes(path: str) -> bytes:
     from experiment.fileio import read_bounded
 
-    return read_bounded(path, _MAX_VTC_BYTES)
+    return read_bounded(path, _MAX_VTC_BYTES, follow_symlinks=False)  # a data file: no links
 
 
 def _read_vtc(path: str, max_expansion: float | None = None):

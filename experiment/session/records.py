@@ -27,6 +27,7 @@ from typing import Any
 
 from experiment import schemas
 from experiment.errors import InputError
+from experiment.fileio import quote_start
 
 _SCHEMA = schemas.load_schema("trial")
 
@@ -89,19 +90,19 @@ def _parse_value(name: str, text: str) -> Any:
     if "boolean" in kinds:
         if text in ("true", "false"):
             return text == "true"
-        raise ValueError(f"expected true or false, got {text!r}")
+        raise ValueError(f"expected true or false, got {quote_start(text)}")
     if "integer" in kinds:
         try:
             return int(text)
         except ValueError:
-            raise ValueError(f"expected an integer, got {text!r}") from None
+            raise ValueError(f"expected an integer, got {quote_start(text)}") from None
     if "number" in kinds:
         try:
             value = float(text)
         except ValueError:
-            raise ValueError(f"expected a number, got {text!r}") from None
+            raise ValueError(f"expected a number, got {quote_start(text)}") from None
         if not math.isfinite(value):
-            raise ValueError(f"expected a finite number, got {text!r}")
+            raise ValueError(f"expected a finite number, got {quote_start(text)}")
         return value
     return text
 
