@@ -74,6 +74,7 @@ nav:
       - Resume a session: how-to/resume.md
       - Detection thresholds: how-to/thresholds.md
       - Measure your own thresholds: how-to/measure-thresholds.md
+      - Fuzz vibrotex: how-to/fuzzing.md
   - Reference:
       - Command line: reference/cli.md
       - Protocol format: reference/protocol.md
@@ -100,6 +101,7 @@ nav:
       - Sessions and storage: explanation/sessions.md
       - The simulated participant: explanation/observer.md
       - The statistics: explanation/statistics.md
+      - Untrusted input: explanation/untrusted-input.md
       - Known limitations: explanation/limitations.md
   - Benchmarks:
       - benchmarks/index.md
