@@ -27,7 +27,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from experiment.cli import main
-from experiment.codec.bitstream import MAX_EXPANSION
 from experiment.codec.pipeline import CodecParams, decode, encode
 from experiment.codec.textures import Texture
 from experiment.errors import CodecError
@@ -168,6 +167,8 @@ def test_devices_and_fifos_are_refused_at_once(tmp_path):
 def test_decoding_memory_is_bounded_by_the_output_and_the_input(n, seed, kw):
     rng = np.random.default_rng(seed)
     tex = Texture(np.cumsum(rng.standard_normal(n)), dx_um=0.5)
+    from experiment.codec.bitstream import MAX_EXPANSION
+
     data = encode(tex, CodecParams(**kw)).data
     assert n <= MAX_EXPANSION * len(data)  # every file of this size is within the bound
     out, peak = peak_of(decode, data)

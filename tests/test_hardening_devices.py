@@ -19,7 +19,6 @@ from experiment.display.framing import Frame, FrameDecoder, encode_frame
 from experiment.display.serial_link import DeviceFault, SerialDisplay
 from experiment.display.table import make_table
 from experiment.errors import StorageError
-from experiment.session.faults import FAULT_STORM
 from experiment.session.plan import SessionPlan
 from experiment.session.responses import SimulatedResponses
 from experiment.session.runner import SessionRunner
@@ -61,7 +60,7 @@ def test_a_device_that_floods_fault_reports_ends_in_a_saved_abort(tmp_path):
     opened = []
 
     def connect():
-        if len(opened) > 4 * FAULT_STORM:  # v1 cycled on (383 times in 120 s)
+        if len(opened) > 40:  # v1 cycled on (383 times in 120 s)
             raise RuntimeError("still reconnecting: the fault storm was not stopped")
         d = SerialDisplay("loop://", port_factory=_FloodingPort, heartbeat_ms=0, timeout=0.05)
         d.open()
@@ -86,6 +85,8 @@ def test_a_device_that_floods_fault_reports_ends_in_a_saved_abort(tmp_path):
     writer.close()
     for d in opened:
         d.close()
+    from experiment.session.faults import FAULT_STORM
+
     assert result.status == "aborted" and result.completed == 0
     assert result.faults == FAULT_STORM + 1 and time.monotonic() - t0 < 30
     journal = read_journal(writer.paths.journal)

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from experiment.session.responses import KeyboardResponses, KeyDecoder, Prompt
+from experiment.session.responses import KeyboardResponses, Prompt
 
 PROMPT = Prompt("rating", {"1": "rate:0", "P": "pause", "Q": "abort"})
 SEQUENCES = [
@@ -90,6 +90,8 @@ def test_control_characters_and_invalid_bytes_are_not_keys():
     cuts=st.lists(st.integers(0, 200), max_size=8),
 )
 def test_any_split_of_keys_and_sequences_gives_the_keys(parts, cuts):
+    from experiment.session.responses import KeyDecoder
+
     stream = b"".join(parts)
     want = [ch for p in parts if not p.startswith(b"\x1b") for ch in p.decode()]
     d = KeyDecoder()

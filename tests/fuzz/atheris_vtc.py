@@ -28,6 +28,46 @@ def _seed(corpus: Path) -> None:
             (corpus / f"seed-{i:02d}.vtc").write_bytes(data)
 
 
+def _structured(fdp) -> bytes:  # noqa: ANN001 - atheris.FuzzedDataProvider
+    """A file written by the writer itself from fuzzed fields: every header value reaches
+    the checks and the stream readers (the layout and the CRC are always right)."""
+    import struct
+
+    from experiment.codec import bitstream
+    from fuzz.crafted import base_header
+
+    n = (
+        fdp.ConsumeIntInRange(1, 1 << 13)
+        if fdp.ConsumeBool()
+        else fdp.ConsumeIntInRange(1, 1 << 26)
+    )
+    k = fdp.ConsumeIntInRange(0, n + 1)
+    fields = {
+        "kind": fdp.PickValueInList(list(bitstream.KINDS)),
+        "method": fdp.PickValueInList(list(bitstream.METHODS)),
+        "quantizer": fdp.PickValueInList(list(bitstream.QUANTIZERS)),
+        "entropy": fdp.PickValueInList(list(bitstream.ENTROPY)),
+        "zeromap": fdp.PickValueInList(list(bitstream.ZEROMAPS)),
+        "n": n,
+        "k": k,
+        "m": fdp.ConsumeIntInRange(0, k + 1),
+        "levels": fdp.PickValueInList([0, 1, 2, 3, 14, 255, 256, 257, 4097, 65536, 65537]),
+        "n_neg": fdp.ConsumeIntInRange(0, 300),
+        "fill": fdp.ConsumeIntInRange(0, 300),
+        "base": fdp.ConsumeFloat(),
+        "step": fdp.ConsumeFloat(),
+        "base2": fdp.ConsumeFloat(),
+        "step2": fdp.ConsumeFloat(),
+        "shift_db": fdp.ConsumeFloat() if fdp.ConsumeBool() else float("nan"),
+    }
+    zmap = fdp.ConsumeBytes(fdp.ConsumeIntInRange(0, 96))
+    symbols = fdp.ConsumeBytes(fdp.remaining_bytes())
+    try:
+        return bitstream.pack(base_header(**fields), zmap, symbols)
+    except (struct.error, ValueError):
+        return b""
+
+
 def main() -> None:
     import atheris
 
@@ -44,6 +84,7 @@ def main() -> None:
         decode_vtc(data)
         if len(data) > 8:
             decode_vtc(resign(data[:-4]))
+        decode_vtc(_structured(atheris.FuzzedDataProvider(data)))
 
     dirs = [a for a in sys.argv[1:] if not a.startswith("-")]
     for d in dirs:

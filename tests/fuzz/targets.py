@@ -8,8 +8,10 @@ checks what a successful decode must satisfy (bounded output, strict JSON header
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import shutil
 import struct
 import tempfile
 import zlib
@@ -56,6 +58,7 @@ def decode_vtc(data: bytes) -> str:
 def protocol_base() -> Path:
     """A folder holding the texture file the seed protocols name (``own.csv``)."""
     d = Path(tempfile.mkdtemp(prefix="vibrotex-fuzz-"))
+    atexit.register(shutil.rmtree, d, ignore_errors=True)
     x = np.cumsum(np.random.default_rng(0).standard_normal(2000)) * 0.1
     (d / "own.csv").write_text("height_um\n" + "\n".join(repr(float(v)) for v in x) + "\n")
     return d

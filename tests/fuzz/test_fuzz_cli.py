@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +30,8 @@ _PROBLEM = re.compile(r"^\S.*?(:\d+:\d+)?: .+$")
 
 
 @pytest.fixture(scope="module")
-def workdir():
-    d = Path(tempfile.mkdtemp(prefix="vibrotex-cli-fuzz-"))
+def workdir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli-fuzz")
     os.mkfifo(d / "fifo")
     (d / "folder").mkdir()
     return d
