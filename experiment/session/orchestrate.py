@@ -26,7 +26,6 @@ answered (``responder``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
@@ -34,7 +33,6 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, __version__, schemas
@@ -42,7 +40,6 @@ from experiment.display.base import open_display
 from experiment.display.device_check import MAX_MISSED_FRACTION, missed_verdict, run_check
 from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
-from experiment.protocol import sandbox
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
 from experiment.session.curves import observer_params, session_curves
@@ -54,6 +51,14 @@ from experiment.session.plan import (
     RatingPoint,
     SessionPlan,
     SessionResult,
+)
+from experiment.session.provenance import (
+    changed_provenance,
+    condition_catalogue,
+    curve_files,
+    protocol_url,
+    sha256_file,
+    texture_provenance,
 )
 from experiment.session.records import TRIAL_FORMAT_VERSION, session_responder
 from experiment.session.responses import KeyboardResponses, Prompt, Responses, SimulatedResponses
@@ -149,43 +154,12 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _sha256_file(path: Any) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def curve_files(protocol: Any) -> list[str]:
-    """The threshold-curve files (not shipped names) the protocol's conditions use."""
-    files = {
-        str(c.codec["curve"])
-        for c in protocol.conditions
-        if str(c.method).startswith("threshold") and Path(str(c.codec["curve"])).is_absolute()
-    }
-    return sorted(files)
-
-
-def texture_provenance(protocol: Any) -> list[dict[str, str]]:
-    """``textures`` of the session metadata: id, source, SHA-256 of the file (or, for a
-    synthetic texture, of its samples) and of the loaded samples."""
-    textures = []
-    for spec in protocol.textures:
-        digest = st.texture_digest(protocol.load_texture(spec.id))
-        file_sha = _sha256_file(spec.file) if spec.file is not None else digest
-        textures.append(
-            {"id": spec.id, "source": spec.source, "sha256": file_sha, "values_sha256": digest}
-        )
-    return textures
-
-
 def session_metadata(
     protocol: Any, opts: RunOptions, prepared: Mapping[str, Any], n_trials: int, url: str
 ) -> dict[str, Any]:
     """Provenance of a session (``data_schema/session.schema.json``)."""
     textures = texture_provenance(protocol)
-    curves = [{"file": f, "sha256": _sha256_file(f)} for f in curve_files(protocol)]
+    curves = [{"file": f, "sha256": sha256_file(f)} for f in curve_files(protocol)]
     stim = {
         sid: {"texture": s.texture_id, "params": s.params, "stats": s.stats}
         for sid, s in prepared.items()
@@ -241,54 +215,6 @@ def process_entry(role: str, responder: str) -> dict[str, Any]:
         "vibrotex": __version__,
         "responder": responder,
     }
-
-
-def condition_catalogue(protocol: Any) -> list[dict[str, Any]]:
-    """``conditions`` of the session metadata: what each condition id stands for, so that
-    the analysis can check every row against the protocol (issue 10) without the protocol
-    module: id, texture, method, levels, shift_db and presentations per session."""
-    return [
-        {
-            "id": c.id,
-            "texture": c.texture,
-            "method": c.method,
-            "levels": c.levels,
-            "shift_db": c.shift_db,
-            "count": c.count,
-        }
-        for c in protocol.conditions
-    ]
-
-
-def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
-    """What changed since the session of ``meta`` started, or None: a texture (its file's
-    bytes, or a synthetic texture's samples) or a threshold-curve file, by SHA-256."""
-    specs = {t.id: t for t in protocol.textures}
-    for rec in meta.get("textures") or []:
-        spec = specs.get(rec.get("id"))
-        if spec is None:
-            return f"texture {rec.get('id')!r} of the session is no longer in the protocol"
-        if spec.file is not None:
-            try:
-                now = _sha256_file(spec.file)
-            except OSError as exc:
-                return f"texture {spec.id!r} ({spec.file}) cannot be read: {exc.strerror}"
-        else:
-            now = st.texture_digest(protocol.load_texture(spec.id))
-        if now != rec.get("sha256"):
-            return (
-                f"texture {spec.id!r} ({spec.source}) changed since the session started "
-                f"(SHA-256 {now[:12]}..., recorded {str(rec.get('sha256'))[:12]}...)"
-            )
-    for rec in meta.get("curves") or []:
-        f = str(rec.get("file"))
-        try:
-            now = _sha256_file(f)
-        except OSError as exc:
-            return f"threshold curve {f} cannot be read: {exc.strerror}"
-        if now != rec.get("sha256"):
-            return f"threshold curve {f} changed since the session started (SHA-256 differs)"
-    return None
 
 
 def _json_safe(obj: Any) -> Any:
@@ -474,31 +400,6 @@ def _prepare(opts: RunOptions) -> _Ready:
     plan = build_plan(proto, records, opts.session)
     url = opts.device or protocol_url(proto, opts.data_dir)
     return _Ready(proto, storage, prepared, records, plan, url, checks)
-
-
-def protocol_url(proto: Protocol, data_dir: str) -> str:
-    """The display URL of a protocol, confined (:mod:`experiment.protocol.sandbox`).
-
-    A ``wav://`` sink's path is made absolute inside the data directory and its trajectory
-    inside the protocol's roots; other URLs are checked again and returned as written.
-    """
-    url = str(proto.display.get("url", "loop://")).strip()
-    problem = sandbox.url_problem(url)
-    if problem:
-        raise VibrotexError(f"display.url: {problem}")
-    if not url.lower().startswith("wav://"):
-        return url
-    traj = sandbox.wav_trajectory(url)
-    traj_path = None
-    if traj is not None:
-        base = proto.roots[0] if proto.roots else Path(".").resolve()
-        traj_path, inside = sandbox.confine(traj, base, proto.roots[1:])
-        if not inside:
-            raise VibrotexError(f"display.url: trajectory {sandbox.outside_message(traj, base)}")
-    try:
-        return sandbox.wav_in_data_dir(url, Path(data_dir), traj_path)
-    except ValueError as exc:
-        raise VibrotexError(f"display.url: {exc}") from None
 
 
 def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:

@@ -30,12 +30,10 @@ tail off on resume and says what it cut. Nothing here ever truncates a complete 
 from __future__ import annotations
 
 import csv
-import errno
 import io
 import json
 import os
 import re
-import stat
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -44,6 +42,7 @@ from typing import Any
 
 from experiment.errors import StorageError
 from experiment.fileio import atomic_write, dumps_json, fsync_dir, loads_json
+from experiment.session.sessionfiles import open_session_file, read_session_bytes, read_session_json
 
 __all__ = [
     "JOURNAL_EVENTS",
@@ -100,8 +99,6 @@ _SUBJECT_RE = re.compile(r"_subject-([A-Za-z0-9]+)_session-")
 _MAX_SESSION = 10_000
 #: Longest file-name label of a study or participant (file names stay far below 255 bytes).
 MAX_LABEL = 64
-#: Largest session metadata file read back (it is a few kB; the protocol copy included).
-_MAX_META_BYTES = 16 * 1024 * 1024
 #: Largest session file resume will read (a session of 100,000 trials is about 30 MB).
 _MAX_SESSION_BYTES = 256 * 1024 * 1024
 
@@ -135,49 +132,6 @@ def file_label(value: str, what: str) -> str:
     if len(value) > MAX_LABEL:
         raise StorageError(f"{what} id {shown!r} is longer than {MAX_LABEL} characters")
     return value
-
-
-def open_session_file(path: Path, flags: int, mode: int = 0o644) -> int:
-    """Open a session file without following a symbolic link; regular files only.
-
-    A session CSV or journal replaced by a link must not make a resume read, repair or
-    append to the file it points to (``O_NOFOLLOW``, then :func:`os.fstat` of the
-    descriptor). Every refusal is a one-line :class:`StorageError` naming the file.
-    """
-    flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    try:
-        fd = os.open(path, flags, mode)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            raise StorageError("is a symbolic link; refusing to follow it", path=path) from None
-        what = "write" if flags & (os.O_WRONLY | os.O_RDWR) else "read"
-        raise StorageError(f"cannot {what}: {exc.strerror or exc}", path=path) from None
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        raise StorageError("not a regular file; refusing to use it", path=path)
-    return fd
-
-
-def read_session_bytes(path: Path, limit: int = 256 * 1024 * 1024) -> bytes:
-    """The bytes of a session file (no links, regular files only, at most ``limit``)."""
-    fd = open_session_file(path, os.O_RDONLY)
-    try:
-        size = os.fstat(fd).st_size
-        if size > limit:
-            raise StorageError(f"{size} bytes is far more than a session writes", path=path)
-        with os.fdopen(os.dup(fd), "rb") as fh:
-            return fh.read(limit + 1)
-    finally:
-        os.close(fd)
-
-
-def read_session_json(path: Path) -> Any:
-    """A session JSON file (metadata), strictly parsed (:func:`experiment.fileio.loads_json`)."""
-    raw = read_session_bytes(path, _MAX_META_BYTES)
-    try:
-        return loads_json(raw)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise StorageError(f"not valid JSON ({exc})", path=path) from None
 
 
 def _lock(fd: int, path: Path) -> None:
