@@ -165,7 +165,9 @@ def read_bounded(
     """Read a whole regular file, refusing one larger than ``limit`` bytes before reading it.
 
     At most ``limit + 1`` bytes are ever read, so a file that grows while it is read (or
-    lies about its size) cannot make this allocate more. See :func:`open_regular`.
+    lies about its size) cannot make this allocate more. A file that does not change is
+    read in one block, so the peak memory is the file itself, not the file and its pieces.
+    See :func:`open_regular`.
     """
     fd = open_regular(path, follow_symlinks=follow_symlinks)
     try:
@@ -176,7 +178,7 @@ def read_bounded(
         left = limit + 1
         while left > 0:
             try:
-                block = os.read(fd, min(left, 1 << 20))
+                block = os.read(fd, min(left, size + 1 if not chunks else 1 << 16))
             except OSError as exc:
                 raise InputError(f"cannot read: {_why(exc)}", path=path) from None
             if not block:

@@ -49,6 +49,64 @@ def peak_of(fn, *args, **kwargs):
         tracemalloc.stop()
 
 
+#: Every crafted file of the issue, at the size v1 failed on (the fixed-length stream at
+#: M = 2**20 rather than 2**24, to keep the run small: its decoding is linear in M), and the
+#: refusal it must meet (None: it is a valid file and decodes).
+CRAFTED = {
+    "huffman M=1, 8 MB payload": (lambda: crafted.huffman_long_payload(8 << 20), "longer than"),
+    "N=2**24 in 150 bytes": (crafted.huge_n_header, "samples per byte"),
+    "fixed-length M=2**20": (lambda: crafted.fixed_many_symbols(1 << 20), None),
+    "NaN velocity": (crafted.nan_velocity, "velocity_mm_s nan"),
+    "method none, paper quantizer": (crafted.method_quantizer_mismatch, "paper quantizer"),
+    "overflowing spectrum": (crafted.overflowing_spectrum, "overflows"),
+    "overflowing base": (crafted.overflowing_base, "overflows"),
+}
+
+
+@pytest.mark.parametrize("name", list(CRAFTED))
+def test_every_crafted_file_stays_within_the_stated_multiple(name, tmp_path, capsys):
+    """decode, decompress and inspect of each crafted file: refused with one line naming the
+    file (or decoded). decode peaks at CRAFTED_PEAK_PER_BYTE bytes per byte of the file plus
+    SLACK; decompress, which also holds and writes the output, at PEAK_PER_SAMPLE bytes per
+    output sample plus twice the file plus SLACK; inspect, which parses the header only, at
+    the file itself plus SLACK."""
+    from experiment.codec.bitstream import MAX_EXPANSION
+
+    build, refusal = CRAFTED[name]
+    data = build()
+    bound = CRAFTED_PEAK_PER_BYTE * len(data) + SLACK
+    out, peak = peak_of(decode, data)
+    if refusal is None:
+        assert not isinstance(out, Exception), out
+    else:
+        assert isinstance(out, CodecError) and refusal in str(out), out
+    assert peak <= bound, (peak, len(data))
+    n_out = 0 if refusal else out.texture.n
+    del out
+
+    f = tmp_path / "crafted.vtc"
+    f.write_bytes(data)
+    target = tmp_path / "out.npy"
+    rc, peak = peak_of(main, ["decompress", str(f), "-o", str(target)])
+    err = capsys.readouterr().err
+    assert peak <= PEAK_PER_SAMPLE * n_out + 2 * len(data) + SLACK, (peak, len(data))
+    if refusal is None:
+        assert rc == 0 and target.stat().st_size <= 8 * MAX_EXPANSION * len(data) + 128
+    else:
+        assert rc == 2 and not target.exists()
+        assert err.count("\n") == 1 and err.startswith(f"vibrotex: error: {f}: "), err
+        assert refusal in err
+
+    rc, peak = peak_of(main, ["inspect", str(f), "--json"])
+    cap = capsys.readouterr()
+    assert peak <= len(data) + SLACK, (peak, len(data))
+    assert rc in (0, 2) and cap.err.count("\n") == (rc == 2)
+    if rc == 0:
+        json.loads(cap.out, parse_constant=lambda c: pytest.fail(f"{c} in strict JSON"))
+    else:
+        assert cap.out == ""
+
+
 def test_a_huffman_payload_longer_than_its_count_is_refused_before_decoding():
     data = crafted.huffman_long_payload(1 << 20)  # v1: 8 M symbols decoded, then compared
     out, peak = peak_of(decode, data)

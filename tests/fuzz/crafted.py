@@ -24,6 +24,7 @@ __all__ = [
     "huge_n_header",
     "method_quantizer_mismatch",
     "nan_velocity",
+    "overflowing_base",
     "overflowing_spectrum",
     "protocol_seeds",
     "vtc_seeds",
@@ -115,6 +116,15 @@ def overflowing_spectrum(n: int = 64) -> bytes:
     return pack(h, b"", np.full(n, 1.7e308, "<f8").tobytes())
 
 
+def overflowing_base(n: int = 64) -> bytes:
+    """A linear quantizer whose base is huge but finite, every index 0: each dequantized
+    component is finite, their inverse DCT overflows (v1: ``decode`` raised InputError from
+    the Texture, and the command line did not name the file)."""
+    h = base_header(n=n, k=n, m=n, base=1.7e308, step=1.0)
+    payload = struct.pack("<Q", n) + bytes((n + 7) // 8)
+    return pack(h, b"", _one_symbol_table() + payload)
+
+
 def _bits1() -> bytes:
     """Payload of one 1-bit symbol: bit count 1, one byte."""
     return struct.pack("<Q", 1) + b"\x00"
@@ -146,6 +156,7 @@ def vtc_seeds() -> list[bytes]:
         nan_velocity(),
         method_quantizer_mismatch(),
         overflowing_spectrum(),
+        overflowing_base(),
         bitstream.MAGIC,
     ]
 
