@@ -165,3 +165,26 @@ def test_huge_integers_are_one_line_errors(tmp_path, seed, capsys):
     assert main(["protocol", "validate", str(p)]) == 2  # v1: int-to-str limit traceback
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and WHERE.search(err) and len(err) < 400
+
+
+@pytest.mark.parametrize(
+    "layout",
+    ["{s}\n", "{s}: 1\n", "format: {s}\n", "study: {{name: {s}}}\n", "textures: [{{id: {s}}}]\n"],
+)
+def test_a_file_that_is_no_protocol_is_not_echoed(tmp_path, capsys, layout):
+    secret = "root:$6$saltsalt$5f4dcc3b5aa765d61d8327deb882cf99:19000:0:99999:7:::"
+    p = tmp_path / "shadow"
+    p.write_text(layout.format(s=repr(secret)))
+    assert main(["protocol", "validate", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err and secret[24:] not in err  # v1 quoted keys and values whole
+
+
+@pytest.mark.parametrize("opening", ["[", "{", "{a: "])
+def test_deep_flow_nesting_stops_at_the_limit(tmp_path, capsys, opening):
+    p = tmp_path / "deep.yaml"
+    p.write_text(opening * 100_000)  # v1's scanner slowed down with every level (8 s)
+    assert main(["protocol", "validate", str(p)]) == 2
+    err = capsys.readouterr().err
+    col = 64 * len(opening) + 1  # stopped at the 65th opening, not at the recursion limit
+    assert err == f"{p}:1:{col}: nesting deeper than 64 levels\n"

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from experiment import schemas
+from experiment.fileio import quote_start
 from experiment.protocol.model import (
     MAX_TRIALS,
     Condition,
@@ -57,8 +58,16 @@ def _dotted(path: tuple[Any, ...]) -> str:
 
 
 def _short(value: Any) -> str:
-    text = json.dumps(value) if not isinstance(value, str) else repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    """A value of the protocol as quoted in a message: its first characters only (a file
+    that is not a protocol, ``/etc/shadow`` say, is not echoed back)."""
+    if isinstance(value, str):
+        return quote_start(value, _QUOTE)
+    text = json.dumps(value, default=repr)
+    return text if len(text) <= _QUOTE else text[: _QUOTE - 3] + "..."
+
+
+#: Most characters of a value from the file that a message quotes.
+_QUOTE = 24
 
 
 def _suggest(word: str, choices: list[str]) -> str:
@@ -167,7 +176,7 @@ def schema_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
                 if key in known:
                     continue
                 section = f" in {where}" if path else ""
-                msg = f"unknown key {key!r}{section}{_suggest(key, known)}"
+                msg = f"unknown key {_short(key)}{section}{_suggest(key, known)}"
                 out.append(_at(doc, (*path, key), msg, key=True))
             continue
         if err.validator == "required":

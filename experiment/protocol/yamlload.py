@@ -225,14 +225,27 @@ class _TooManyNodes(Exception):
         self.mark = mark
 
 
+class _TooDeep(_TooManyNodes):
+    """Raised by :class:`_CountingLoader` at a flow collection nested too deeply."""
+
+
 class _CountingLoader(yaml.SafeLoader):
-    """PyYAML's safe composer, stopping as soon as a document exceeds :data:`MAX_NODES`.
+    """PyYAML's safe composer, stopping as soon as a document exceeds :data:`MAX_NODES`,
+    and its scanner, stopping at a flow collection (``[``, ``{``) nested deeper than
+    :data:`MAX_DEPTH`.
 
     Pure-Python parsing costs about 20 us per node, so without this a 1 MB list of
-    numbers would take seconds to compose before :class:`_Builder` could refuse it.
+    numbers would take seconds to compose before :class:`_Builder` could refuse it; and the
+    scanner's work per token grows with the flow nesting (it keeps a possible simple key
+    per level), so ``[`` x 100,000 took 8 s to reach the composer's recursion limit.
     """
 
     _nodes = 0
+
+    def fetch_flow_collection_start(self, TokenClass: Any) -> None:
+        if self.flow_level >= MAX_DEPTH:
+            raise _TooDeep(self.get_mark())
+        super().fetch_flow_collection_start(TokenClass)
 
     def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         self._nodes += 1
@@ -261,7 +274,12 @@ def loads_yaml(text: str, source: str = "<string>") -> Loaded:
                 raise YamlError(source, _mark(node), "more than one YAML document in the file")
     except _TooManyNodes as exc:
         where: Mark | None = Mark(exc.mark.line + 1, exc.mark.column + 1)
-        raise YamlError(source, where, f"document has more than {MAX_NODES} nodes") from None
+        what = (
+            f"nesting deeper than {MAX_DEPTH} levels"
+            if isinstance(exc, _TooDeep)
+            else f"document has more than {MAX_NODES} nodes"
+        )
+        raise YamlError(source, where, what) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = Mark(mark.line + 1, mark.column + 1) if mark else None
