@@ -1,6 +1,8 @@
 """The command line driven with generated bad inputs (hypothesis): exit 2 and one line.
 
-Every generated command line either succeeds (exit 0) or fails with exit 2 and exactly one
+``inspect``, ``decompress``, ``compress``, ``textures info`` and ``protocol validate`` of a
+generated file (or a FIFO, folder, link, missing or over-long name), and ``analyze`` of a
+dataset whose data file is one. Every generated command line either succeeds (exit 0) or fails with exit 2 and exactly one
 line on stderr (``protocol validate`` prints one line per problem, each ``FILE:LINE:COL``
 or ``FILE: message``). An exception escaping :func:`experiment.cli.main` is a traceback the
 user would have seen: the test fails with it.
@@ -74,6 +76,26 @@ def _path(workdir: Path, kind: str, content: bytes, suffix: str) -> str:
     return str(f)
 
 
+def _dataset(workdir: Path, kind: str, content: bytes) -> str:
+    """A dataset folder whose one data file is ``content`` (or a FIFO, folder or link)."""
+    data = workdir / "dataset" / "data"
+    data.mkdir(parents=True, exist_ok=True)
+    f = data / "study-fuzz_sub-P01_ses-1_data.csv"
+    if f.is_dir() and not f.is_symlink():
+        f.rmdir()
+    elif f.exists() or f.is_symlink():
+        f.unlink()
+    if kind == "fifo":
+        os.mkfifo(f)
+    elif kind == "folder":
+        f.mkdir()
+    elif kind == "link":
+        f.symlink_to(workdir / "input.csv")
+    else:
+        f.write_bytes(content)
+    return str(workdir / "dataset")
+
+
 def _argv(command: str, path: str, out: Path, number: str) -> list[str]:
     if command == "inspect":
         return ["inspect", path]
@@ -85,10 +107,12 @@ def _argv(command: str, path: str, out: Path, number: str) -> list[str]:
         return ["compress", path, "-o", str(out / "o.vtc"), "--dx", "0.5", "--levels", number]
     if command == "textures-info":
         return ["textures", "info", path, "--dx", number]
+    if command == "analyze":
+        return ["analyze", path, "-q", "--format", "json"]
     return ["protocol", "validate", path]
 
 
-_SUFFIX = {"protocol": ".yaml", "compress": ".csv", "textures-info": ".csv"}
+_SUFFIX = {"protocol": ".yaml", "compress": ".csv", "textures-info": ".csv", "analyze": ".csv"}
 
 
 @settings(
@@ -98,7 +122,15 @@ _SUFFIX = {"protocol": ".yaml", "compress": ".csv", "textures-info": ".csv"}
 )
 @given(
     command=st.sampled_from(
-        ["inspect", "inspect-json", "decompress", "compress", "textures-info", "protocol"]
+        [
+            "inspect",
+            "inspect-json",
+            "decompress",
+            "compress",
+            "textures-info",
+            "protocol",
+            "analyze",
+        ]
     ),
     kind=_SPECIAL,
     content=_content(),
@@ -106,6 +138,8 @@ _SUFFIX = {"protocol": ".yaml", "compress": ".csv", "textures-info": ".csv"}
 )
 def test_bad_inputs_exit_2_with_one_line(workdir, capsys, command, kind, content, number):
     path = _path(workdir, kind, content, _SUFFIX.get(command, ".vtc"))
+    if command == "analyze":
+        path = _dataset(workdir, kind, content)
     argv = _argv(command, path, protocol_base(), number)
     try:
         rc = main(argv)
@@ -114,7 +148,7 @@ def test_bad_inputs_exit_2_with_one_line(workdir, capsys, command, kind, content
     cap = capsys.readouterr()
     assert "Traceback" not in cap.err
     assert rc in (0, 2), (argv, rc, cap.err)
-    if command == "inspect-json" and rc == 0:
+    if command in ("inspect-json", "analyze") and rc == 0:
         json.loads(cap.out, parse_constant=lambda c: pytest.fail(f"{c} in strict JSON"))
     if rc == 0:
         return
