@@ -177,7 +177,7 @@ def test_a_file_that_is_no_protocol_is_not_echoed(tmp_path, capsys, layout):
     p.write_text(layout.format(s=repr(secret)))
     assert main(["protocol", "validate", str(p)]) == 2
     err = capsys.readouterr().err
-    assert err and secret[24:34] not in err  # v1 quoted keys whole, values to 60 characters
+    assert err and secret[20:30] not in err  # v1 quoted keys whole, values to 60 characters
 
 
 @pytest.mark.parametrize("opening", ["[", "{", "{a: "])

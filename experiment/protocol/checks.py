@@ -67,7 +67,7 @@ def _short(value: Any) -> str:
 
 
 #: Most characters of a value from the file that a message quotes.
-_QUOTE = 24
+_QUOTE = 20
 
 
 def _suggest(word: str, choices: list[str]) -> str:
