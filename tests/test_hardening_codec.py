@@ -232,3 +232,17 @@ def test_decoding_memory_is_bounded_by_the_output_and_the_input(n, seed, kw):
     out, peak = peak_of(decode, data)
     assert not isinstance(out, Exception), out
     assert peak <= PEAK_PER_SAMPLE * n + 2 * len(data) + (256 << 10)
+
+
+def test_a_genuine_file_beyond_the_bound_decodes_with_max_expansion(tmp_path, capsys):
+    data = crafted.huge_n_header(1 << 18)  # a valid mean-only file, ~1,760 samples a byte
+    f = tmp_path / "mean.vtc"
+    f.write_bytes(data)
+    out = tmp_path / "mean.npy"
+    assert main(["decompress", str(f), "-o", str(out)]) == 2
+    assert "--max-expansion" in capsys.readouterr().err and not out.exists()
+    assert main(["decompress", str(f), "-o", str(out), "--max-expansion", "2000"]) == 0
+    got = np.load(out)["height_um"]
+    want = decode(data, max_expansion=None).texture.values
+    assert got.size == 1 << 18 and np.array_equal(got, want)
+    assert main(["decompress", str(f), "-o", str(out), "--max-expansion", "1500"]) == 2
