@@ -132,6 +132,7 @@ def open_regular(
     InputError
         One line naming the file: missing, a link, not a regular file, unreadable.
     """
+    name = os.fspath(path)
     flags = (os.O_RDWR if writable else os.O_RDONLY) | os.O_NONBLOCK
     flags |= getattr(os, "O_CLOEXEC", 0)
     if not follow_symlinks:
@@ -139,18 +140,18 @@ def open_regular(
     try:
         fd = os.open(path, flags)
     except FileNotFoundError:
-        raise InputError("no such file", path=path) from None
+        raise InputError("no such file", path=name) from None
     except IsADirectoryError:
-        raise InputError("is a directory, not a regular file", path=path) from None
+        raise InputError("is a directory, not a regular file", path=name) from None
     except OSError as exc:
-        raise InputError(f"cannot open: {_why(exc)}", path=path) from None
+        raise InputError(f"cannot open: {_why(exc)}", path=name) from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             if stat.S_ISDIR(st.st_mode):
-                raise InputError("is a directory, not a regular file", path=path)
+                raise InputError("is a directory, not a regular file", path=name)
             raise InputError(
-                "not a regular file (FIFOs, devices and sockets are refused)", path=path
+                "not a regular file (FIFOs, devices and sockets are refused)", path=name
             )
         os.set_blocking(fd, True)
     except BaseException:
@@ -169,18 +170,19 @@ def read_bounded(
     read in one block, so the peak memory is the file itself, not the file and its pieces.
     See :func:`open_regular`.
     """
+    name = os.fspath(path)
     fd = open_regular(path, follow_symlinks=follow_symlinks)
     try:
         size = os.fstat(fd).st_size
         if size > limit:
-            raise InputError(f"file is {size} bytes, larger than the limit of {limit}", path=path)
-        chunks = []
+            raise InputError(f"file is {size} bytes, larger than the limit of {limit}", path=name)
+        chunks: list[bytes] = []
         left = limit + 1
         while left > 0:
             try:
                 block = os.read(fd, min(left, size + 1 if not chunks else 1 << 16))
             except OSError as exc:
-                raise InputError(f"cannot read: {_why(exc)}", path=path) from None
+                raise InputError(f"cannot read: {_why(exc)}", path=name) from None
             if not block:
                 break
             chunks.append(block)
@@ -189,7 +191,7 @@ def read_bounded(
         os.close(fd)
     data = b"".join(chunks)
     if len(data) > limit:
-        raise InputError(f"file is larger than the limit of {limit} bytes", path=path)
+        raise InputError(f"file is larger than the limit of {limit} bytes", path=name)
     return data
 
 
