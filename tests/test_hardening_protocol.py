@@ -188,3 +188,17 @@ def test_deep_flow_nesting_stops_at_the_limit(tmp_path, capsys, opening):
     err = capsys.readouterr().err
     col = 64 * len(opening) + 1  # stopped at the 65th opening, not at the recursion limit
     assert err == f"{p}:1:{col}: nesting deeper than 64 levels\n"
+
+
+def test_a_threshold_protocol_names_devices_as_a_rating_one(tmp_path):
+    shipped = (Path(__file__).resolve().parents[1] / "protocols" / "thresholds.yaml").read_text()
+    assert 'url: "loop://"' in shipped
+    p = tmp_path / "t.yaml"
+    victim = tmp_path / "victim.log"
+    for url, refused in ((f"spy://loop://?file={victim}", True), ("socket://127.0.0.1:1", False)):
+        p.write_text(shipped.replace('url: "loop://"', f'url: "{url}"'))
+        _, problems = check_protocol(p)
+        bad = [pr for pr in problems if "display.url" in str(pr)]
+        assert bool(bad) == refused, problems
+        assert not refused or (WHERE.search(str(bad[0])) and "not allowed" in str(bad[0]))
+    assert not victim.exists()

@@ -399,7 +399,7 @@ def _check(
     if doc.data.get("task") == "threshold":  # a detection task: its own schema and model
         from experiment.protocol.threshold import check_threshold
 
-        return check_threshold(doc, raw, path, base)  # type: ignore[return-value]
+        return check_threshold(doc, raw, path, base, roots)  # type: ignore[return-value]
     problems = checks.schema_problems(doc)
     root = schemas.load_schema("protocol")
     data = checks.apply_defaults(copy.deepcopy(doc.data), root, root)

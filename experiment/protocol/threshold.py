@@ -152,11 +152,18 @@ class ThresholdProtocol:
 # --------------------------------------------------------------------------- checks
 
 
-def _semantic_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Problem]:
-    """What the schema cannot say about a threshold protocol."""
+def _semantic_problems(
+    doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...] = ()
+) -> list[Problem]:
+    """What the schema cannot say about a threshold protocol (files confined to ``base`` and
+    the allowed ``roots``, devices as a rating protocol's: :mod:`experiment.protocol.sandbox`)."""
     from experiment.protocol.checks import _at, _curve_problem
+    from experiment.protocol.sandbox import url_problem
 
     out: list[Problem] = []
+    url_why = url_problem(str(data.get("display", {}).get("url", "loop://")))
+    if url_why:
+        out.append(_at(doc, ("display", "url"), f"display.url: {url_why}"))
     proc, stim = data["procedure"], data["stimulus"]
     if stim["ramp_s"] > stim["duration_s"] / 2:
         out.append(
@@ -188,7 +195,7 @@ def _semantic_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Pr
         msg = "procedure.questplus.threshold_db: min must be below max"
         out.append(_at(doc, ("procedure", "questplus", "threshold_db"), msg))
     out += _gain_problems(doc, data)
-    out += _curve_problem(doc, ("procedure", "prior", "curve"), proc["prior"]["curve"], base)
+    out += _curve_problem(doc, ("procedure", "prior", "curve"), proc["prior"]["curve"], base, roots)
     out += _level_problems(doc, data)
     return out
 
@@ -243,9 +250,10 @@ def _resolve_curve(curve: str, base: Path) -> str:
 
 
 def check_threshold(
-    doc: Loaded, raw: bytes, path: Path | None, base: Path
+    doc: Loaded, raw: bytes, path: Path | None, base: Path, roots: tuple[Path, ...] = ()
 ) -> tuple[ThresholdProtocol | None, list[Problem]]:
-    """Check a ``task: threshold`` document; the protocol, or None and every problem."""
+    """Check a ``task: threshold`` document; the protocol, or None and every problem
+    (``roots``: the folders besides ``base`` that ``--allow-path`` allows)."""
     from experiment.protocol import checks
 
     problems = checks.schema_problems(doc, SCHEMA)
@@ -253,11 +261,11 @@ def check_threshold(
     data = checks.apply_defaults(copy.deepcopy(doc.data), root, root)
     if problems:
         try:
-            problems += _semantic_problems(doc, data, base)
+            problems += _semantic_problems(doc, data, base, roots)
         except Exception:  # noqa: BLE001 - a malformed structure: the schema has said it
             pass
         return None, sorted(set(problems))
-    problems = _semantic_problems(doc, data, base)
+    problems = _semantic_problems(doc, data, base, roots)
     if problems:
         return None, sorted(set(problems))
     prior = _resolve_curve(str(data["procedure"]["prior"]["curve"]), base)

@@ -19,7 +19,6 @@ from typing import Any
 
 from experiment.errors import VibrotexError
 from experiment.protocol import sandbox
-from experiment.protocol.model import Protocol
 from experiment.session import stimuli as st
 
 __all__ = [
@@ -111,11 +110,12 @@ def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
     return None
 
 
-def protocol_url(proto: Protocol, data_dir: str) -> str:
+def protocol_url(proto: Any, data_dir: str) -> str:
     """The display URL of a protocol, confined (:mod:`experiment.protocol.sandbox`).
 
     A ``wav://`` sink's path is made absolute inside the data directory and its trajectory
     inside the protocol's roots; other URLs are checked again and returned as written.
+    ``proto`` is a rating :class:`Protocol` or a threshold protocol (its folder is its root).
     """
     url = str(proto.display.get("url", "loop://")).strip()
     problem = sandbox.url_problem(url)
@@ -126,8 +126,11 @@ def protocol_url(proto: Protocol, data_dir: str) -> str:
     traj = sandbox.wav_trajectory(url)
     traj_path = None
     if traj is not None:
-        base = proto.roots[0] if proto.roots else Path(".").resolve()
-        traj_path, inside = sandbox.confine(traj, base, proto.roots[1:])
+        roots = getattr(proto, "roots", None) or (
+            (Path(proto.path).resolve().parent,) if getattr(proto, "path", None) else ()
+        )
+        base = roots[0] if roots else Path(".").resolve()
+        traj_path, inside = sandbox.confine(traj, base, roots[1:])
         if not inside:
             raise VibrotexError(f"display.url: trajectory {sandbox.outside_message(traj, base)}")
     try:

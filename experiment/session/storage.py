@@ -42,7 +42,12 @@ from typing import Any
 
 from experiment.errors import StorageError
 from experiment.fileio import atomic_write, dumps_json, fsync_dir, loads_json
-from experiment.session.sessionfiles import open_session_file, read_session_bytes, read_session_json
+from experiment.session.sessionfiles import (
+    open_session_file,
+    read_session_bytes,
+    read_session_json,
+    repair_torn_tail,
+)
 
 __all__ = [
     "JOURNAL_EVENTS",
@@ -202,63 +207,6 @@ def _csv_line(row: Mapping[str, str], columns: tuple[str, ...] = TRIAL_COLUMNS) 
 
 #: The rows of a dissimilarity-rating session (``data_schema/trial.schema.json``).
 RATING_ROWS = RowFormat(TRIAL_COLUMNS, format_trial_row)
-
-
-def repair_torn_tail(path: Path, *, kind: str = "csv", n_fields: int | None = None) -> str | None:
-    """Cut a torn last line (a partial write cut short by a crash) off ``path``.
-
-    A complete line ends in ``\\n``; bytes after the last newline are a torn write. For
-    ``kind="jsonl"`` a last line that does not parse as JSON also counts as torn; for
-    ``kind="csv"`` one with the wrong number of fields (``n_fields``, default the rating
-    trial's) does. Returns a description of what was removed, or None when the file was intact.
-    Only the tail is ever removed.
-    """
-    path = Path(path)
-    fd = open_session_file(path, os.O_RDWR)
-    try:
-        with os.fdopen(os.dup(fd), "rb") as fh:
-            data = fh.read()
-        return _cut_torn_tail(fd, path, data, kind)
-    finally:
-        os.close(fd)
-
-
-def _cut_torn_tail(fd: int, path: Path, data: bytes, kind: str) -> str | None:
-    """Truncate the open file ``fd`` (holding ``data``) before its torn last line, if any."""
-    if not data:
-        return None
-    cut = len(data)
-    if not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-    else:
-        start = data.rfind(b"\n", 0, len(data) - 1) + 1
-        last = data[start:]
-        if not _line_ok(last, kind, n_fields or len(TRIAL_COLUMNS)):
-            cut = start
-    if cut == len(data):
-        return None
-    torn = data[cut:]
-    try:
-        os.ftruncate(fd, cut)
-        os.fsync(fd)
-    except OSError as exc:
-        raise StorageError(f"cannot repair: {exc.strerror or exc}", path=path) from None
-    preview = torn[:60].decode("utf-8", "replace")
-    return f"removed a torn last line of {len(torn)} bytes from {path.name}: {preview!r}"
-
-
-def _line_ok(line: bytes, kind: str, n_fields: int) -> bool:
-    try:
-        text = line.decode("utf-8")
-    except UnicodeDecodeError:
-        return False
-    if kind == "jsonl":
-        try:
-            return isinstance(json.loads(text), dict)
-        except ValueError:
-            return False
-    fields = next(csv.reader([text.rstrip("\n")]), [])
-    return len(fields) == n_fields
 
 
 def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[dict[str, str]]:

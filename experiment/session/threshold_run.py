@@ -44,6 +44,7 @@ from experiment.session.orchestrate import (
     process_entry,
 )
 from experiment.session.plan import Check, SessionResult
+from experiment.session.provenance import protocol_url
 from experiment.session.records import session_responder
 from experiment.session.responses import KeyboardResponses, Responses
 from experiment.session.storage import RowFormat, Storage, dataset_description, utc_now
@@ -243,7 +244,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
     trials = plan_trials(proto, opts.participant, opts.session)
     specs = track_specs(proto)
     checks.append(Check("plan", True, f"up to {len(trials)} trials (seed {proto.seed})"))
-    url = opts.device or str(proto.display["url"])
+    url = opts.device or protocol_url(proto, opts.data_dir)  # confined, as a rating study's
     if opts.device_check:
         chk = _device_check(url, float(proto.display["max_missed_fraction"]))
         checks.append(chk)
