@@ -55,9 +55,7 @@ from experiment.session.plan import (
 from experiment.session.provenance import (
     changed_provenance,
     condition_catalogue,
-    curve_files,
     protocol_url,
-    sha256_file,
     texture_provenance,
 )
 from experiment.session.records import TRIAL_FORMAT_VERSION, session_responder
@@ -159,7 +157,6 @@ def session_metadata(
 ) -> dict[str, Any]:
     """Provenance of a session (``data_schema/session.schema.json``)."""
     textures = texture_provenance(protocol)
-    curves = [{"file": f, "sha256": sha256_file(f)} for f in curve_files(protocol)]
     stim = {
         sid: {"texture": s.texture_id, "params": s.params, "stats": s.stats}
         for sid, s in prepared.items()
@@ -176,7 +173,6 @@ def session_metadata(
             "data": protocol.data,
         },
         "textures": textures,
-        "curves": curves,
         "conditions": condition_catalogue(protocol),
         "stimuli": stim,
         "codec_version": CODEC_VERSION,

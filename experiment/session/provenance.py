@@ -99,14 +99,19 @@ def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
                 f"texture {spec.id!r} ({spec.source}) changed since the session started "
                 f"(SHA-256 {now[:12]}..., recorded {str(rec.get('sha256'))[:12]}...)"
             )
-    for rec in meta.get("curves") or []:
-        f = str(rec.get("file"))
+    from experiment.codec.threshold import curve_sha256
+    from experiment.errors import InputError
+
+    for rec in meta.get("curves") or []:  # {role, name, sha256}: experiment.session.curves
+        name = rec.get("name", rec.get("file"))
+        if name is None:
+            continue
         try:
-            now = sha256_file(f)
-        except OSError as exc:
-            return f"threshold curve {f} cannot be read: {exc.strerror}"
+            now = curve_sha256(str(name))
+        except InputError as exc:
+            return f"threshold curve {name} cannot be read: {exc.message}"
         if now != rec.get("sha256"):
-            return f"threshold curve {f} changed since the session started (SHA-256 differs)"
+            return f"threshold curve {name} changed since the session started (SHA-256 differs)"
     return None
 
 
