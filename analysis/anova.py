@@ -2,14 +2,18 @@
 
 The within factor has the reference (the participant's mean over the uncompressed control
 pairs) and every compressed level of the method as its cells; the paired t-tests of
-:mod:`analysis.ttest` are its post-hoc comparisons. Fitted with
-:class:`statsmodels.stats.anova.AnovaRM`, which needs a balanced design: participants
-missing any cell are left out (their number is reported), as in a complete-case analysis.
+:mod:`analysis.ttest` are its post-hoc comparisons. The design must be balanced:
+participants missing any cell are left out (their number is reported), as in a
+complete-case analysis.
 
-``F = MS_levels / MS_levels x subjects`` on ``(k - 1, (k - 1)(n - 1))`` df. AnovaRM
-reports the uncorrected F; we add the Greenhouse-Geisser epsilon (Greenhouse & Geisser
-1959) from the covariance of the cells and the GG-corrected p, as reviewers expect when
-sphericity is doubtful.
+For the ``n x k`` table ``y`` of complete participants (rows) by cells (columns), grand mean
+``g``, cell means ``c_j`` and participant means ``s_i``:
+``SS_levels = n sum_j (c_j - g)^2``, ``SS_error = sum_ij (y_ij - s_i - c_j + g)^2`` and
+``F = (SS_levels / (k - 1)) / (SS_error / ((k - 1)(n - 1)))`` on ``(k - 1, (k - 1)(n - 1))``
+df, the uncorrected F of :class:`statsmodels.stats.anova.AnovaRM` (the tests check it; the
+closed form saves fitting a model per family). We add the Greenhouse-Geisser epsilon
+(Greenhouse & Geisser 1959) from the covariance of the cells and the GG-corrected p, as
+reviewers expect when sphericity is doubtful.
 
 References
 ----------
@@ -20,7 +24,6 @@ References
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,31 +124,10 @@ def rm_anova(wide: pd.DataFrame) -> RMAnova:
             nan,
             f"{dropped}zero residual variance: no test",
         )
-    from statsmodels.stats.anova import AnovaRM
-
-    long = pd.DataFrame(
-        {
-            "subject": np.repeat(np.arange(n), k),
-            "cell": np.tile(np.arange(k), n),
-            "score": values.reshape(-1),
-        }
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        table = AnovaRM(long, depvar="score", subject="subject", within=["cell"]).fit().anova_table
-    row = table.iloc[0]
-    f = float(row["F Value"])
+    ss_levels = n * float(np.sum((values.mean(axis=0) - values.mean()) ** 2))
+    ss_error = float(np.sum(resid**2))
+    f = (ss_levels / df_num) / (ss_error / df_den)
+    p = float(stats.f.sf(f, df_num, df_den))
     eps = gg_epsilon(values)
     p_gg = float(stats.f.sf(f, eps * df_num, eps * df_den)) if math.isfinite(eps) else nan
-    return RMAnova(
-        k,
-        n,
-        excl,
-        f,
-        float(row["Num DF"]),
-        float(row["Den DF"]),
-        float(row["Pr > F"]),
-        eps,
-        p_gg,
-        dropped.rstrip("; "),
-    )
+    return RMAnova(k, n, excl, f, df_num, df_den, p, eps, p_gg, dropped.rstrip("; "))

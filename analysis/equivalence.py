@@ -2,8 +2,11 @@
 
 Equivalence of a compressed condition with the reference is claimed when both one-sided
 tests reject: ``H01: mean(d) <= -m`` and ``H02: mean(d) >= +m`` with ``d = x - y`` and the
-margin ``m`` in points of the 0..3 dissimilarity scale. The TOST p value is the larger of
-the two one-sided p values (:func:`statsmodels.stats.weightstats.ttost_paired`).
+margin ``m`` in points of the 0..3 dissimilarity scale. With ``se = sd(d) / sqrt(n)`` on
+``df = n - 1``: ``t_lower = (mean(d) + m) / se``, ``p_lower = P(T >= t_lower)``;
+``t_upper = (mean(d) - m) / se``, ``p_upper = P(T <= t_upper)``. The TOST p value is the
+larger of the two (what :func:`statsmodels.stats.weightstats.ttost_paired` returns; the tests
+check it, but statsmodels is not imported to compute it).
 
 References
 ----------
@@ -15,7 +18,6 @@ References
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,17 +85,12 @@ def tost_paired(x: np.ndarray, y: np.ndarray, margin: float) -> Tost:
             max(p_lo, p_up),
             "zero variance of the differences",
         )
-    from statsmodels.stats.weightstats import ttost_paired
+    from scipy import stats
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p, lower, upper = ttost_paired(xa, ya, -margin, margin)
-    return Tost(
-        margin,
-        float(lower[0]),
-        float(lower[1]),
-        float(upper[0]),
-        float(upper[1]),
-        int(lower[2]),
-        float(p),
-    )
+    se = float(np.std(d, ddof=1)) / math.sqrt(n)
+    mean = float(d.mean())
+    t_lower = (mean + margin) / se
+    t_upper = (mean - margin) / se
+    p_lower = float(stats.t.sf(t_lower, n - 1))
+    p_upper = float(stats.t.cdf(t_upper, n - 1))
+    return Tost(margin, t_lower, p_lower, t_upper, p_upper, n - 1, max(p_lower, p_upper))

@@ -1,12 +1,18 @@
 """Adjustment of p values over the levels of one texture x method.
 
-Wraps :func:`statsmodels.stats.multitest.multipletests`:
+Closed forms, vectorised with NumPy (``m`` finite p values, ``p_(1) <= ... <= p_(m)``):
 
 - ``holm``: Holm (1979) step-down, ``p_(i)' = max_{j<=i} min(1, (m - j + 1) p_(j))``;
 - ``bonferroni``: ``min(1, m p)``;
 - ``fdr_bh``: Benjamini & Hochberg (1995) step-up,
   ``p_(i)' = min_{j>=i} min(1, m p_(j) / j)``;
 - ``none``: unadjusted.
+
+They give what :func:`statsmodels.stats.multitest.multipletests` gives (the tests check it
+on random families), without its cost: statsmodels' Holm runs a full garbage collection on
+every call (``gc.collect`` in ``multipletests``), which made the adjustment the slowest part
+of a large analysis. Ties need no care: tied p values get the same adjusted value whatever
+their order (the running maximum, or minimum, absorbs the order).
 
 Only finite p values count as tests: a level with an undefined p (NaN, e.g. ``n < 2``)
 keeps NaN and does not enlarge ``m``.
@@ -27,10 +33,42 @@ import numpy as np
 
 from experiment.errors import InputError
 
-__all__ = ["CORRECTIONS", "adjust"]
+__all__ = ["CORRECTIONS", "adjust", "holm", "bonferroni", "fdr_bh"]
 
 #: Accepted correction names (the protocol's ``analysis.correction`` and ``--correction``).
 CORRECTIONS = ("holm", "bonferroni", "fdr_bh", "none")
+
+
+def bonferroni(p: np.ndarray) -> np.ndarray:
+    """Bonferroni: ``min(1, m p)`` for a 1-D array of ``m`` finite p values."""
+    p = np.asarray(p, dtype=float)
+    return np.minimum(1.0, p * p.size)
+
+
+def holm(p: np.ndarray) -> np.ndarray:
+    """Holm's step-down adjustment of a 1-D array of finite p values (same order)."""
+    p = np.asarray(p, dtype=float)
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    steps = np.maximum.accumulate(p[order] * np.arange(m, 0, -1, dtype=float))
+    out = np.empty(m)
+    out[order] = np.minimum(1.0, steps)
+    return out
+
+
+def fdr_bh(p: np.ndarray) -> np.ndarray:
+    """Benjamini-Hochberg step-up adjustment of a 1-D array of finite p values (same order)."""
+    p = np.asarray(p, dtype=float)
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    raw = p[order] * (m / np.arange(1, m + 1, dtype=float))
+    steps = np.minimum.accumulate(raw[::-1])[::-1]
+    out = np.empty(m)
+    out[order] = np.minimum(1.0, steps)
+    return out
+
+
+_METHODS = {"holm": holm, "bonferroni": bonferroni, "fdr_bh": fdr_bh}
 
 
 def adjust(p: Sequence[float], method: str = "holm") -> np.ndarray:
@@ -39,7 +77,7 @@ def adjust(p: Sequence[float], method: str = "holm") -> np.ndarray:
     Parameters
     ----------
     p : sequence of float
-        Raw two-sided p values of one family.
+        Raw p values of one family.
     method : {"holm", "bonferroni", "fdr_bh", "none"}
 
     Examples
@@ -54,10 +92,5 @@ def adjust(p: Sequence[float], method: str = "holm") -> np.ndarray:
     ok = np.isfinite(arr)
     if not ok.any():
         return out
-    if method == "none":
-        out[ok] = arr[ok]
-        return out
-    from statsmodels.stats.multitest import multipletests
-
-    out[ok] = multipletests(arr[ok], method=method)[1]
+    out[ok] = arr[ok] if method == "none" else _METHODS[method](arr[ok])
     return out

@@ -31,7 +31,7 @@ from analysis.equivalence import Tost, tost_paired
 from analysis.load import Dataset, Settings
 from analysis.multicomp import adjust
 from analysis.power import achieved_power, detectable_dz
-from analysis.ttest import PairedTest, paired_ttest
+from analysis.ttest import PairedTest, paired_ttest, with_dz_cis
 
 __all__ = [
     "ConditionResult",
@@ -243,7 +243,7 @@ def summarize(
             paired = pd.concat([cond_means, r], axis=1, join="inner").dropna()
             x = paired.iloc[:, 0].to_numpy(float)
             y = paired.iloc[:, 1].to_numpy(float)
-            test = paired_ttest(x, y, confidence=confidence)
+            test = paired_ttest(x, y, confidence=confidence, dz_ci=False)
             tost = tost_paired(x, y, st.equivalence_margin)
             if c.rated == 0:
                 note = f"nobody rated this level ({c.trials} trial(s), all skipped)"
@@ -259,6 +259,8 @@ def summarize(
             if x.size >= 2 and np.ptp(np.concatenate([x, y])) == 0:
                 note = f"all ratings identical ({x[0]:g}); {note}".rstrip("; ")
             tests.append((c._asdict(), test, tost, cond_means.to_numpy(float), note))
+        cis = with_dz_cis([t for _, t, _, _, _ in tests])  # one vectorised call per family
+        tests = [(c, t, tost, s, n) for (c, _, tost, s, n), t in zip(tests, cis, strict=True)]
         p_adj = adjust([t.p for _, t, _, _, _ in tests], st.correction)
         tost_adj = adjust([t.p for _, _, t, _, _ in tests], st.correction)
         conds = []

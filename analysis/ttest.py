@@ -32,16 +32,20 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import special, stats
 
 __all__ = [
     "PairedTest",
     "paired_ttest",
     "dz_confidence_interval",
+    "dz_confidence_intervals",
+    "dz_confidence_interval_brentq",
+    "with_dz_cis",
     "signed_rank_exact_p",
     "wilcoxon_paired",
 ]
@@ -84,8 +88,110 @@ def _sd(a: np.ndarray) -> float:
     return float(np.std(a, ddof=1)) if a.size >= 2 else math.nan
 
 
+def _nct_cdf(t: np.ndarray, df: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """``P(T' <= t)`` of the noncentral t on ``df`` with noncentrality ``delta``, elementwise
+    (:func:`scipy.special.nctdtr`; where it fails far in a tail, 1 minus scipy's sf)."""
+    c = special.nctdtr(df, delta, t)
+    bad = np.isnan(c)
+    if bad.any():
+        c = np.where(bad, 1.0 - stats.nct.sf(t, df, delta), c)
+    return c
+
+
+def dz_confidence_intervals(
+    dz: np.ndarray | Sequence[float], n: np.ndarray | Sequence[int], confidence: float = 0.95
+) -> tuple[np.ndarray, np.ndarray]:
+    """Confidence intervals of Cohen's d_z for many tests at once (vectorised).
+
+    Parameters
+    ----------
+    dz : array_like
+        Observed ``mean(d) / sd(d)`` of each test.
+    n : array_like of int
+        Number of pairs of each test (``df = n - 1``).
+    confidence : float
+        Coverage, e.g. 0.95.
+
+    Returns
+    -------
+    (low, high) : tuple of ndarray
+        NaN where ``n < 2`` or ``dz`` is not finite.
+
+    Notes
+    -----
+    With ``t = dz sqrt(n)``, ``low = delta_L / sqrt(n)`` where ``P(T' >= t | delta_L) =
+    (1-c)/2`` and ``high = delta_U / sqrt(n)`` where ``P(T' <= t | delta_U) = (1-c)/2``,
+    ``T'`` noncentral t on ``n - 1`` df (Steiger & Fouladi 1997). The cdf decreases in
+    ``delta``. Every bound starts from the inverse of cdflib (:func:`scipy.special.nctdtrinc`,
+    fast but good to only about 1e-5) inside a narrow bracket, widened eightfold while it
+    holds no root (where that guess is unusable, from the large-sample bracket
+    ``t -/+ (1 + 8 sqrt(1 + t^2 / (2 df)))``), and is then solved on
+    :func:`scipy.special.nctdtr` by Chandrupatla's method
+    (:func:`scipy.optimize.elementwise.find_root`) to ``1e-12`` in ``delta``: all bounds of
+    all tests in one array. The tests check it against the scalar Brent solution
+    (:func:`dz_confidence_interval_brentq`).
+    """
+    from scipy.optimize import elementwise
+
+    dz_a, n_a = np.broadcast_arrays(np.asarray(dz, float), np.asarray(n, float))
+    low = np.full(dz_a.shape, math.nan)
+    high = np.full(dz_a.shape, math.nan)
+    ok = (n_a >= 2) & np.isfinite(dz_a)
+    if not ok.any():
+        return low, high
+    sign = np.where(dz_a[ok] < 0, -1.0, 1.0)  # symmetry (t, delta) -> (-t, -delta)
+    root_n = np.sqrt(n_a[ok])
+    df = n_a[ok] - 1.0
+    t_obs = np.abs(dz_a[ok]) * root_n
+    tail = (1.0 - confidence) / 2.0
+    # both bounds of every test in one array: first the lower (cdf = 1 - tail), then the upper
+    t2 = np.concatenate([t_obs, t_obs])
+    df2 = np.concatenate([df, df])
+    target = np.concatenate([np.full(t_obs.size, 1.0 - tail), np.full(t_obs.size, tail)])
+    # start from cdflib's inverse (scipy.special.nctdtrinc: fast, good to ~1e-5 relative)
+    # with a narrow bracket; widen it geometrically, and where the guess fails start from
+    # the large-sample bracket around t: t -/+ (1 + 8 sqrt(1 + t^2 / (2 df))).
+    span = 1.0 + 8.0 * np.sqrt(1.0 + t2**2 / (2.0 * df2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        guess = special.nctdtrinc(df2, target, t2)
+    usable = np.isfinite(guess) & (np.abs(guess - t2) < span)
+    centre = np.where(usable, guess, t2)
+    half = np.where(usable, 1e-4 * (1.0 + np.abs(centre)), span)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+        def f(delta: np.ndarray, t: np.ndarray, d: np.ndarray, q: np.ndarray) -> np.ndarray:
+            return _nct_cdf(t, d, delta) - q
+
+        a, b = centre - half, centre + half
+        fa, fb = f(a, t2, df2, target), f(b, t2, df2, target)
+        open_ = ~((fa > 0) & (fb < 0))
+        for _ in range(24):  # widen until every root is bracketed (bounded number of steps)
+            if not open_.any():
+                break
+            half = np.where(open_, np.maximum(8.0 * half, np.where(usable, 0.0, span)), half)
+            a = np.where(open_ & (fa <= 0), centre - half, a)
+            b = np.where(open_ & (fb >= 0), centre + half, b)
+            idx = np.flatnonzero(open_)
+            fa[idx] = f(a[idx], t2[idx], df2[idx], target[idx])
+            fb[idx] = f(b[idx], t2[idx], df2[idx], target[idx])
+            open_ = ~((fa > 0) & (fb < 0))
+        res = elementwise.find_root(
+            f, (a, b), args=(t2, df2, target), tolerances={"xatol": 1e-12, "xrtol": 0.0}
+        )
+    roots = np.where(res.success & ~open_, res.x, math.nan)
+    lo_d, hi_d = roots[: t_obs.size], roots[t_obs.size :]
+    lo_signed = np.where(sign > 0, lo_d, -hi_d) / root_n
+    hi_signed = np.where(sign > 0, hi_d, -lo_d) / root_n
+    low[ok], high[ok] = lo_signed, hi_signed
+    return low, high
+
+
 def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Confidence interval of Cohen's d_z by inverting the noncentral t distribution.
+
+    One test of :func:`dz_confidence_intervals` (see there for the method).
 
     Parameters
     ----------
@@ -100,6 +206,18 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
     -------
     (low, high) : tuple of float
         NaN when ``n < 2`` or ``dz`` is not finite.
+    """
+    lo, hi = dz_confidence_intervals(np.array([dz], float), np.array([n], float), confidence)
+    return (float(lo[0]), float(hi[0]))
+
+
+def dz_confidence_interval_brentq(
+    dz: float, n: int, confidence: float = 0.95
+) -> tuple[float, float]:
+    """The same interval as :func:`dz_confidence_interval`, one bound at a time by Brent's
+    method (:func:`scipy.optimize.brentq`, ``xtol=1e-12``) on :func:`scipy.stats.nct.cdf`:
+    the reference the vectorised solution is tested against (and the one vibrotex used
+    before it).
 
     Notes
     -----
@@ -107,10 +225,12 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
     ``P(T' >= t | delta_L) = (1-c)/2`` and ``high = delta_U / sqrt(n)`` where
     ``P(T' <= t | delta_U) = (1-c)/2``, ``T'`` noncentral t on ``n - 1`` df.
     """
+    from scipy import optimize
+
     if n < 2 or not math.isfinite(dz):
         return (math.nan, math.nan)
     if dz < 0:  # the noncentral t is symmetric under (t, delta) -> (-t, -delta)
-        lo, hi = dz_confidence_interval(-dz, n, confidence)
+        lo, hi = dz_confidence_interval_brentq(-dz, n, confidence)
         return (-hi, -lo)
     df = n - 1
     t_obs = dz * math.sqrt(n)
@@ -122,8 +242,6 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
             c = 1.0 - float(stats.nct.sf(t_obs, df, delta))
         return c - target
 
-    # The cdf decreases in delta. Bracket around t_obs with the large-sample SE of the
-    # noncentrality, sqrt(1 + t^2 / (2 df)), widening below if needed.
     span = 1.0 + 8.0 * math.sqrt(1.0 + t_obs**2 / (2.0 * df))
     lo_b, hi_b = t_obs - span, t_obs + span
     bounds = []
@@ -131,7 +249,6 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             a, b = lo_b, hi_b
-            # Widen until the root is bracketed (bounded number of steps).
             for _ in range(20):
                 if cdf_minus(a, target) > 0 > cdf_minus(b, target):
                     break
@@ -141,6 +258,22 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
                 continue
             bounds.append(optimize.brentq(cdf_minus, a, b, args=(target,), xtol=1e-12))
     return (bounds[0] / math.sqrt(n), bounds[1] / math.sqrt(n))
+
+
+def with_dz_cis(tests: Sequence[PairedTest]) -> list[PairedTest]:
+    """The tests with the CIs of their d_z, computed in one vectorised call
+    (:func:`dz_confidence_intervals`, each at its own ``confidence``)."""
+    out = list(tests)
+    for conf in {t.confidence for t in out}:
+        idx = [i for i, t in enumerate(out) if t.confidence == conf]
+        lo, hi = dz_confidence_intervals(
+            np.array([out[i].dz for i in idx], float),
+            np.array([out[i].n for i in idx], float),
+            conf,
+        )
+        for i, low, high in zip(idx, lo, hi, strict=True):
+            out[i] = replace(out[i], dz_ci_low=float(low), dz_ci_high=float(high))
+    return out
 
 
 #: Most non-zero differences for which the signed-rank p is computed exactly.
@@ -211,7 +344,9 @@ def wilcoxon_paired(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return (float(res.statistic), float(res.pvalue))
 
 
-def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> PairedTest:
+def paired_ttest(
+    x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95, dz_ci: bool = True
+) -> PairedTest:
     """Paired Student t-test of ``x`` against ``y`` with CI, d_z and Wilcoxon test.
 
     Parameters
@@ -220,6 +355,9 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
         Paired scores (same length; pair ``i`` is one participant).
     confidence : float
         Coverage of the CIs of the mean difference and of d_z.
+    dz_ci : bool
+        Compute the CI of d_z; False leaves it NaN, for a caller that computes those of many
+        tests in one call (:func:`with_dz_cis`).
 
     Returns
     -------
@@ -303,7 +441,7 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
     res = stats.ttest_rel(xa, ya)
     half = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sd_d / math.sqrt(n)
     dz = mean_d / sd_d
-    dz_lo, dz_hi = dz_confidence_interval(dz, n, confidence)
+    dz_lo, dz_hi = dz_confidence_interval(dz, n, confidence) if dz_ci else (nan, nan)
     return PairedTest(
         **common,
         t=float(res.statistic),
