@@ -43,9 +43,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from analysis import DEFAULT_ALPHA, DEFAULT_CORRECTION, DEFAULT_MARGIN
+from analysis import DEFAULT_ALPHA, DEFAULT_CORRECTION, DEFAULT_MARGIN, schema_columns
 from analysis.checks import (
     case_clashes,
     check_responders,
@@ -217,15 +218,28 @@ except ImportError:  # pragma: no cover - only before experiment.session.records
     parse_row = None  # type: ignore[assignment]
 
 
-def _read_session_file(
-    path: Path, problems: list[Problem], v1_responder: str | None = None
-) -> tuple[list[dict[str, Any]], str, int]:
-    """Parse one data CSV into typed records; raise :class:`VibrotexError` if it is bad.
+@dataclass
+class _Rows:
+    """One data file read and split into CSV rows (:func:`_read_rows`), before typing."""
 
-    Returns the records, the file's SHA-256 and its trial format version. ``v1_responder``
-    is the session's responder (from its metadata), used for a file in format 1 (None:
-    unknown, and such a file is refused).
+    header: list[str]
+    rows: list[list[str]]
+    lines: list[int]
+    digest: str
+    version: int
+    v1_responder: str | None
+    warnings: list[Problem]
+
+
+def _read_rows(path: Path, v1_responder: str | None = None) -> _Rows:
+    """Read one data CSV into its header and rows; raise :class:`VibrotexError` if the file
+    is bad as a file (too large, not UTF-8, no header, columns missing or duplicated, a row
+    with the wrong number of fields, not CSV).
+
+    ``v1_responder`` is the session's responder (from its metadata), used for a file in
+    format 1 (None: unknown, and such a file is refused).
     """
+    warnings: list[Problem] = []
     size = path.stat().st_size
     if size > MAX_FILE_BYTES:
         raise InputError(f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
@@ -240,7 +254,7 @@ def _read_session_file(
         if cut < 0:
             raise InputError("torn header line (no complete line)")
         text = text[: cut + 1]
-        problems.append(
+        warnings.append(
             Problem(str(path), "torn last line (interrupted write?) ignored", "warning")
         )
     reader = csv.reader(io.StringIO(text, newline=""))
@@ -260,7 +274,7 @@ def _read_session_file(
     known = set(TRIAL_COLUMNS)
     extra = [c for c in header if c not in known]
     if extra:
-        problems.append(
+        warnings.append(
             Problem(str(path), f"extra column(s) ignored: {', '.join(extra)}", "warning")
         )
     responder = None
@@ -271,34 +285,113 @@ def _read_session_file(
                 "trial format 1 without session metadata: who answered is unknown "
                 "(format 1 has no responder column)"
             )
+    lines: list[int] = []
+    rows: list[list[str]] = []
+    width = len(header)
     try:
-        return _parse_records(reader, header, responder), digest, version
+        for fields in reader:
+            if not fields:
+                continue
+            if len(fields) != width:
+                raise InputError(f"line {reader.line_num}: {len(fields)} fields, expected {width}")
+            rows.append(fields)
+            lines.append(reader.line_num)  # physical line (a quoted field may span lines)
     except csv.Error as exc:
         raise InputError(f"line {reader.line_num}: not valid CSV ({exc})") from None
+    return _Rows(header, rows, lines, digest, version, responder, warnings)
 
 
-def _parse_records(
-    reader: Any, header: list[str], v1_responder: str | None = None
-) -> list[dict[str, Any]]:
-    """Typed records of the rows; a format-1 file (``v1_responder`` given) is upgraded first;
-    the rows' identity is checked (:func:`_check_row_identity`)."""
-    lines: list[int] = []
-    rows: list[dict[str, str]] = []
-    for fields in reader:
-        lineno = reader.line_num  # physical line (a quoted field may span lines)
-        if not fields:
-            continue
-        if len(fields) != len(header):
-            raise InputError(f"line {lineno}: {len(fields)} fields, expected {len(header)}")
-        rows.append(dict(zip(header, fields, strict=True)))
-        lines.append(lineno)
-    if v1_responder is not None:
-        rows = _upgrade_v1(rows, v1_responder)
+def _parse_records(rows: _Rows) -> list[dict[str, Any]]:
+    """Typed records of the rows, one row at a time (each validated by jsonschema through
+    :func:`~experiment.session.records.parse_row`); a format-1 file is upgraded first; the
+    rows' identity is checked (:func:`_check_row_identity`). Raises at the first bad row."""
+    dicts = [dict(zip(rows.header, fields, strict=True)) for fields in rows.rows]
+    if rows.v1_responder is not None:
+        dicts = _upgrade_v1(dicts, rows.v1_responder)
     records = [
-        parse_row(row, where=f"line {lineno}") for row, lineno in zip(rows, lines, strict=True)
+        parse_row(row, where=f"line {lineno}")
+        for row, lineno in zip(dicts, rows.lines, strict=True)
     ]
-    _check_row_identity(records, lines)
+    _check_row_identity(records, rows.lines)
     return records
+
+
+def _records_frame(records: list[dict[str, Any]]) -> pd.DataFrame:
+    return pd.DataFrame.from_records(records, columns=list(TRIAL_COLUMNS))
+
+
+def _explain(rows: _Rows, flagged: np.ndarray) -> pd.DataFrame:
+    """A file whose rows the column checks flagged: the first flagged row that jsonschema
+    rejects raises, with its line. Should the checks have flagged only valid rows, the file
+    is parsed row by row (the definition) and its frame returned."""
+    for i in np.flatnonzero(flagged):
+        parse_row(dict(zip(rows.header, rows.rows[i], strict=True)), where=f"line {rows.lines[i]}")
+    return _records_frame(_parse_records(rows))
+
+
+def _explain_identity(rows: _Rows, part: pd.DataFrame) -> pd.DataFrame:
+    """A file whose typed rows break the identity rule: its message (and line) from
+    :func:`~experiment.session.records.identity_errors`."""
+    _check_row_identity(part[["trial", "attempt", "status"]].to_dict("records"), rows.lines)
+    return part
+
+
+def _typed_frames(files: dict[int, _Rows]) -> dict[int, pd.DataFrame | VibrotexError]:
+    """Every file's typed trial frame (or the error that leaves it out), the files in
+    format 2 checked together, column by column (:mod:`analysis.schema_columns`); a file in
+    format 1, and every file when the schema does not compile, row by row."""
+    out: dict[int, pd.DataFrame | VibrotexError] = {}
+    rules = schema_columns.trial_rules()
+    batch = {i: r for i, r in files.items() if r.version != 1 and r.rows}
+    if rules is None or not _BATCH:
+        batch = {}
+    if batch:
+        ids = list(batch)
+        in_order = [_in_order(batch[i]) for i in ids]
+        sizes = np.array([len(r) for r in in_order])
+        starts = np.concatenate([[0], np.cumsum(sizes)])
+        cols = schema_columns.parse_columns(
+            list(TRIAL_COLUMNS), [row for rs in in_order for row in rs]
+        )
+        flagged = schema_columns.bad_rows(rules, cols, int(starts[-1]))
+        owner = np.repeat(np.arange(len(ids)), sizes)
+        bad = np.bincount(owner[flagged], minlength=len(ids)) > 0
+        identity = schema_columns.identity_by_group(cols, owner, len(ids))
+        for k, i in enumerate(ids):
+            if bad[k]:
+                mask = flagged[starts[k] : starts[k + 1]]
+                out[i] = _guard(lambda r=batch[i], m=mask: _explain(r, m))
+                continue
+            # one frame per file: pandas infers each file's dtypes from its own values, as
+            # from its records (a column all null in one file is object there)
+            part = schema_columns.frame(cols, owner == k)
+            if identity[k]:
+                out[i] = part
+            else:
+                out[i] = _guard(lambda r=batch[i], p=part: _explain_identity(r, p))
+    for i, r in files.items():
+        if i not in out:
+            out[i] = _guard(lambda r=r: _records_frame(_parse_records(r)))
+    return out
+
+
+#: Check format-2 files column by column (False: row by row, the reference the tests use).
+_BATCH = True
+
+
+def _in_order(rows: _Rows) -> list[list[str]]:
+    """The rows with their fields in :data:`TRIAL_COLUMNS` order (extra columns dropped)."""
+    if rows.header == list(TRIAL_COLUMNS):
+        return rows.rows
+    pick = [rows.header.index(c) for c in TRIAL_COLUMNS]
+    return [[fields[j] for j in pick] for fields in rows.rows]
+
+
+def _guard(make: Callable[[], pd.DataFrame]) -> pd.DataFrame | VibrotexError:
+    try:
+        return make()
+    except VibrotexError as exc:
+        return exc
 
 
 def _upgrade_v1(rows: list[dict[str, str]], responder: str) -> list[dict[str, str]]:
@@ -314,9 +407,14 @@ def _check_row_identity(records: list[dict[str, Any]], lines: list[int]) -> None
         raise InputError(problems[0] + more)
 
 
-def _check_identity(path: Path, records: list[dict[str, Any]]) -> tuple[str, str, int]:
+def _check_identity(path: Path, df: pd.DataFrame) -> tuple[str, str, int]:
     """Every row must name the same study/subject/session, agreeing with the file name."""
-    keys = {(r["study"], r["subject"], r["session"]) for r in records}
+    keys = {
+        (str(st), str(sj), int(se))
+        for st, sj, se in df[["study", "subject", "session"]]
+        .drop_duplicates()
+        .itertuples(index=False)
+    }
     if len(keys) > 1:
         shown = ", ".join(f"{s}/{p}/{n}" for s, p, n in sorted(keys)[:3])
         raise InputError(f"rows name more than one study/subject/session ({shown})")
@@ -555,18 +653,43 @@ def load_dataset(
     by_key: dict[tuple[str, str, int], str] = {}
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
-    for i, path in enumerate(files, start=1):
+    docs: list[tuple[Path, dict[str, Any]]] = []
+    read: dict[int, _Rows] = {}
+    unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
+    for i, path in enumerate(files):
         meta_path = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
         doc = _metadata_doc(meta_path) or {}
+        docs.append((meta_path, doc))
         try:
-            records, digest, version = _read_session_file(path, problems, session_responder(doc))
+            read[i] = _read_rows(path, session_responder(doc))
+        except VibrotexError as exc:
+            unread[i] = (Problem(str(path), exc.message), True)
+        except OSError as exc:
+            unread[i] = (Problem(str(path), f"cannot read ({exc.strerror})"), False)
+    typed = _typed_frames(read)
+    for i, path in enumerate(files):
+        meta_path, doc = docs[i]
+        if i in unread:
+            problem, counted = unread[i]
+            problems.append(problem)
+            if progress and counted:
+                progress(i + 1, len(files), path.name)
+            continue
+        rows = read[i]
+        problems.extend(rows.warnings)
+        digest, version = rows.digest, rows.version
+        try:
+            result = typed[i]
+            if isinstance(result, VibrotexError):
+                raise result
+            df = result
             if digest in by_hash:
                 raise InputError(f"duplicate: identical to {by_hash[digest]}")
-            if not records:
+            if df.empty:
                 problems.append(Problem(str(path), "no trials", "warning"))
                 by_hash[digest] = path.name
                 continue
-            key = _check_identity(path, records)
+            key = _check_identity(path, df)
             if key in by_key:
                 raise InputError(
                     f"duplicate: study {key[0]!r}, subject {key[1]!r}, "
@@ -575,19 +698,16 @@ def load_dataset(
         except VibrotexError as exc:
             problems.append(Problem(str(path), exc.message))
             if progress:
-                progress(i, len(files), path.name)
-            continue
-        except OSError as exc:
-            problems.append(Problem(str(path), f"cannot read ({exc.strerror})"))
+                progress(i + 1, len(files), path.name)
             continue
         by_key[key] = path.name
         by_hash[digest] = path.name
         if version == 1:
-            reasons = v1_notes(doc, records[0]["responder"])
+            reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
         session_settings, status = _read_metadata(meta_path, problems)
         per_session_settings.append((path.name, session_settings))
-        df = pd.DataFrame.from_records(records, columns=list(TRIAL_COLUMNS))
+        n_rows = len(df)
         responders = set(df["responder"]) | metadata_responders(doc)
         not_done = not_completed_counts(df)
         df = completed_rows(df)
@@ -612,7 +732,7 @@ def load_dataset(
                 key[0],
                 key[1],
                 key[2],
-                len(records),
+                n_rows,
                 int(df["rated"].sum()),
                 digest,
                 str(meta_path) if meta_path.exists() else None,
@@ -625,7 +745,7 @@ def load_dataset(
             )
         )
         if progress:
-            progress(i, len(files), path.name)
+            progress(i + 1, len(files), path.name)
     if not frames:
         why = f"; {len(problems)} problem(s), first: {problems[0]}" if problems else ""
         raise InputError(f"no usable session data under {root / 'data'}{why}")

@@ -61,6 +61,7 @@ __all__ = [
     "metadata_responders",
     "session_responder",
     "parse_row",
+    "parse_value",
     "planned_errors",
     "presentation_record",
     "record_errors",
@@ -104,6 +105,12 @@ def _parse_value(name: str, text: str) -> Any:
             raise ValueError(f"expected a finite number, got {text!r}")
         return value
     return text
+
+
+def parse_value(name: str, text: str) -> Any:
+    """One CSV cell of column ``name`` as its typed value (what :func:`parse_row` does to
+    each cell before validating the record); raises ValueError naming what was expected."""
+    return _parse_value(name, text)
 
 
 def record_errors(record: Mapping[str, Any]) -> list[str]:
