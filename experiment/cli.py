@@ -13,12 +13,26 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import pkgutil
 import sys
 from collections.abc import Sequence
 
-from experiment import __version__
 from experiment.errors import VibrotexError
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version is read from the package metadata only when asked for
+    (:mod:`importlib.metadata` is slow to import; see :mod:`experiment`)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(
+            option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=kwargs.get("help")
+        )
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        from experiment import __version__
+
+        print(f"vibrotex {__version__}")
+        parser.exit(0)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,19 +49,36 @@ def build_parser() -> argparse.ArgumentParser:
         description="Psychophysics of compressed vibrotactile textures (Okamoto & Yamada, "
         "IEEE ToH 2013): codec, display driver, sessions, analysis.",
     )
-    parser.add_argument("--version", action="version", version=f"vibrotex {__version__}")
+    parser.add_argument(
+        "--version", action=_VersionAction, help="show program's version number and exit"
+    )
     sub = parser.add_subparsers(
         title="commands", dest="command", metavar="COMMAND", parser_class=_Parser
     )
     import experiment.commands as commands_pkg
 
-    for info in sorted(pkgutil.iter_modules(commands_pkg.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"experiment.commands.{info.name}")
+    for name in _command_modules(commands_pkg.__path__):
+        module = importlib.import_module(f"experiment.commands.{name}")
         module.register(sub)
     _help_when_bare(parser)
     return parser
+
+
+def _command_modules(paths: Sequence[str]) -> list[str]:
+    """Names of the command modules (``experiment/commands/*.py`` not starting with ``_``),
+    sorted. A listing of the folder: :func:`pkgutil.iter_modules` would import
+    :mod:`inspect`, a fifth of the start-up of ``vibrotex --help``."""
+    names = set()
+    for folder in paths:
+        try:
+            entries = os.listdir(folder)
+        except OSError:  # pragma: no cover - a namespace portion that vanished
+            continue
+        for entry in entries:
+            stem, dot, ext = entry.rpartition(".")
+            if dot and ext == "py" and stem.isidentifier() and not stem.startswith("_"):
+                names.add(stem)
+    return sorted(names)
 
 
 def _help_when_bare(parser: argparse.ArgumentParser) -> None:

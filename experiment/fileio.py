@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -64,6 +63,8 @@ def atomic_write(
     InputError
         One line naming the file when it cannot be written.
     """
+    import tempfile  # here, not at the top: most commands never write a file
+
     p = Path(path)
     parent = p.parent if str(p.parent) else Path(".")
     if make_parents:

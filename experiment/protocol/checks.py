@@ -156,6 +156,8 @@ def schema_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
     """Every violation of the protocol schema (``data_schema/<schema>.schema.json``), worded
     and placed at its YAML mark."""
     out: list[Problem] = []
+    if schemas.is_valid(doc.data, schema):  # the usual case, without importing jsonschema
+        return out
     for err in schemas.validator(schema).iter_errors(doc.data):
         path = tuple(err.absolute_path)
         where = _dotted(path)
