@@ -19,14 +19,19 @@ Cache layout (``$VIBROTEX_CACHE``, else ``~/.cache/vibrotex/stimuli``)::
     <cache>/<id[:2]>/<id>.json        parameters, compression statistics (with the ST-SIM and
                                       SPQI of the decoded stimulus), provenance
 
-Each file is written to a temporary name and renamed into place, the ``.json`` last, so a
-crash never leaves a half entry that looks complete; the ``.json`` records the SHA-256 of the
-other two, and an entry that no longer matches is encoded again. A second :func:`prepare`
-finds every entry and recomputes nothing.
+Each file is written to a temporary name and renamed into place, the ``.json`` last; the
+``.json`` records the SHA-256 of the other two, and an entry that does not match (or has no
+``.json``) is encoded again, so a crash never leaves an entry that is used half-written.
+New entries are written in batches (up to :data:`BATCH_ENTRIES` entries or
+:data:`BATCH_BYTES` bytes) made durable by one filesystem sync per batch
+(:func:`experiment.fileio.write_batch`) rather than one fsync per file: the fsyncs were most
+of a cold preparation (issue 14), and the checksums make them unnecessary for correctness.
+A second :func:`prepare` finds every entry and recomputes nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -41,7 +46,7 @@ import numpy as np
 
 from experiment import CODEC_VERSION
 from experiment.errors import VibrotexError
-from experiment.fileio import atomic_write
+from experiment.fileio import write_batch
 from experiment.protocol.model import Condition, Protocol
 
 __all__ = [
@@ -197,10 +202,6 @@ class Stimulus:
 # --------------------------------------------------------------------------- cache files
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    atomic_write(path, data, make_parents=True)
-
-
 def _table_bytes(table: Any) -> bytes:
     import io
 
@@ -259,7 +260,22 @@ def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
     return entry
 
 
-def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs: dict) -> dict:
+@dataclass
+class _Built:
+    """One cache entry computed in memory, not yet written (:func:`_build_entry`)."""
+
+    sid: str
+    entry: dict[str, Any]
+    vtc: bytes
+    table: bytes
+
+    @property
+    def nbytes(self) -> int:
+        return len(self.vtc) + len(self.table)
+
+
+def _build_entry(protocol: Protocol, sid: str, texture_id: str, kwargs: dict) -> _Built:
+    """Encode and tabulate one stimulus; nothing is written."""
     from experiment.codec.pipeline import CodecParams, encode
     from experiment.display.table import table_from_vtc
 
@@ -278,15 +294,7 @@ def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs:
         source=sid,
     )
     stats = enc.stats.as_dict() | _quality(texture, enc.data, params)
-    vtc, table_path, meta = _entry_paths(cache, sid)
     table_data = _table_bytes(table)
-    try:
-        _atomic_write_bytes(vtc, enc.data)
-        _atomic_write_bytes(table_path, table_data)
-    except OSError as exc:
-        raise VibrotexError(
-            f"cannot write the stimulus cache: {exc.strerror}", path=cache
-        ) from None
     from experiment import __version__
 
     entry = {
@@ -306,14 +314,39 @@ def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs:
         "table_bytes": table.nbytes,
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
-    text = json.dumps(entry, indent=1, default=_json_default) + "\n"
+    return _Built(sid, entry, enc.data, table_data)
+
+
+def _write_entries(cache: Path, built: list[_Built]) -> None:
+    """Write a batch of entries and make it durable with one sync
+    (:func:`experiment.fileio.write_batch`): every ``.vtc`` and ``.table.npz`` first, then
+    the ``.json`` files that name their SHA-256. Until the sync a crash may leave an entry
+    whose files did not all reach the disk; :func:`_read_entry` then finds a checksum that
+    does not match (or no ``.json``) and the entry is encoded again."""
+    data: list[tuple[Path, bytes]] = []
+    metas: list[tuple[Path, bytes]] = []
+    for b in built:
+        vtc, table_path, meta = _entry_paths(cache, b.sid)
+        data += [(vtc, b.vtc), (table_path, b.table)]
+        text = json.dumps(b.entry, indent=1, default=_json_default) + "\n"
+        metas.append((meta, text.encode("utf-8")))
     try:
-        _atomic_write_bytes(meta, text.encode("utf-8"))
-    except OSError as exc:
-        raise VibrotexError(
-            f"cannot write the stimulus cache: {exc.strerror}", path=cache
-        ) from None
-    return entry
+        write_batch(data + metas)
+    except VibrotexError as exc:
+        raise VibrotexError(f"cannot write the stimulus cache: {exc.message}", path=cache) from None
+
+
+def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs: dict) -> dict:
+    """Build one entry and write it (a batch of one)."""
+    built = _build_entry(protocol, sid, texture_id, kwargs)
+    _write_entries(cache, [built])
+    return built.entry
+
+
+#: A batch of new cache entries is written and synced once it holds this many entries or
+#: bytes (and at the end of :func:`prepare`): one sync per batch, memory bounded.
+BATCH_ENTRIES = 64
+BATCH_BYTES = 64 * 2**20
 
 
 def _quality(texture: Any, data: bytes, params: Any) -> dict[str, Any]:
@@ -383,15 +416,29 @@ def prepare(
         jobs.setdefault(ref, (cond.texture, cond.reference_codec))
         jobs.setdefault(comp, (cond.texture, cond.codec))
     out: dict[str, Stimulus] = {}
-    for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
-        entry = _read_entry(cache, sid)
-        computed = entry is None
-        if entry is None:
-            entry = _compute(protocol, cache, sid, tex, kwargs)
-        vtc, table, _ = _entry_paths(cache, sid)
-        out[sid] = Stimulus(sid, tex, dict(kwargs), dict(entry["stats"]), vtc, table, computed)
-        if progress is not None:
-            progress(i, len(jobs), sid)
+    pending: list[_Built] = []
+    try:
+        for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
+            entry = _read_entry(cache, sid)
+            computed = entry is None
+            if entry is None:
+                pending.append(_build_entry(protocol, sid, tex, kwargs))
+                entry = pending[-1].entry
+                if len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES:
+                    batch, pending = pending, []
+                    _write_entries(cache, batch)
+            vtc, table, _ = _entry_paths(cache, sid)
+            out[sid] = Stimulus(sid, tex, dict(kwargs), dict(entry["stats"]), vtc, table, computed)
+            if progress is not None:
+                progress(i, len(jobs), sid)
+    except BaseException:
+        # keep what was built when a later stimulus fails; the first error is the one raised
+        if pending:
+            with contextlib.suppress(VibrotexError):
+                _write_entries(cache, pending)
+        raise
+    if pending:
+        _write_entries(cache, pending)
     return out
 
 

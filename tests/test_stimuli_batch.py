@@ -1,0 +1,129 @@
+"""Stimulus cache entries written in batches with one sync per batch (issue 14 item 1).
+
+Counts of fsync calls are what these tests are about (not timing): per-file fsyncs were
+most of a cold preparation. Durability rests on the checksums: an entry torn by a crash
+before the batch's sync is found and rebuilt.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+import experiment.fileio as fileio
+from experiment.errors import InputError, VibrotexError
+from experiment.protocol.model import load_protocol
+from experiment.resources import shipped_protocols
+from experiment.session import stimuli
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return load_protocol(shipped_protocols()["demo"])
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    calls = {"fsync": 0, "sync": 0}
+    real_fsync, real_sync = os.fsync, fileio.sync_filesystem
+
+    def fsync(fd):
+        calls["fsync"] += 1
+        return real_fsync(fd)
+
+    def sync(path):
+        calls["sync"] += 1
+        return real_sync(path)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(fileio, "sync_filesystem", sync)
+    return calls
+
+
+@pytest.mark.parametrize("batch", [64, 4])
+def test_one_sync_per_batch_and_no_per_file_fsync(demo, tmp_path, counted, monkeypatch, batch):
+    monkeypatch.setattr(stimuli, "BATCH_ENTRIES", batch)
+    out = stimuli.prepare(demo, None, tmp_path)
+    n = len(out)
+    assert n > 4 and all(s.computed for s in out.values())
+    assert counted == {"fsync": 0, "sync": -(-n // batch)}
+    again = stimuli.prepare(demo, None, tmp_path)  # warm: nothing written, nothing synced
+    assert not any(s.computed for s in again.values())
+    assert counted["sync"] == -(-n // batch)
+
+
+def test_batch_is_bounded_by_bytes(demo, tmp_path, counted, monkeypatch):
+    monkeypatch.setattr(stimuli, "BATCH_BYTES", 1)  # every entry alone
+    n = len(stimuli.prepare(demo, None, tmp_path))
+    assert counted["sync"] == n
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["truncate vtc", "truncate table", "empty json", "no json", "torn json"],
+)
+def test_entry_torn_before_the_sync_is_rebuilt(demo, tmp_path, damage):
+    first = stimuli.prepare(demo, None, tmp_path)
+    sid = sorted(first)[1]
+    vtc, table, meta = stimuli._entry_paths(tmp_path, sid)
+    if damage == "truncate vtc":
+        vtc.write_bytes(vtc.read_bytes()[:-3])
+    elif damage == "truncate table":
+        table.write_bytes(b"")
+    elif damage == "empty json":
+        meta.write_bytes(b"")
+    elif damage == "no json":
+        meta.unlink()
+    else:
+        meta.write_bytes(meta.read_bytes()[:40])
+    again = stimuli.prepare(demo, None, tmp_path)
+    assert [k for k, s in again.items() if s.computed] == [sid]
+    assert again[sid].stats == first[sid].stats
+    assert vtc.read_bytes() == first[sid].vtc_path.read_bytes()
+
+
+def test_failure_midway_keeps_what_was_built(demo, tmp_path, monkeypatch):
+    real = stimuli._build_entry
+    built = []
+
+    def flaky(protocol, sid, tex, kwargs):
+        if len(built) == 3:
+            raise VibrotexError("texture went away")
+        built.append(sid)
+        return real(protocol, sid, tex, kwargs)
+
+    monkeypatch.setattr(stimuli, "_build_entry", flaky)
+    with pytest.raises(VibrotexError, match="texture went away"):
+        stimuli.prepare(demo, None, tmp_path)
+    monkeypatch.setattr(stimuli, "_build_entry", real)
+    again = stimuli.prepare(demo, None, tmp_path)
+    assert {k for k, s in again.items() if not s.computed} == set(built)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores folder permissions")
+def test_unwritable_cache_is_one_line_and_leaves_no_temporary(demo, tmp_path):
+    stimuli.prepare(demo, ["wood/linear/L8"], tmp_path)
+    sub = [p for p in tmp_path.iterdir() if p.is_dir()]
+    for d in sub:
+        d.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        with pytest.raises(VibrotexError) as exc:
+            stimuli.prepare(demo, None, tmp_path)
+        assert "cannot write the stimulus cache" in exc.value.message
+        assert "\n" not in exc.value.message
+    finally:
+        for d in sub:
+            d.chmod(stat.S_IRWXU)
+    assert not [p for p in tmp_path.rglob("*.tmp")]
+
+
+def test_write_batch_order_and_errors(tmp_path):
+    files = [(tmp_path / "a" / "x.bin", b"1"), (tmp_path / "a" / "y.json", b"2")]
+    out = fileio.write_batch(files)
+    assert [p.read_bytes() for p in out] == [b"1", b"2"]
+    (tmp_path / "f").write_bytes(b"")
+    with pytest.raises(InputError):
+        fileio.write_batch([(tmp_path / "f" / "under-a-file", b"")])
+    assert fileio.sync_filesystem(tmp_path) is True
