@@ -110,6 +110,7 @@ nav:
       - Analysis: benchmarks/analysis.md
       - Firmware: benchmarks/firmware.md
       - Threshold accuracy: benchmarks/thresholds.md
+      - Speed around the codec: benchmarks/speed.md
   - Demo results: demo-results.md
   - Dependencies: dependencies.md
   - Citing vibrotex: citing.md

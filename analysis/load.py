@@ -357,15 +357,13 @@ def _typed_frames(files: dict[int, _Rows]) -> dict[int, pd.DataFrame | VibrotexE
         owner = np.repeat(np.arange(len(ids)), sizes)
         bad = np.bincount(owner[flagged], minlength=len(ids)) > 0
         identity = schema_columns.identity_by_group(cols, owner, len(ids))
+        parts = schema_columns.frames_by_group(cols, owner, ~bad)
         for k, i in enumerate(ids):
-            if bad[k]:
+            part = parts[k]
+            if part is None:
                 mask = flagged[starts[k] : starts[k + 1]]
                 out[i] = _guard(lambda r=batch[i], m=mask: _explain(r, m))
-                continue
-            # one frame per file: pandas infers each file's dtypes from its own values, as
-            # from its records (a column all null in one file is object there)
-            part = schema_columns.frame(cols, owner == k)
-            if identity[k]:
+            elif identity[k]:
                 out[i] = part
             else:
                 out[i] = _guard(lambda r=batch[i], p=part: _explain_identity(r, p))

@@ -60,6 +60,7 @@ __all__ = [
     "identity_ok",
     "identity_by_group",
     "frame",
+    "frames_by_group",
     "check_table",
 ]
 
@@ -437,6 +438,63 @@ def _values(col: Column, keep: np.ndarray | None = None) -> pd.Series:
     objects[:] = [col.values[j] for j in used]
     distinct = pd.Series(objects).infer_objects()
     return pd.Series(distinct.array.take(codes.reshape(-1)), copy=False)
+
+
+#: Kinds of typed value whose mix decides the dtype pandas infers for a column (ints split
+#: by range: int64, uint64 only, and beyond, which stay Python objects).
+_K_NULL, _K_BOOL, _K_I64, _K_U64, _K_BIG, _K_FLOAT, _K_STR, _K_OTHER = range(8)
+
+
+def _value_kind(v: Any) -> int:
+    if v is None:
+        return _K_NULL
+    if isinstance(v, bool):
+        return _K_BOOL
+    if isinstance(v, int):
+        if -(2**63) <= v < 2**63:
+            return _K_I64
+        return _K_U64 if 0 <= v < 2**64 else _K_BIG
+    if isinstance(v, float):
+        return _K_FLOAT
+    return _K_STR if isinstance(v, str) else _K_OTHER
+
+
+def frames_by_group(
+    cols: Mapping[str, Column], group: np.ndarray, wanted: np.ndarray
+) -> list[pd.DataFrame | None]:
+    """The typed frame of each wanted group of rows (``group[i]``: the file of row ``i``,
+    ascending), each with the dtypes it would have alone (a column all null in one file is
+    ``object`` there, as in :meth:`pandas.DataFrame.from_records` of its records).
+
+    One frame of all wanted rows is built and sliced; a column whose mix of value kinds in a
+    group differs from the mix over all of them is inferred again for that group alone.
+    """
+    groups = wanted.size
+    if not wanted.any():
+        return [None] * groups
+    keep = wanted[group]
+    table = frame(cols, keep)
+    kept_group = group[keep]
+    starts = np.concatenate([[0], np.cumsum(np.bincount(kept_group, minlength=groups))])
+    redo: dict[int, list[str]] = {}
+    for name in TRIAL_COLUMNS:
+        col = cols[name]
+        kinds = np.array([_value_kind(v) for v in col.values], dtype=np.intp)
+        present = np.zeros((groups, _K_OTHER + 1), dtype=bool)
+        present[kept_group, kinds[col.codes[keep]]] = True
+        overall = present.any(axis=0)
+        for g in np.flatnonzero(wanted & (present != overall).any(axis=1)):
+            redo.setdefault(int(g), []).append(name)
+    out: list[pd.DataFrame | None] = []
+    for g in range(groups):
+        if not wanted[g]:
+            out.append(None)
+            continue
+        part = table.iloc[starts[g] : starts[g + 1]].reset_index(drop=True)
+        if g in redo:
+            part = part.assign(**{c: _values(cols[c], group == g) for c in redo[g]})
+        out.append(part)
+    return out
 
 
 def identity_ok(cols: Mapping[str, Column]) -> bool:

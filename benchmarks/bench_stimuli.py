@@ -3,7 +3,7 @@
 For each shipped ``protocols/okamoto2013-*.yaml`` (and the demo) it times
 
 - ``cold``: :func:`experiment.session.stimuli.prepare` of every stimulus the protocol uses into an
-  empty cache (encode, decode, display table, fsynced atomic cache writes; the textures
+  empty cache (encode, decode, display table, atomic cache writes synced once per batch; the textures
   are synthesised once per protocol object, before timing);
 - ``warm``: the same call again (every entry found and checked by SHA-256; nothing encoded);
 - ``schedule``: :func:`experiment.session.schedule.build_schedule` of one participant;
