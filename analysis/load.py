@@ -6,16 +6,18 @@ Layout (``docs/CONTRACTS.md``)::
     DIR/data/study-<study>_subject-<id>_session-<n>_data.csv     (trial.schema.json rows)
     DIR/data/study-<study>_subject-<id>_session-<n>_session.json (``analysis`` settings)
 
-Every data file is checked on its own: CSV shape, each row through
-:func:`experiment.session.records.parse_row` (typed and validated against
-``data_schema/trial.schema.json``), consistency with its file name, the identity of its rows
+Every data file is checked on its own: CSV shape, each row typed and validated against
+``data_schema/trial.schema.json`` (column by column, all files at once, by checks compiled
+from the schema; a row they flag, and a file in format 1, through
+:func:`experiment.session.records.parse_row`, whose message and line are reported:
+:mod:`analysis.trialfiles`), consistency with its file name, the identity of its rows
 (``(trial, attempt)`` unique, at most one ``completed`` row per trial:
 :func:`experiment.session.records.identity_errors`), and duplication of a whole session by
 another file. A bad file is reported by name with the reason (:class:`Problem`) and left out;
 the rest is still analysed. A torn last line (a session that crashed mid-write) is dropped with
 a warning, as :func:`experiment.session.storage.repair_torn_tail` would on resume. Files in
 trial format 1 (no ``attempt`` or ``responder`` column) are read with the attempts from the
-file order and the responder from the session metadata (:func:`_upgrade_v1`).
+file order and the responder from the session metadata (:func:`analysis.trialfiles.read_rows`).
 
 Each trial is analysed by its completed row (:func:`analysis.checks.completed_rows`); presentations that were
 skipped, timed out, faulted or aborted are counted per participant in the notes
@@ -31,9 +33,6 @@ simulated sessions only is analysed and marked as simulated (:attr:`Dataset.orig
 
 from __future__ import annotations
 
-import csv
-import hashlib
-import io
 import json
 import math
 import re
@@ -43,10 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from analysis import DEFAULT_ALPHA, DEFAULT_CORRECTION, DEFAULT_MARGIN, schema_columns
+from analysis import DEFAULT_ALPHA, DEFAULT_CORRECTION, DEFAULT_MARGIN
 from analysis.checks import (
     case_clashes,
     check_responders,
@@ -57,14 +55,12 @@ from analysis.checks import (
     v1_notes,
 )
 from analysis.multicomp import CORRECTIONS
+from analysis.trialfiles import Rows, read_rows, typed_frames
 from experiment.errors import InputError, VibrotexError
 from experiment.session.records import (
     TRIAL_FORMAT_VERSION,
-    format_version,
-    identity_errors,
     metadata_responders,
     session_responder,
-    upgrade_v1_rows,
 )
 
 __all__ = [
@@ -77,8 +73,6 @@ __all__ = [
     "grouped",
 ]
 
-#: Refuse data files larger than this (a session of a few thousand trials is < 2 MB).
-MAX_FILE_BYTES = 256 * 1024 * 1024
 #: Ignore session metadata files larger than this (they are a few kB).
 MAX_METADATA_BYTES = 16 * 1024 * 1024
 #: Refuse more data files than this in one dataset.
@@ -216,193 +210,6 @@ try:
 except ImportError:  # pragma: no cover - only before experiment.session.records lands
     TRIAL_COLUMNS = ()
     parse_row = None  # type: ignore[assignment]
-
-
-@dataclass
-class _Rows:
-    """One data file read and split into CSV rows (:func:`_read_rows`), before typing."""
-
-    header: list[str]
-    rows: list[list[str]]
-    lines: list[int]
-    digest: str
-    version: int
-    v1_responder: str | None
-    warnings: list[Problem]
-
-
-def _read_rows(path: Path, v1_responder: str | None = None) -> _Rows:
-    """Read one data CSV into its header and rows; raise :class:`VibrotexError` if the file
-    is bad as a file (too large, not UTF-8, no header, columns missing or duplicated, a row
-    with the wrong number of fields, not CSV).
-
-    ``v1_responder`` is the session's responder (from its metadata), used for a file in
-    format 1 (None: unknown, and such a file is refused).
-    """
-    warnings: list[Problem] = []
-    size = path.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise InputError(f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
-    raw = path.read_bytes()
-    digest = hashlib.sha256(raw).hexdigest()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})") from None
-    if text and not text.endswith("\n"):
-        cut = text.rfind("\n")
-        if cut < 0:
-            raise InputError("torn header line (no complete line)")
-        text = text[: cut + 1]
-        warnings.append(
-            Problem(str(path), "torn last line (interrupted write?) ignored", "warning")
-        )
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        header = next(reader, None)
-    except csv.Error as exc:
-        raise InputError(f"line 1: not valid CSV ({exc})") from None
-    if header is None:
-        raise InputError("empty file (no header row)")
-    version = format_version(header)
-    if version is None:
-        missing = [c for c in TRIAL_COLUMNS if c not in header]
-        raise InputError(f"line 1: missing column(s): {', '.join(missing)}")
-    dup = [c for c, k in Counter(header).items() if k > 1]
-    if dup:
-        raise InputError(f"line 1: duplicated column(s): {', '.join(dup)}")
-    known = set(TRIAL_COLUMNS)
-    extra = [c for c in header if c not in known]
-    if extra:
-        warnings.append(
-            Problem(str(path), f"extra column(s) ignored: {', '.join(extra)}", "warning")
-        )
-    responder = None
-    if version == 1:
-        responder = v1_responder
-        if responder is None:
-            raise InputError(
-                "trial format 1 without session metadata: who answered is unknown "
-                "(format 1 has no responder column)"
-            )
-    lines: list[int] = []
-    rows: list[list[str]] = []
-    width = len(header)
-    try:
-        for fields in reader:
-            if not fields:
-                continue
-            if len(fields) != width:
-                raise InputError(f"line {reader.line_num}: {len(fields)} fields, expected {width}")
-            rows.append(fields)
-            lines.append(reader.line_num)  # physical line (a quoted field may span lines)
-    except csv.Error as exc:
-        raise InputError(f"line {reader.line_num}: not valid CSV ({exc})") from None
-    return _Rows(header, rows, lines, digest, version, responder, warnings)
-
-
-def _parse_records(rows: _Rows) -> list[dict[str, Any]]:
-    """Typed records of the rows, one row at a time (each validated by jsonschema through
-    :func:`~experiment.session.records.parse_row`); a format-1 file is upgraded first; the
-    rows' identity is checked (:func:`_check_row_identity`). Raises at the first bad row."""
-    dicts = [dict(zip(rows.header, fields, strict=True)) for fields in rows.rows]
-    if rows.v1_responder is not None:
-        dicts = _upgrade_v1(dicts, rows.v1_responder)
-    records = [
-        parse_row(row, where=f"line {lineno}")
-        for row, lineno in zip(dicts, rows.lines, strict=True)
-    ]
-    _check_row_identity(records, rows.lines)
-    return records
-
-
-def _records_frame(records: list[dict[str, Any]]) -> pd.DataFrame:
-    return pd.DataFrame.from_records(records, columns=list(TRIAL_COLUMNS))
-
-
-def _explain(rows: _Rows, flagged: np.ndarray) -> pd.DataFrame:
-    """A file whose rows the column checks flagged: the first flagged row that jsonschema
-    rejects raises, with its line. Should the checks have flagged only valid rows, the file
-    is parsed row by row (the definition) and its frame returned."""
-    for i in np.flatnonzero(flagged):
-        parse_row(dict(zip(rows.header, rows.rows[i], strict=True)), where=f"line {rows.lines[i]}")
-    return _records_frame(_parse_records(rows))
-
-
-def _explain_identity(rows: _Rows, part: pd.DataFrame) -> pd.DataFrame:
-    """A file whose typed rows break the identity rule: its message (and line) from
-    :func:`~experiment.session.records.identity_errors`."""
-    _check_row_identity(part[["trial", "attempt", "status"]].to_dict("records"), rows.lines)
-    return part
-
-
-def _typed_frames(files: dict[int, _Rows]) -> dict[int, pd.DataFrame | VibrotexError]:
-    """Every file's typed trial frame (or the error that leaves it out), the files in
-    format 2 checked together, column by column (:mod:`analysis.schema_columns`); a file in
-    format 1, and every file when the schema does not compile, row by row."""
-    out: dict[int, pd.DataFrame | VibrotexError] = {}
-    rules = schema_columns.trial_rules()
-    batch = {i: r for i, r in files.items() if r.version != 1 and r.rows}
-    if rules is None or not _BATCH:
-        batch = {}
-    if batch:
-        ids = list(batch)
-        in_order = [_in_order(batch[i]) for i in ids]
-        sizes = np.array([len(r) for r in in_order])
-        starts = np.concatenate([[0], np.cumsum(sizes)])
-        cols = schema_columns.parse_columns(
-            list(TRIAL_COLUMNS), [row for rs in in_order for row in rs]
-        )
-        flagged = schema_columns.bad_rows(rules, cols, int(starts[-1]))
-        owner = np.repeat(np.arange(len(ids)), sizes)
-        bad = np.bincount(owner[flagged], minlength=len(ids)) > 0
-        identity = schema_columns.identity_by_group(cols, owner, len(ids))
-        parts = schema_columns.frames_by_group(cols, owner, ~bad)
-        for k, i in enumerate(ids):
-            part = parts[k]
-            if part is None:
-                mask = flagged[starts[k] : starts[k + 1]]
-                out[i] = _guard(lambda r=batch[i], m=mask: _explain(r, m))
-            elif identity[k]:
-                out[i] = part
-            else:
-                out[i] = _guard(lambda r=batch[i], p=part: _explain_identity(r, p))
-    for i, r in files.items():
-        if i not in out:
-            out[i] = _guard(lambda r=r: _records_frame(_parse_records(r)))
-    return out
-
-
-#: Check format-2 files column by column (False: row by row, the reference the tests use).
-_BATCH = True
-
-
-def _in_order(rows: _Rows) -> list[list[str]]:
-    """The rows with their fields in :data:`TRIAL_COLUMNS` order (extra columns dropped)."""
-    if rows.header == list(TRIAL_COLUMNS):
-        return rows.rows
-    pick = [rows.header.index(c) for c in TRIAL_COLUMNS]
-    return [[fields[j] for j in pick] for fields in rows.rows]
-
-
-def _guard(make: Callable[[], pd.DataFrame]) -> pd.DataFrame | VibrotexError:
-    try:
-        return make()
-    except VibrotexError as exc:
-        return exc
-
-
-def _upgrade_v1(rows: list[dict[str, str]], responder: str) -> list[dict[str, str]]:
-    """Format-1 rows as format 2 (:func:`experiment.session.records.upgrade_v1_rows`)."""
-    return upgrade_v1_rows(rows, responder)
-
-
-def _check_row_identity(records: list[dict[str, Any]], lines: list[int]) -> None:
-    """``(trial, attempt)`` unique and at most one completed row per trial, or InputError."""
-    problems = identity_errors(records, [f"line {n}" for n in lines])
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise InputError(problems[0] + more)
 
 
 def _check_identity(path: Path, df: pd.DataFrame) -> tuple[str, str, int]:
@@ -652,19 +459,19 @@ def load_dataset(
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
     docs: list[tuple[Path, dict[str, Any]]] = []
-    read: dict[int, _Rows] = {}
+    read: dict[int, Rows] = {}
     unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
     for i, path in enumerate(files):
         meta_path = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
         doc = _metadata_doc(meta_path) or {}
         docs.append((meta_path, doc))
         try:
-            read[i] = _read_rows(path, session_responder(doc))
+            read[i] = read_rows(path, session_responder(doc))
         except VibrotexError as exc:
             unread[i] = (Problem(str(path), exc.message), True)
         except OSError as exc:
             unread[i] = (Problem(str(path), f"cannot read ({exc.strerror})"), False)
-    typed = _typed_frames(read)
+    typed = typed_frames(read)
     for i, path in enumerate(files):
         meta_path, doc = docs[i]
         if i in unread:
@@ -674,7 +481,7 @@ def load_dataset(
                 progress(i + 1, len(files), path.name)
             continue
         rows = read[i]
-        problems.extend(rows.warnings)
+        problems.extend(Problem(str(path), why, "warning") for why in rows.warnings)
         digest, version = rows.digest, rows.version
         try:
             result = typed[i]

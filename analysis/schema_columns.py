@@ -155,23 +155,27 @@ class ValueRule:
         numeric = (kind == _INT) | (kind == _FLOAT)
         if numeric.any() and self._has_bounds():
             idx = np.flatnonzero(numeric)
-            ints = [values[i] for i in idx if kind[i] == _INT]
+            ints = [values[i] for i in idx.tolist() if kind[i] == _INT]
             if ints and max(abs(v) for v in ints) > 2**53:  # beyond exact float64 compare
-                ok[idx] &= np.fromiter((self.accepts(values[i]) for i in idx), bool, idx.size)
+                ok[idx] &= np.fromiter(
+                    (self.accepts(values[i]) for i in idx.tolist()), np.bool_, idx.size
+                )
             else:
-                ok[idx] &= self._bounds_ok(np.array([values[i] for i in idx], dtype=float))
+                ok[idx] &= self._bounds_ok(np.array([values[i] for i in idx.tolist()], dtype=float))
         text = kind == _STR
         if text.any() and (self.min_length, self.max_length, self.pattern) != (None,) * 3:
             idx = np.flatnonzero(text)
             if self.min_length is not None or self.max_length is not None:
-                lengths = np.fromiter((len(values[i]) for i in idx), np.int64, idx.size)
+                lengths = np.fromiter((len(values[i]) for i in idx.tolist()), np.int64, idx.size)
                 if self.min_length is not None:
                     ok[idx] &= lengths >= self.min_length
                 if self.max_length is not None:
                     ok[idx] &= lengths <= self.max_length
             if self.pattern is not None:
                 search = _regex(self.pattern).search
-                ok[idx] &= np.fromiter((search(values[i]) is not None for i in idx), bool, idx.size)
+                ok[idx] &= np.fromiter(
+                    (search(values[i]) is not None for i in idx.tolist()), np.bool_, idx.size
+                )
         return ok
 
     def _type_ok(self, values: Sequence[Any], kind: np.ndarray) -> np.ndarray:
@@ -179,7 +183,7 @@ class ValueRule:
         ok = np.isin(kind, sorted(allowed))
         if "integer" in (self.types or ()) and "number" not in (self.types or ()):
             floats = np.flatnonzero(kind == _FLOAT)  # 2.0 is an integer in JSON Schema
-            ok[floats] = [float(values[i]).is_integer() for i in floats]
+            ok[floats] = [float(values[i]).is_integer() for i in floats.tolist()]
         return ok
 
     def _has_bounds(self) -> bool:
@@ -483,8 +487,8 @@ def frames_by_group(
         present = np.zeros((groups, _K_OTHER + 1), dtype=bool)
         present[kept_group, kinds[col.codes[keep]]] = True
         overall = present.any(axis=0)
-        for g in np.flatnonzero(wanted & (present != overall).any(axis=1)):
-            redo.setdefault(int(g), []).append(name)
+        for differs in np.flatnonzero(wanted & (present != overall).any(axis=1)).tolist():
+            redo.setdefault(differs, []).append(name)
     out: list[pd.DataFrame | None] = []
     for g in range(groups):
         if not wanted[g]:

@@ -19,14 +19,9 @@ from collections.abc import Sequence
 from experiment.errors import VibrotexError
 
 
-class _VersionAction(argparse.Action):
+class _VersionAction(argparse._VersionAction):
     """``--version``: the version is read from the package metadata only when asked for
     (:mod:`importlib.metadata` is slow to import; see :mod:`experiment`)."""
-
-    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
-        super().__init__(
-            option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=kwargs.get("help")
-        )
 
     def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
         from experiment import __version__
@@ -49,9 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Psychophysics of compressed vibrotactile textures (Okamoto & Yamada, "
         "IEEE ToH 2013): codec, display driver, sessions, analysis.",
     )
-    parser.add_argument(
-        "--version", action=_VersionAction, help="show program's version number and exit"
-    )
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(
         title="commands", dest="command", metavar="COMMAND", parser_class=_Parser
     )

@@ -155,7 +155,7 @@ def _syncfs() -> Callable[[int], int] | None:
         return None
     fn.argtypes = [ctypes.c_int]
     fn.restype = ctypes.c_int
-    return fn  # type: ignore[no-any-return]
+    return fn
 
 
 def write_batch(files: Sequence[tuple[str | os.PathLike[str], bytes]]) -> list[Path]:

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-import analysis.load as load_mod
+import analysis.trialfiles as load_mod
 from analysis import schema_columns
 from analysis.load import load_dataset
 from analysis.synthetic import PlantedMethod, planted_records, write_dataset
