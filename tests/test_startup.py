@@ -49,6 +49,7 @@ def _imported(*argv: str) -> tuple[list[str], int]:
         ("protocol", "--help"),
         ("protocol", "validate", "okamoto2013-wood"),
         ("protocol", "validate", "demo"),
+        ("protocol", "validate", "thresholds"),
     ],
 )
 def test_light_commands_import_no_heavy_module(argv):
@@ -119,15 +120,20 @@ def _set(doc, path, value):
 _DOCS = {name: load_yaml(p).data for name, p in shipped_protocols().items()}
 
 
+def _schema_of(doc) -> str:
+    return "threshold_protocol" if doc.get("task") == "threshold" else "protocol"
+
+
 def test_shipped_protocols_take_the_quick_path():
     for name, doc in _DOCS.items():
-        assert schemas.is_valid(doc, "protocol"), name
+        assert schemas.is_valid(doc, _schema_of(doc)), name
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_quick_check_never_accepts_an_invalid_protocol(data):
     name = data.draw(st.sampled_from(sorted(_DOCS)))
+    schema = _schema_of(_DOCS[name])
     doc = copy.deepcopy(_DOCS[name])
     for _ in range(data.draw(st.integers(1, 3))):
         paths = list(_leaves(doc))
@@ -148,14 +154,19 @@ def test_quick_check_never_accepts_an_invalid_protocol(data):
                 )
         else:
             doc = _set(doc, path, data.draw(_json_values()))
-    ref = not list(schemas.validator("protocol").iter_errors(doc))
-    if schemas.is_valid(doc, "protocol"):
+    ref = not list(schemas.validator(schema).iter_errors(doc))
+    if schemas.is_valid(doc, schema):
         assert ref
-    assert (schemas.errors(doc, "protocol") == []) == ref
+    assert (schemas.errors(doc, schema) == []) == ref
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.sampled_from(["trial", "session", "dataset_description", "threshold_curve"]), st.data())
+@given(
+    st.sampled_from(
+        ["trial", "session", "dataset_description", "threshold_curve", "threshold_trial"]
+    ),
+    st.data(),
+)
 def test_quick_check_sound_on_other_schemas(name, data):
     schema = schemas.load_schema(name)
     props = sorted(schema.get("properties", {}))
