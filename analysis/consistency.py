@@ -1,6 +1,6 @@
 """Consistency checks of a session's rows, for :mod:`analysis.load` (issue 10).
 
-Small functions over one session's typed trial records and its metadata, each raising
+Small functions over one session's typed trial frame and its metadata, each raising
 :class:`~experiment.errors.InputError` with one line (the loader names the file and leaves
 it out):
 
@@ -15,9 +15,13 @@ it out):
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
 
 from experiment.errors import InputError
 
@@ -42,72 +46,134 @@ def expected_condition(rec: Mapping[str, Any]) -> str:
     return f"{tex}/{method}/b{b}-L{levels}"
 
 
-def check_rows(records: Sequence[Mapping[str, Any]]) -> None:
+_COMBO = ["condition", "texture", "method", "levels", "shift_db"]
+
+
+def _plain(value: Any) -> Any:
+    """A frame cell as the record :func:`~experiment.session.records.parse_row` would give:
+    NaN as None, numpy scalars as Python ones, a whole-number float level as an int."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return None
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _record(df: pd.DataFrame, pos: int) -> dict[str, Any]:
+    """Row ``pos`` (by position) of a trial frame as a plain record."""
+    return {k: _plain(v) for k, v in df.iloc[pos].items()}
+
+
+def _combos(df: pd.DataFrame) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """The distinct (condition, texture, method, levels, shift) of the rows: each row's
+    combination number and each combination's first record (a session holds a few dozen
+    combinations, so the per-row checks run once per combination, not once per row)."""
+    groups = df.groupby(_COMBO, dropna=False, sort=False)
+    codes = groups.ngroup().to_numpy()
+    firsts = np.unique(codes, return_index=True)[1]
+    return codes, [_record(df, int(i)) for i in firsts]
+
+
+def _first(mask: np.ndarray) -> int | None:
+    """Position of the first True, or None."""
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
+def check_rows(df: pd.DataFrame) -> None:
     """Every row agrees with itself, and no presentation is recorded twice.
 
     A row's condition id must be the one its texture, method, levels and shift make, and a
     control pair (``is_control``) is method ``none``; among the completed non-practice rows,
     a (condition, repetition) occurs once (a copied row renumbered as another trial is
-    still the same presentation).
+    still the same presentation). The checks run on whole columns; the first row they flag
+    is explained (its trial and what it contradicts).
     """
-    seen: dict[tuple[str, int], int] = {}
-    for rec in records:
-        want = expected_condition(rec)
-        if rec["condition"] != want:
+    if df.empty:
+        return
+    codes, combos = _combos(df)
+    combo_ok = np.array([c["condition"] == expected_condition(c) for c in combos])
+    bad_id = ~combo_ok[codes]
+    bad_control = df["is_control"].to_numpy(bool) != (df["method"] == "none").to_numpy()
+    pos = _first(bad_id | bad_control)
+    if pos is not None:
+        rec = _record(df, pos)
+        if bad_id[pos]:
             raise InputError(
                 f"trial {rec['trial']}: condition {rec['condition']!r} contradicts the row's "
-                f"texture, method, levels and shift ({want!r})"
+                f"texture, method, levels and shift ({expected_condition(rec)!r})"
             )
-        if rec["is_control"] != (rec["method"] == "none"):
-            raise InputError(f"trial {rec['trial']}: is_control contradicts method")
-        if rec["is_practice"] or rec["status"] != "completed":
-            continue
-        key = (rec["condition"], rec["repetition"])
-        if key in seen:
-            raise InputError(
-                f"trial {rec['trial']}: the same presentation as trial {seen[key]} "
-                f"({key[0]}, repetition {key[1]}); a row is duplicated"
-            )
-        seen[key] = rec["trial"]
+        raise InputError(f"trial {rec['trial']}: is_control contradicts method")
+    counted = ~df["is_practice"].to_numpy(bool) & (df["status"] == "completed").to_numpy()
+    sub = df.loc[counted, ["condition", "repetition", "trial"]]
+    dup = sub.duplicated(["condition", "repetition"], keep="first").to_numpy()
+    pos = _first(dup)
+    if pos is not None:
+        cond, rep, trial = (_plain(v) for v in sub.iloc[pos])
+        same = (sub["condition"] == cond).to_numpy() & (sub["repetition"] == rep).to_numpy()
+        earlier = _plain(sub["trial"].iloc[_first(same)])
+        raise InputError(
+            f"trial {trial}: the same presentation as trial {earlier} "
+            f"({cond}, repetition {rep}); a row is duplicated"
+        )
 
 
-def check_against_metadata(records: Sequence[Mapping[str, Any]], meta: Mapping[str, Any]) -> None:
+def check_against_metadata(df: pd.DataFrame, meta: Mapping[str, Any]) -> None:
     """Rows agree with the session metadata: its study and participant, its number of
     trials, and the protocol's conditions (``conditions``: id, texture, method, levels,
-    shift_db, count), where the metadata records them."""
+    shift_db, count), where the metadata records them. Checked column-wise (once per
+    distinct condition); the first row that disagrees is named."""
+    if df.empty:
+        return
     for key in ("study", "subject", "session"):
-        if key in meta and records and records[0][key] != meta[key]:
-            raise InputError(
-                f"rows say {key} {records[0][key]!r}, the session metadata {meta[key]!r}"
-            )
+        first = _plain(df[key].iloc[0])
+        if key in meta and first != meta[key]:
+            raise InputError(f"rows say {key} {first!r}, the session metadata {meta[key]!r}")
     n_trials = meta.get("n_trials")
     if isinstance(n_trials, int) and not isinstance(n_trials, bool):
-        over = [r["trial"] for r in records if r["trial"] > n_trials]
-        if over:
-            raise InputError(f"trial {over[0]} beyond the session's {n_trials} trials")
+        pos = _first((df["trial"] > n_trials).to_numpy())
+        if pos is not None:
+            over = _plain(df["trial"].iloc[pos])
+            raise InputError(f"trial {over} beyond the session's {n_trials} trials")
     catalogue = meta.get("conditions")
     if not isinstance(catalogue, list):
         return
     by_id = {c.get("id"): c for c in catalogue if isinstance(c, dict)}
-    for rec in records:
-        c = by_id.get(rec["condition"])
-        if c is None:
-            raise InputError(
-                f"trial {rec['trial']}: condition {rec['condition']!r} is not in the "
-                "session's protocol"
-            )
-        for name in ("texture", "method", "levels", "shift_db"):
-            if name in c and c[name] != rec[name]:
-                raise InputError(
-                    f"trial {rec['trial']}: {name} {rec[name]!r} differs from the "
-                    f"protocol's {c[name]!r} for {rec['condition']}"
-                )
-        count = c.get("count")
-        if isinstance(count, int) and not rec["is_practice"] and rec["repetition"] > count:
+    codes, combos = _combos(df)
+    why = [_against(rec, by_id.get(rec["condition"])) for rec in combos]
+    pos = _first(np.array([w is not None for w in why])[codes])
+    if pos is not None:
+        raise InputError(f"trial {_plain(df['trial'].iloc[pos])}: {why[codes[pos]]}")
+    counts = {
+        k: c["count"]
+        for k, c in by_id.items()
+        if isinstance(c.get("count"), int) and not isinstance(c.get("count"), bool)
+    }
+    if counts:
+        limit = df["condition"].map(counts).to_numpy(float, na_value=np.inf)
+        over = ~df["is_practice"].to_numpy(bool) & (df["repetition"].to_numpy() > limit)
+        pos = _first(over)
+        if pos is not None:
+            rec = _record(df, pos)
             raise InputError(
                 f"trial {rec['trial']}: repetition {rec['repetition']} of {rec['condition']}, "
-                f"which the protocol presents {count} time(s)"
+                f"which the protocol presents {counts[rec['condition']]} time(s)"
             )
+
+
+def _against(rec: Mapping[str, Any], c: Mapping[str, Any] | None) -> str | None:
+    """Why a row's condition disagrees with its catalogue entry ``c`` (None: it agrees)."""
+    if c is None:
+        return f"condition {rec['condition']!r} is not in the session's protocol"
+    for name in ("texture", "method", "levels", "shift_db"):
+        if name in c and c[name] != rec[name]:
+            return (
+                f"{name} {rec[name]!r} differs from the protocol's {c[name]!r} "
+                f"for {rec['condition']}"
+            )
+    return None
 
 
 def check_one_study(sessions: Sequence[SessionFile]) -> None:

@@ -6,9 +6,11 @@ Layout (``docs/CONTRACTS.md``)::
     DIR/data/study-<study>_subject-<id>_session-<n>_data.csv     (trial.schema.json rows)
     DIR/data/study-<study>_subject-<id>_session-<n>_session.json (``analysis`` settings)
 
-Every data file is checked on its own: CSV shape, each row through
-:func:`experiment.session.records.parse_row` (typed and validated against
-``data_schema/trial.schema.json``), consistency with its file name, the identity of its rows
+Every data file is checked on its own: CSV shape, each row typed and validated against
+``data_schema/trial.schema.json`` (column by column, all files at once, by checks compiled
+from the schema; a row they flag, and a file in format 1, through
+:func:`experiment.session.records.parse_row`, whose message and line are reported:
+:mod:`analysis.trialfiles`), consistency with its file name, the identity of its rows
 (``(trial, attempt)`` unique, at most one ``completed`` row per trial:
 :func:`experiment.session.records.identity_errors`), and duplication of a whole session by
 another file; each row agrees with itself and with the protocol its session metadata records,
@@ -17,7 +19,7 @@ is reported by name with the reason (:class:`Problem`) and left out;
 the rest is still analysed. A torn last line (a session that crashed mid-write) is dropped with
 a warning, as :func:`experiment.session.storage.repair_torn_tail` would on resume. Files in
 trial format 1 (no ``attempt`` or ``responder`` column) are read with the attempts from the
-file order and the responder from the session metadata (:func:`_upgrade_v1`).
+file order and the responder from the session metadata (:func:`analysis.trialfiles.read_rows`).
 
 Each trial is analysed by its completed row (:func:`analysis.checks.completed_rows`); presentations that were
 skipped, timed out, faulted or aborted are counted per participant in the notes
@@ -33,9 +35,6 @@ simulated sessions only is analysed and marked as simulated (:attr:`Dataset.orig
 
 from __future__ import annotations
 
-import csv
-import hashlib
-import io
 import math
 import re
 from collections import Counter
@@ -58,15 +57,13 @@ from analysis.checks import (
 )
 from analysis.consistency import check_against_metadata, check_one_study, check_rows
 from analysis.multicomp import CORRECTIONS
+from analysis.trialfiles import Rows, read_rows, typed_frames
 from experiment.errors import InputError, VibrotexError
 from experiment.fileio import loads_json, read_bounded
 from experiment.session.records import (
     TRIAL_FORMAT_VERSION,
-    format_version,
-    identity_errors,
     metadata_responders,
     session_responder,
-    upgrade_v1_rows,
 )
 
 __all__ = [
@@ -79,8 +76,6 @@ __all__ = [
     "grouped",
 ]
 
-#: Refuse data files larger than this (a session of a few thousand trials is < 2 MB).
-MAX_FILE_BYTES = 256 * 1024 * 1024
 #: Ignore session metadata files larger than this (they are a few kB).
 MAX_METADATA_BYTES = 16 * 1024 * 1024
 #: Refuse more data files than this in one dataset.
@@ -220,106 +215,14 @@ except ImportError:  # pragma: no cover - only before experiment.session.records
     parse_row = None  # type: ignore[assignment]
 
 
-def _read_session_file(
-    path: Path, problems: list[Problem], v1_responder: str | None = None
-) -> tuple[list[dict[str, Any]], str, int]:
-    """Parse one data CSV into typed records; raise :class:`VibrotexError` if it is bad.
-
-    Returns the records, the file's SHA-256 and its trial format version. ``v1_responder``
-    is the session's responder (from its metadata), used for a file in format 1 (None:
-    unknown, and such a file is refused).
-    """
-    try:
-        raw = read_bounded(path, MAX_FILE_BYTES, follow_symlinks=False)
-    except InputError as exc:  # the caller names the file
-        raise InputError(exc.message) from None
-    digest = hashlib.sha256(raw).hexdigest()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})") from None
-    if text and not text.endswith("\n"):
-        cut = text.rfind("\n")
-        if cut < 0:
-            raise InputError("torn header line (no complete line)")
-        text = text[: cut + 1]
-        problems.append(
-            Problem(str(path), "torn last line (interrupted write?) ignored", "warning")
-        )
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        header = next(reader, None)
-    except csv.Error as exc:
-        raise InputError(f"line 1: not valid CSV ({exc})") from None
-    if header is None:
-        raise InputError("empty file (no header row)")
-    version = format_version(header)
-    if version is None:
-        missing = [c for c in TRIAL_COLUMNS if c not in header]
-        raise InputError(f"line 1: missing column(s): {', '.join(missing)}")
-    dup = [c for c, k in Counter(header).items() if k > 1]
-    if dup:
-        raise InputError(f"line 1: duplicated column(s): {', '.join(dup)}")
-    known = set(TRIAL_COLUMNS)
-    extra = [c for c in header if c not in known]
-    if extra:
-        problems.append(
-            Problem(str(path), f"extra column(s) ignored: {', '.join(extra)}", "warning")
-        )
-    responder = None
-    if version == 1:
-        responder = v1_responder
-        if responder is None:
-            raise InputError(
-                "trial format 1 without session metadata: who answered is unknown "
-                "(format 1 has no responder column)"
-            )
-    try:
-        return _parse_records(reader, header, responder), digest, version
-    except csv.Error as exc:
-        raise InputError(f"line {reader.line_num}: not valid CSV ({exc})") from None
-
-
-def _parse_records(
-    reader: Any, header: list[str], v1_responder: str | None = None
-) -> list[dict[str, Any]]:
-    """Typed records of the rows; a format-1 file (``v1_responder`` given) is upgraded first;
-    the rows' identity is checked (:func:`_check_row_identity`)."""
-    lines: list[int] = []
-    rows: list[dict[str, str]] = []
-    for fields in reader:
-        lineno = reader.line_num  # physical line (a quoted field may span lines)
-        if not fields:
-            continue
-        if len(fields) != len(header):
-            raise InputError(f"line {lineno}: {len(fields)} fields, expected {len(header)}")
-        rows.append(dict(zip(header, fields, strict=True)))
-        lines.append(lineno)
-    if v1_responder is not None:
-        rows = _upgrade_v1(rows, v1_responder)
-    records = [
-        parse_row(row, where=f"line {lineno}") for row, lineno in zip(rows, lines, strict=True)
-    ]
-    _check_row_identity(records, lines)
-    return records
-
-
-def _upgrade_v1(rows: list[dict[str, str]], responder: str) -> list[dict[str, str]]:
-    """Format-1 rows as format 2 (:func:`experiment.session.records.upgrade_v1_rows`)."""
-    return upgrade_v1_rows(rows, responder)
-
-
-def _check_row_identity(records: list[dict[str, Any]], lines: list[int]) -> None:
-    """``(trial, attempt)`` unique and at most one completed row per trial, or InputError."""
-    problems = identity_errors(records, [f"line {n}" for n in lines])
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise InputError(problems[0] + more)
-
-
-def _check_identity(path: Path, records: list[dict[str, Any]]) -> tuple[str, str, int]:
+def _check_identity(path: Path, df: pd.DataFrame) -> tuple[str, str, int]:
     """Every row must name the same study/subject/session, agreeing with the file name."""
-    keys = {(r["study"], r["subject"], r["session"]) for r in records}
+    keys = {
+        (str(st), str(sj), int(se))
+        for st, sj, se in df[["study", "subject", "session"]]
+        .drop_duplicates()
+        .itertuples(index=False)
+    }
     if len(keys) > 1:
         shown = ", ".join(f"{s}/{p}/{n}" for s, p, n in sorted(keys)[:3])
         raise InputError(f"rows name more than one study/subject/session ({shown})")
@@ -566,25 +469,52 @@ def load_dataset(
     by_key: dict[tuple[str, str, int], str] = {}
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
-    for i, path in enumerate(files, start=1):
+    docs: list[tuple[Path, dict[str, Any]]] = []
+    read: dict[int, Rows] = {}
+    unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
+    for i, path in enumerate(files):
         meta_path = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
         doc = _metadata_doc(meta_path) or {}
+        docs.append((meta_path, doc))
         try:
-            records, digest, version = _read_session_file(path, problems, session_responder(doc))
+            read[i] = read_rows(path, session_responder(doc))
+        except VibrotexError as exc:
+            unread[i] = (Problem(str(path), exc.message), True)
+        except OSError as exc:
+            unread[i] = (Problem(str(path), f"cannot read ({exc.strerror})"), False)
+    typed = typed_frames(read)
+    for i, path in enumerate(files):
+        meta_path, doc = docs[i]
+        if i in unread:
+            problem, counted = unread[i]
+            problems.append(problem)
+            if progress and counted:
+                progress(i + 1, len(files), path.name)
+            continue
+        rows = read[i]
+        problems.extend(Problem(str(path), why, "warning") for why in rows.warnings)
+        digest, version = rows.digest, rows.version
+        try:
+            result = typed[i]
+            if isinstance(result, VibrotexError):
+                raise result
+            df = result
             if digest in by_hash:
                 raise InputError(f"duplicate: identical to {by_hash[digest]}")
-            if not records:
+            if df.empty:
                 problems.append(Problem(str(path), "no trials", "warning"))
                 by_hash[digest] = path.name
                 continue
-            key = _check_identity(path, records)
+            key = _check_identity(path, df)
             if study is not None and key[0] != study:
                 problems.append(
                     Problem(str(path), f"study {key[0]!r}, not {study!r}; left out", "warning")
                 )
+                if progress:
+                    progress(i + 1, len(files), path.name)
                 continue
-            check_rows(records)
-            check_against_metadata(records, doc)
+            check_rows(df)
+            check_against_metadata(df, doc)
             if key in by_key:
                 raise InputError(
                     f"duplicate: study {key[0]!r}, subject {key[1]!r}, "
@@ -593,19 +523,16 @@ def load_dataset(
         except VibrotexError as exc:
             problems.append(Problem(str(path), exc.message))
             if progress:
-                progress(i, len(files), path.name)
-            continue
-        except OSError as exc:
-            problems.append(Problem(str(path), f"cannot read ({exc.strerror})"))
+                progress(i + 1, len(files), path.name)
             continue
         by_key[key] = path.name
         by_hash[digest] = path.name
         if version == 1:
-            reasons = v1_notes(doc, records[0]["responder"])
+            reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
         session_settings, status = _read_metadata(meta_path, problems)
         per_session_settings.append((path.name, session_settings))
-        df = pd.DataFrame.from_records(records, columns=list(TRIAL_COLUMNS))
+        n_rows = len(df)
         responders = set(df["responder"]) | metadata_responders(doc)
         not_done = not_completed_counts(df)
         df = completed_rows(df)
@@ -630,7 +557,7 @@ def load_dataset(
                 key[0],
                 key[1],
                 key[2],
-                len(records),
+                n_rows,
                 int(df["rated"].sum()),
                 digest,
                 str(meta_path) if meta_path.exists() else None,
@@ -643,7 +570,7 @@ def load_dataset(
             )
         )
         if progress:
-            progress(i, len(files), path.name)
+            progress(i + 1, len(files), path.name)
     check_one_study(sessions)
     if not frames:
         why = f"; {len(problems)} problem(s), first: {problems[0]}" if problems else ""
