@@ -265,7 +265,9 @@ def sync_filesystem(path: str | os.PathLike[str]) -> bool:
     fn = _syncfs()
     if fn is not None:
         try:
-            fd = os.open(path, os.O_RDONLY)
+            # the folder itself, never what a link or a FIFO in its place points to
+            flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0)
+            fd = os.open(path, flags | getattr(os, "O_NOFOLLOW", 0))
         except OSError:  # pragma: no cover - a vanished folder: nothing of ours to flush
             return True
         try:

@@ -158,3 +158,26 @@ def test_a_deeply_nested_metadata_file_is_a_warning(tmp_path, dataset):
     loaded = load_dataset(ds)  # v1: RecursionError
     assert any("nested too deeply" in p.reason for p in loaded.problems)
     assert len(loaded.sessions) == 3
+
+
+def test_a_data_file_that_is_a_link_is_refused(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "link")
+    f = first_file(ds)
+    real = tmp_path / "elsewhere.csv"
+    f.rename(real)
+    f.symlink_to(real)  # analysis.trialfiles reads with O_NOFOLLOW
+    _rejected(ds, "symbolic link")
+
+
+def test_the_flagged_row_is_the_one_explained(tmp_path, dataset):
+    ds = copy_dataset(dataset, tmp_path / "late")
+    picked = {}
+
+    def contradict(rows):
+        r = [r for r in rows if r["condition"] == "wood/linear/L4"][-1]  # the last such row
+        r["levels"] = "8"
+        picked["trial"] = r["trial"]
+        return rows
+
+    edit_rows(first_file(ds), contradict)
+    _rejected(ds, f"trial {picked['trial']}: condition 'wood/linear/L4' contradicts")

@@ -127,3 +127,18 @@ def test_write_batch_order_and_errors(tmp_path):
     with pytest.raises(InputError):
         fileio.write_batch([(tmp_path / "f" / "under-a-file", b"")])
     assert fileio.sync_filesystem(tmp_path) is True
+
+
+def test_a_cache_file_replaced_by_a_link_is_not_read_but_rebuilt(demo, tmp_path):
+    out = stimuli.prepare(demo, None, tmp_path)
+    s = next(iter(out.values()))
+    real = tmp_path / "elsewhere.vtc"
+    real.write_bytes(s.vtc_path.read_bytes())
+    s.vtc_path.unlink()
+    s.vtc_path.symlink_to(real)  # same bytes: only the link makes it not ours
+    with pytest.raises(InputError, match="symbolic link"):
+        s.texture  # noqa: B018 - reading it is the test
+    again = stimuli.prepare(demo, None, tmp_path)
+    rebuilt = [k for k, v in again.items() if v.computed]
+    assert rebuilt == [next(iter(out))]
+    assert not s.vtc_path.is_symlink() and s.vtc_path.read_bytes() == real.read_bytes()

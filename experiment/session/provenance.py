@@ -1,8 +1,7 @@
 """Provenance of a session: what it runs with, and whether that changed before a resume.
 
-* :func:`texture_provenance` and :func:`curve_files`: the textures (SHA-256 of each file, or
-  of a synthetic texture's samples) and the threshold-curve files a session uses, recorded in
-  its metadata;
+* :func:`texture_provenance`: the textures (SHA-256 of each file, or of a synthetic
+  texture's samples) a session uses, recorded in its metadata;
 * :func:`condition_catalogue`: what each condition id of the protocol stands for, recorded so
   that the analysis can check every row against it (:mod:`analysis.consistency`);
 * :func:`changed_provenance`: what changed since a session started (``--resume`` refuses it);
@@ -24,7 +23,6 @@ from experiment.session import stimuli as st
 __all__ = [
     "changed_provenance",
     "condition_catalogue",
-    "curve_files",
     "protocol_url",
     "sha256_file",
     "texture_provenance",
@@ -37,16 +35,6 @@ def sha256_file(path: Any) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def curve_files(protocol: Any) -> list[str]:
-    """The threshold-curve files (not shipped names) the protocol's conditions use."""
-    files = {
-        str(c.codec["curve"])
-        for c in protocol.conditions
-        if str(c.method).startswith("threshold") and Path(str(c.codec["curve"])).is_absolute()
-    }
-    return sorted(files)
 
 
 def texture_provenance(protocol: Any) -> list[dict[str, str]]:

@@ -46,7 +46,7 @@ import numpy as np
 
 from experiment import CODEC_VERSION
 from experiment.errors import VibrotexError
-from experiment.fileio import write_batch
+from experiment.fileio import read_bounded, write_batch
 from experiment.protocol.model import Condition, Protocol
 
 __all__ = [
@@ -194,7 +194,7 @@ class Stimulus:
         # our own cache entry, checked against its SHA-256 when prepared: not bounded by the
         # expansion limit for files of unknown origin (a texture truncated to its mean is a
         # header of ~170 bytes whatever its length)
-        data = self.vtc_path.read_bytes()
+        data = read_bounded(self.vtc_path, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
         return decode(data, source=str(self.vtc_path), max_expansion=None).texture
 
     @cached_property
@@ -223,10 +223,13 @@ def _table_bytes(table: Any) -> bytes:
 
 
 def _load_table(path: Path) -> Any:
+    import io
+
     from experiment.display.table import DisplayTable
 
+    data = read_bounded(path, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             return DisplayTable(
                 heights=z["heights"].astype(np.int16),
                 dx_um=float(z["dx_um"]),
@@ -244,22 +247,41 @@ def _entry_paths(cache: Path, sid: str) -> tuple[Path, Path, Path]:
     return d / f"{sid}.vtc", d / f"{sid}.table.npz", d / f"{sid}.json"
 
 
+#: Largest cache file read back (a display table of a long texture is a few MB; the
+#: ``.json`` of an entry a few kB). A larger one is not ours: the entry is built again.
+MAX_CACHE_FILE_BYTES = 1 << 30
+MAX_ENTRY_JSON_BYTES = 1 << 20
+
+
 def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
+    """The cache entry ``sid`` if its files are whole and ours, else None (built again).
+
+    Each file is read as the analysis reads data files (:func:`experiment.fileio.read_bounded`:
+    no symbolic links, regular files only, never more than a bound): the ``.vtc`` no larger
+    than the entry records, so a cache folder someone else can write cannot make a session
+    read a FIFO, a device or a file elsewhere."""
     vtc, table, meta = _entry_paths(cache, sid)
     if not (meta.is_file() and vtc.is_file() and table.is_file()):
         return None
     try:
-        entry = json.loads(meta.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        entry = json.loads(read_bounded(meta, MAX_ENTRY_JSON_BYTES, follow_symlinks=False))
+    except (VibrotexError, ValueError):
+        return None
+    if not isinstance(entry, dict):
         return None
     if entry.get("format") != ENTRY_FORMAT or entry.get("id") != sid:
         return None
+    n_vtc = entry.get("vtc_bytes")
+    if not isinstance(n_vtc, int) or isinstance(n_vtc, bool) or not 0 <= n_vtc:
+        return None
     try:
-        if hashlib.sha256(vtc.read_bytes()).hexdigest() != entry.get("vtc_sha256"):
+        data = read_bounded(vtc, min(n_vtc, MAX_CACHE_FILE_BYTES), follow_symlinks=False)
+        if hashlib.sha256(data).hexdigest() != entry.get("vtc_sha256"):
             return None
-        if hashlib.sha256(table.read_bytes()).hexdigest() != entry.get("table_sha256"):
+        data = read_bounded(table, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
+        if hashlib.sha256(data).hexdigest() != entry.get("table_sha256"):
             return None
-    except OSError:
+    except VibrotexError:
         return None
     return entry
 
