@@ -49,7 +49,7 @@ warnings: | $(BUILD)
 	  if command -v $$cc >/dev/null 2>&1; then found=1; \
 	    for f in $(CORE_SRC) $(HOST_SRC) host/testlib.c bench/bench_refresh.c bench/size_probe.c \
 	             fuzz/fuzz_frame.c; do \
-	      $$cc $(STD) $(WARN) -O2 -Icore -Ihost -c $$f -o $(BUILD)/warn.o; \
+	      $$cc $(STD) $(WARN) -O2 $(DEFS) -Icore -Ihost -c $$f -o $(BUILD)/warn.o; \
 	    done; echo "$$cc: -std=c11 $(WARN): clean"; fi; done; \
 	  rm -f $(BUILD)/warn.o; test $$found = 1
 

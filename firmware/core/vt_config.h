@@ -15,6 +15,8 @@
 #ifndef VT_CONFIG_H
 #define VT_CONFIG_H
 
+#include "vt_wire.h"
+
 /* Table slots (Caps.slots, 1..254). */
 #ifndef VT_SLOTS
 #define VT_SLOTS 8
@@ -35,6 +37,21 @@
  * core's unit of time (vt_device.c). */
 #ifndef VT_REFRESH_HZ
 #define VT_REFRESH_HZ 3000
+#endif
+
+/* Wire-protocol extension 1, the time-signal mode (docs/wire-protocol.md, section 8): on
+ * unless -DVT_NO_TIME_SIGNAL, which builds a device of version 1 without extensions (it
+ * answers the 8-byte Hello with BAD_LENGTH and PlaySignal with UNKNOWN_TYPE). */
+#ifdef VT_NO_TIME_SIGNAL
+#define VT_FEATURES 0u
+#else
+#define VT_FEATURES VT_FEATURE_TIME_SIGNAL
+#endif
+
+/* The rate at which a signal plays (Caps.signal_rate_hz): one sample every
+ * VT_REFRESH_HZ / VT_SIGNAL_RATE_HZ refreshes, a whole number. */
+#ifndef VT_SIGNAL_RATE_HZ
+#define VT_SIGNAL_RATE_HZ VT_REFRESH_HZ
 #endif
 
 /* Resolution of the output stage (Caps.dac_bits). */
@@ -80,6 +97,10 @@
 #endif
 #if VT_REFRESH_HZ < 500 || VT_REFRESH_HZ > 100000 || VT_REFRESH_HZ % 500 != 0
 #error "VT_REFRESH_HZ must be a multiple of 500 in 500..100000"
+#endif
+#if VT_SIGNAL_RATE_HZ < 1 || VT_SIGNAL_RATE_HZ > VT_REFRESH_HZ || \
+    VT_REFRESH_HZ % VT_SIGNAL_RATE_HZ != 0
+#error "VT_SIGNAL_RATE_HZ must divide VT_REFRESH_HZ (a whole number of refreshes per sample)"
 #endif
 #if VT_DAC_BITS < 1 || VT_DAC_BITS > 32
 #error "VT_DAC_BITS must be in 1..32"

@@ -22,6 +22,11 @@
  * 2k-1 (the middle of the period, as the emulator's replay assumes). A ramp of ms
  * milliseconds lasts ms * fs / 500 u. The gain is Q31 and the ramped height Q16 before the
  * final rounding, both within 2^-16 counts of the exact product.
+ *
+ * Time signals (extension 1, section 8): PlaySignal plays the selected table by time from
+ * the next refresh k0, sample (k - k0) / D at refresh k (D = VT_REFRESH_HZ /
+ * VT_SIGNAL_RATE_HZ), through the same ramp gain, then 0; after its last sample the device
+ * is idle again by itself (unless a fault ramp runs: that one ends in FAULT as always).
  */
 #include "vt_device.h"
 
@@ -39,6 +44,8 @@
 #define ONE_Q31 (UINT32_C(1) << 31)
 #define U_PER_MS (VT_REFRESH_HZ / 500)
 #define FAULT_RAMP_MS 20 /* heartbeat, link lost, Hello while playing */
+#define SIGNAL_D (VT_REFRESH_HZ / VT_SIGNAL_RATE_HZ) /* refreshes per signal sample */
+#define HAS_TIME_SIGNAL ((VT_FEATURES & VT_FEATURE_TIME_SIGNAL) != 0)
 
 /* ----------------------------------------------------------------- little helpers */
 
@@ -207,7 +214,8 @@ VT_FAST static uint32_t gain_at(const vt_device *d, int64_t u)
     return (uint32_t)(((uint64_t)d->ramp_g0 * (uint64_t)left) / (uint64_t)d->ramp_len);
 }
 
-/* The output at pos for refresh 2k = two_k; *ramped: rendered with a gain below 1. */
+/* The output at pos for refresh 2k = two_k (k = d->k); *ramped: rendered with a gain below
+ * 1. A time signal outputs sample (k - k0) / D while there is one, then 0. */
 VT_FAST static int16_t render(const vt_device *d, int32_t pos, int64_t two_k, uint8_t *ramped)
 {
     uint8_t b = d->slot_buf[d->slot];
@@ -215,8 +223,15 @@ VT_FAST static int16_t render(const vt_device *d, int32_t pos, int64_t two_k, ui
     *ramped = g != ONE_Q31;
     if (b == VT_NO_BUF)
         return 0;
-    int64_t den;
-    int64_t num = vt_sample(d->buf[b], &d->info[b], pos, &den);
+    int64_t den = 1, num;
+    if (d->signal) {
+        uint64_t n = (d->k - d->k0) / SIGNAL_D;
+        if (n >= d->info[b].n)
+            return 0;
+        num = d->buf[b][n];
+    } else {
+        num = vt_sample(d->buf[b], &d->info[b], pos, &den);
+    }
     if (g == ONE_Q31)
         return (int16_t)rhe(num, den);
     int64_t q = fdiv(num, den);
@@ -279,6 +294,22 @@ int vt_active(const vt_device *d)
 
 /* ----------------------------------------------------------------- refresh (interrupt) */
 
+/* After refresh d->k of a time signal: the refresh of its last sample (or any later one)
+ * ends it, idle with output 0, unless a fault ramp runs (it ends in FAULT). */
+VT_FAST static void finish_signal(vt_device *d)
+{
+    if (d->state == VT_STOPPING && d->ramp_on && d->ramp_fault != VT_FAULT_NONE)
+        return;
+    uint8_t b = d->slot_buf[d->slot];
+    uint64_t n = b == VT_NO_BUF ? 0 : d->info[b].n;
+    if (d->k - d->k0 + 1 >= n * SIGNAL_D) {
+        d->state = VT_IDLE;
+        d->ramp_on = 0;
+        d->signal = 0;
+        d->last_output = 0;
+    }
+}
+
 VT_FAST int vt_refresh(vt_device *d, int32_t pos_nm, int16_t *out)
 {
     int64_t two_k = 2 * (int64_t)d->k;
@@ -299,6 +330,8 @@ VT_FAST int vt_refresh(vt_device *d, int32_t pos_nm, int16_t *out)
             d->last_output = 0;
         }
     }
+    if (rendering && d->signal && (d->state == VT_PLAYING || d->state == VT_STOPPING))
+        finish_signal(d);
     d->k++;
     d->refreshes++;
     *out = o;
@@ -409,7 +442,9 @@ static size_t ack(vt_device *d, uint8_t type, uint8_t status, uint32_t value)
     return 6;
 }
 
-static size_t caps(vt_device *d)
+/* Caps; ext: the Hello had 8 bytes, so the extension block follows the name (features: the
+ * bits the host asked for that this build has, and the signal rate). */
+static size_t caps(vt_device *d, int ext, uint32_t extensions)
 {
     static const char name[] = VT_NAME;
     _Static_assert(sizeof name - 1 <= VT_NAME_MAX, "VT_NAME is longer than 64 bytes");
@@ -425,7 +460,12 @@ static size_t caps(vt_device *d)
     wr32(b + 28, VT_DEADLINE_US);
     b[32] = (uint8_t)(sizeof name - 1);
     memcpy(b + 33, name, sizeof name - 1);
-    return 33 + sizeof name - 1;
+    size_t len = 33 + sizeof name - 1;
+    if (!ext)
+        return len;
+    wr32(b + len, extensions & VT_FEATURES);
+    wr32(b + len + 4, VT_SIGNAL_RATE_HZ);
+    return len + VT_CAPS_EXT;
 }
 
 static size_t status_report(vt_device *d)
@@ -446,9 +486,10 @@ static size_t status_report(vt_device *d)
     return VT_STATUS_BODY;
 }
 
-static size_t do_hello(vt_device *d, const uint8_t *q)
+static size_t do_hello(vt_device *d, const uint8_t *q, size_t n)
 {
     uint16_t version = rd16(q), hb = rd16(q + 2);
+    uint32_t extensions = n == 8 ? rd32(q + 4) : 0;
     if (version != VT_PROTOCOL_VERSION)
         return ack(d, VT_HELLO, VT_BAD_VERSION, VT_PROTOCOL_VERSION);
     lock(d);
@@ -462,7 +503,7 @@ static size_t do_hello(vt_device *d, const uint8_t *q)
     d->decimation = 0;
     unlock(d);
     d->up_active = 0;
-    return caps(d);
+    return caps(d, n == 8, extensions);
 }
 
 static uint8_t free_buffer(const vt_device *d)
@@ -577,11 +618,12 @@ static size_t do_read_table(vt_device *d, const uint8_t *q)
     return 5 + 2 * (size_t)count;
 }
 
-/* Expected body length of a request type; -1: variable (Chunk), -2: not a request. */
+/* Expected body length of a request type; -1: variable (Chunk), -2: not a request, -3:
+ * Hello (4 bytes, or 8 with extensions on a build that has any). */
 static int body_length(uint8_t type)
 {
     switch (type) {
-    case VT_HELLO: return 4;
+    case VT_HELLO: return VT_FEATURES != 0u ? -3 : 4;
     case VT_PING: return 4;
     case VT_BEGIN_UPLOAD: return 25;
     case VT_CHUNK: return -1;
@@ -594,6 +636,7 @@ static int body_length(uint8_t type)
     case VT_TELEMETRY_CONTROL: return 2;
     case VT_CLEAR_FAULT: return 0;
     case VT_READ_TABLE: return 7;
+    case VT_PLAY_SIGNAL: return HAS_TIME_SIGNAL ? 0 : -2;
     default: return -2;
     }
 }
@@ -605,12 +648,15 @@ static size_t execute(vt_device *d, uint8_t type, const uint8_t *q, size_t n, ui
     int want = body_length(type);
     if (want == -2)
         return ack(d, type, VT_UNKNOWN_TYPE, 0);
-    if (want == -1 ? (n < 5 || (n - 5) % 2 != 0) : n != (size_t)want)
+    int bad = want == -1   ? n < 5 || (n - 5) % 2 != 0
+              : want == -3 ? n != 4 && n != 8
+                           : n != (size_t)want;
+    if (bad)
         return ack(d, type, VT_BAD_LENGTH, 0);
     size_t len;
     switch (type) {
     case VT_HELLO:
-        len = do_hello(d, q);
+        len = do_hello(d, q, n);
         if (len != 6)
             *reply_type = VT_CAPS;
         return len;
@@ -636,7 +682,8 @@ static size_t execute(vt_device *d, uint8_t type, const uint8_t *q, size_t n, ui
         unlock(d);
         return ack(d, type, VT_OK, 0);
     }
-    case VT_PLAY: {
+    case VT_PLAY:
+    case VT_PLAY_SIGNAL: { /* by position, or (extension 1) by time from the next refresh */
         uint8_t status = VT_OK;
         uint32_t value = 0;
         lock(d);
@@ -648,6 +695,8 @@ static size_t execute(vt_device *d, uint8_t type, const uint8_t *q, size_t n, ui
         } else {
             d->state = VT_PLAYING;
             d->ramp_on = 0;
+            d->signal = type == VT_PLAY_SIGNAL;
+            d->k0 = d->k;
         }
         unlock(d);
         return ack(d, type, status, value);

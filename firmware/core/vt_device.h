@@ -1,5 +1,6 @@
 /*
- * vt_device.h - the device side of the vibrotex wire protocol, version 1, in portable C11.
+ * vt_device.h - the device side of the vibrotex wire protocol, version 1 with extension 1
+ * (the time-signal mode; none with -DVT_NO_TIME_SIGNAL), in portable C11.
  *
  * The core knows nothing of its hardware: a board (or the POSIX host build) hands it the
  * bytes that arrived from the host, calls vt_refresh() once per refresh period with the
@@ -72,8 +73,10 @@ typedef struct {
 
 #define VT_NO_BUF 0xFFu
 #define VT_RAW_MAX_(a, b) ((a) > (b) ? (a) : (b))
-/* Largest reply body: TableData with max_chunk samples, or Caps with a 64-byte name. */
-#define VT_REPLY_BODY_MAX VT_RAW_MAX_(5u + 2u * VT_MAX_CHUNK, VT_CAPS_FIXED + 1u + VT_NAME_MAX)
+/* Largest reply body: TableData with max_chunk samples, or Caps with a 64-byte name and the
+ * extension block. */
+#define VT_REPLY_BODY_MAX \
+    VT_RAW_MAX_(5u + 2u * VT_MAX_CHUNK, VT_CAPS_FIXED + 1u + VT_NAME_MAX + VT_CAPS_EXT)
 /* Largest unsolicited body: a full Telemetry frame (FaultReport and Nak are shorter). */
 #define VT_ASYNC_BODY_MAX VT_RAW_MAX_(2u + VT_TELEMETRY_RECORD * VT_TELEMETRY_PER_FRAME, 32u)
 #define VT_TX_RAW_MAX (VT_RAW_MAX_(VT_REPLY_BODY_MAX, VT_ASYNC_BODY_MAX) + 4u)
@@ -96,6 +99,8 @@ typedef struct vt_device {
      * refresh periods ("half-ticks"): refresh k happens at 2k, a request handled
      * between refresh k-1 and k at 2k-1. */
     uint8_t state, fault, slot;
+    uint8_t signal; /* PLAYING/STOPPING a time signal (extension 1): by time, not position */
+    uint64_t k0;    /* the signal's first refresh */
     uint16_t heartbeat_ms;
     int64_t heartbeat_u;
     uint16_t decimation;

@@ -1,5 +1,6 @@
 /*
- * vt_wire.h - constants of the vibrotex wire protocol, version 1 (docs/wire-protocol.md).
+ * vt_wire.h - constants of the vibrotex wire protocol, version 1 with extension 1
+ * (docs/wire-protocol.md).
  *
  * The same numbers as experiment/display/framing.py and messages.py; the tests on the
  * host check the two sides against each other on the wire.
@@ -29,7 +30,8 @@ enum {
     VT_GET_STATUS = 0x0A,
     VT_TELEMETRY_CONTROL = 0x0B,
     VT_CLEAR_FAULT = 0x0C,
-    VT_READ_TABLE = 0x0D
+    VT_READ_TABLE = 0x0D,
+    VT_PLAY_SIGNAL = 0x0E /* extension 1 (section 8) */
 };
 
 /* Device to host. */
@@ -78,5 +80,9 @@ enum { VT_NAK_BAD_FRAME = 1, VT_NAK_UNKNOWN_TYPE = 2, VT_NAK_BAD_LENGTH = 3 };
 #define VT_TELEMETRY_RECORD 13u
 #define VT_CAPS_FIXED 32u /* Caps body without name_len and name */
 #define VT_NAME_MAX 64u
+#define VT_CAPS_EXT 8u /* the extension block after name: features u32, signal_rate_hz u32 */
+
+/* Feature bits of Hello.extensions and Caps.features (section 8). */
+#define VT_FEATURE_TIME_SIGNAL (1u << 0)
 
 #endif /* VT_WIRE_H */

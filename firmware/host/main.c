@@ -518,15 +518,21 @@ static void usage(FILE *f)
             "--caps prints the compiled-in capabilities and sizes as JSON.\n");
 }
 
+/* features and signal_rate_hz as the driver reports a device's Caps: the extension names
+ * (wire-protocol section 8), and the signal rate only with the time-signal mode. */
 static void print_caps(void)
 {
+    char rate[16] = "null";
+    if (VT_FEATURES & VT_FEATURE_TIME_SIGNAL)
+        snprintf(rate, sizeof rate, "%d", VT_SIGNAL_RATE_HZ);
     printf("{\"name\": \"%s\", \"protocol\": %u, \"refresh_hz\": %d, \"dac_bits\": %d, "
            "\"travel_um\": %d, \"max_table\": %ld, \"max_chunk\": %d, \"slots\": %d, "
-           "\"deadline_us\": %d, \"telemetry_ring\": %d, \"sizeof_device\": %zu, "
-           "\"table_bytes\": %zu}\n",
+           "\"deadline_us\": %d, \"features\": [%s], \"signal_rate_hz\": %s, "
+           "\"telemetry_ring\": %d, \"sizeof_device\": %zu, \"table_bytes\": %zu}\n",
            VT_NAME, VT_PROTOCOL_VERSION, VT_REFRESH_HZ, VT_DAC_BITS, VT_TRAVEL_UM,
-           (long)VT_MAX_TABLE, VT_MAX_CHUNK, VT_SLOTS, VT_DEADLINE_US, VT_TELEMETRY_RING,
-           sizeof(vt_device), sizeof dev.buf);
+           (long)VT_MAX_TABLE, VT_MAX_CHUNK, VT_SLOTS, VT_DEADLINE_US,
+           (VT_FEATURES & VT_FEATURE_TIME_SIGNAL) ? "\"time_signal\"" : "", rate,
+           VT_TELEMETRY_RING, sizeof(vt_device), sizeof dev.buf);
 }
 
 static void parse(int argc, char **argv)

@@ -87,12 +87,14 @@ uint64_t tl_next_k(void) { return dev.k; }
 
 size_t tl_sizeof_device(void) { return sizeof dev; }
 
-/* refresh_hz, dac_bits, travel_um, max_table, max_chunk, slots, deadline_us, ring */
+/* refresh_hz, dac_bits, travel_um, max_table, max_chunk, slots, deadline_us, ring,
+ * features (the extension bits of the build), signal_rate_hz */
 int tl_config(uint32_t *v, size_t n)
 {
-    const uint32_t c[8] = {VT_REFRESH_HZ, VT_DAC_BITS, VT_TRAVEL_UM, VT_MAX_TABLE,
-                           VT_MAX_CHUNK,  VT_SLOTS,    VT_DEADLINE_US, VT_TELEMETRY_RING};
-    for (size_t i = 0; i < n && i < 8; i++)
+    const uint32_t c[10] = {VT_REFRESH_HZ, VT_DAC_BITS, VT_TRAVEL_UM,      VT_MAX_TABLE,
+                            VT_MAX_CHUNK,  VT_SLOTS,    VT_DEADLINE_US,    VT_TELEMETRY_RING,
+                            VT_FEATURES,   VT_SIGNAL_RATE_HZ};
+    for (size_t i = 0; i < n && i < 10; i++)
         v[i] = c[i];
-    return 8;
+    return 10;
 }
