@@ -66,6 +66,8 @@ class CoreLib:
         lib = ctypes.CDLL(str(path))
         lib.tl_rx.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
         lib.tl_refresh.argtypes = [ctypes.c_int32, ctypes.c_uint32, ctypes.POINTER(ctypes.c_int16)]
+        lib.tl_skip.argtypes = [ctypes.c_uint64]
+        lib.tl_skip.restype = None
         lib.tl_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
         lib.tl_take.restype = ctypes.c_size_t
         lib.tl_next_k.restype = ctypes.c_uint64
@@ -80,8 +82,6 @@ class CoreLib:
         lib.vt_cobs_decode.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
         lib.vt_cobs_decode.restype = ctypes.c_size_t
         self.lib = lib
-        vals = (ctypes.c_uint32 * 8)()
-        lib.tl_config(vals, 8)
         keys = (
             "refresh_hz",
             "dac_bits",
@@ -91,7 +91,11 @@ class CoreLib:
             "slots",
             "deadline_us",
             "telemetry_ring",
+            "features",  # the build's extension bits (wire-protocol section 8)
+            "signal_rate_hz",
         )
+        vals = (ctypes.c_uint32 * len(keys))()
+        lib.tl_config(vals, len(keys))
         self.config = dict(zip(keys, list(vals), strict=True))
         self._out = ctypes.create_string_buffer(1 << 22)
 
@@ -136,9 +140,13 @@ class CoreLib:
 
 
 def emulator_config(core: CoreLib, **kw) -> EmulatorConfig:
-    """An emulator whose Caps are the firmware's (so Caps replies compare byte for byte)."""
+    """An emulator whose Caps are the firmware's (so Caps replies compare byte for byte):
+    with extension 1 when the core was built with it (``time_signal`` overrides that)."""
     c = core.config
-    kw.setdefault("time_signal", False)  # the firmware implements version 1 without extensions
+    time_signal = bool(c["features"] & m.FEATURE_TIME_SIGNAL)
+    if time_signal and c["signal_rate_hz"] != c["refresh_hz"]:
+        raise ValueError("the emulator plays a signal at its refresh rate only (D = 1)")
+    kw.setdefault("time_signal", time_signal)
     return EmulatorConfig(
         refresh_hz=float(c["refresh_hz"]),
         dac_bits=c["dac_bits"],
@@ -200,6 +208,8 @@ class Twin:
         self.e_frames: list[tuple[int, Frame | Garbled]] = []
         self.c_out: dict[int, tuple[bool, int]] = {}  # k -> (ramped, out)
         self.played: dict[int, tuple[np.ndarray, float]] = {}  # k -> (heights, dx_um)
+        self.signal_k0: dict[int, int] = {}  # k -> first refresh of the time signal it played
+        self._k0: int | None = None  # the running time signal's first refresh (None: position)
         self._pending: dict[int, tuple[np.ndarray, float]] = {}
         self.committed: dict[int, tuple[np.ndarray, float]] = {}
         self.selected: int | None = None
@@ -226,6 +236,8 @@ class Twin:
                 self.c_out[k] = (ramped, out)
                 if self.selected in self.committed:
                     self.played[k] = self.committed[self.selected]
+                if self._k0 is not None:
+                    self.signal_k0[k] = self._k0
             self.e.tick((k + 0.25) / self.fs)
         self._collect()
 
@@ -279,6 +291,10 @@ class Twin:
             self.committed[msg.slot] = self._pending.pop(msg.slot)
         elif isinstance(msg, m.Select):
             self.selected = msg.slot
+        elif isinstance(msg, m.Play):
+            self._k0 = None
+        elif isinstance(msg, m.PlaySignal):
+            self._k0 = self.c.next_k  # the next refresh (the reply came before it)
         elif isinstance(msg, m.Hello):
             self._pending.clear()
 
@@ -355,6 +371,19 @@ def exact_height(heights: np.ndarray, dx_um: float, pos_nm: int) -> Fraction:
     return e(i) + (e(i + 1) - e(i)) * (s - fl)
 
 
+def expected_height(twin: Twin, k: int) -> tuple[Fraction, float]:
+    """What refresh k played at full gain, exactly, and the tolerance of that value: by
+    position (:func:`exact_height`, :func:`spacing_tolerance`) or, in a time signal (wire
+    protocol section 8, D = 1), sample k - k0 of the table or 0 after its end (exact)."""
+    heights, dx = twin.played[k]
+    if k in twin.signal_k0:
+        c = twin.c.config
+        n = (k - twin.signal_k0[k]) * c["signal_rate_hz"] // c["refresh_hz"]
+        return Fraction(int(heights[n]) if n < len(heights) else 0), 0.0
+    pos = twin.pos_nm(k)
+    return exact_height(heights, dx, pos), spacing_tolerance(dx, pos)
+
+
 def near_tie(value: Fraction, eps: float) -> bool:
     """Whether value lies within eps of a half-integer (where two roundings may differ)."""
     frac = value - (value.numerator // value.denominator)
@@ -393,9 +422,7 @@ def compare_outputs(twin: Twin, record: dict) -> int:
     assert not missing, f"refreshes {missing[:5]} rendered by the firmware only"
     for k, (ramped, out) in twin.c_out.items():
         if not ramped:  # a second method: exact rational arithmetic, rounded half to even
-            heights, dx = twin.played[k]
-            value = exact_height(heights, dx, twin.pos_nm(k))
-            eps = spacing_tolerance(dx, twin.pos_nm(k))
+            value, eps = expected_height(twin, k)
             ok = out == round(value) or (abs(out - value) <= 0.5 + eps and near_tie(value, eps))
             assert ok, f"refresh {k}: firmware {out}, exact {float(value)}"
         diff = out - e_out[k]

@@ -344,17 +344,209 @@ def test_link_lost_and_hello_while_stopping_ramp_from_the_current_gain(core, tmp
     compare_streams(twin)
 
 
+# ------------------------------------------------------------------ extension 1: time signals
+
+
+def burst(n=450, f_hz=250.0, seed=3):
+    """A raised-cosine sine burst of n samples at 3 kHz, as vibrotex sends one (peak 32767
+    counts), plus a little noise so that no two samples repeat by chance."""
+    t = np.arange(n) / FS
+    env = np.sin(np.pi * np.arange(n) / (n - 1)) ** 2
+    rng = np.random.default_rng(seed)
+    y = 32000 * env * np.sin(2 * np.pi * f_hz * t) + 300 * rng.standard_normal(n) * env
+    return np.clip(np.rint(y), -32768, 32767).astype(np.int16)
+
+
+def signal_started(core, tmp_path, heartbeat_ms=0, heights=None):
+    twin = Twin(core, tmp_path)
+    caps_frame = twin.send(m.Hello(1, heartbeat_ms, m.FEATURE_TIME_SIGNAL))
+    assert caps_frame
+    twin.upload(0, burst() if heights is None else heights, 1e6 / FS)
+    twin.send(m.Select(0))
+    return twin
+
+
+def status_of(twin):
+    twin.send(m.GetStatus())
+    return frames_of(twin, m.StatusReport)[-1]
+
+
+def test_the_core_is_built_with_extension_1_at_one_sample_per_refresh(core):
+    assert core.config["features"] == m.FEATURE_TIME_SIGNAL
+    assert core.config["signal_rate_hz"] == core.config["refresh_hz"]
+
+
+def test_hello_with_extensions_gets_the_caps_extension_block(core, tmp_path):
+    twin = Twin(core, tmp_path)
+    for ext in (None, m.FEATURE_TIME_SIGNAL, 0, 0xFFFFFFFF, 0xFFFFFFFE):
+        twin.send(m.Hello(1, 250, ext))
+    twin.send(m.Hello(2, 250, m.FEATURE_TIME_SIGNAL))  # a wrong version: BAD_VERSION
+    for n in (5, 6, 7, 9):  # neither 4 nor 8 bytes: BAD_LENGTH, not executed
+        twin.raw(encode_frame(40 + n, m.Hello.TYPE, b"\x01\x00\x10\x00" + bytes(n - 4)))
+    compare_streams(twin)  # byte for byte the emulator's, with extension 1
+    caps = frames_of(twin, m.Caps)
+    assert [c.features for c in caps] == [None, 1, 0, 1, 0]
+    assert all(c.signal_rate_hz == FS for c in caps[1:]) and caps[0].signal_rate_hz == 0
+    assert all(c.heartbeat_ms == 250 for c in caps)
+    acks = [a for a in frames_of(twin, m.Ack) if a.request_type == m.Hello.TYPE]
+    assert [a.status for a in acks] == [m.Status.BAD_VERSION] + [m.Status.BAD_LENGTH] * 4
+
+
+def test_play_signal_plays_each_sample_once_by_time_then_idles(core, tmp_path):
+    sig = burst()
+    twin = signal_started(core, tmp_path)
+    twin.send(m.TelemetryControl(3))
+    twin.advance(20)
+    k0 = twin.c.next_k
+    twin.send(m.PlaySignal())
+    twin.advance(sig.size + 40)
+    # the closed form of section 8: out(k) = h[k - k0] for k0 <= k < k0 + N, and no more
+    # rendering after the refresh of the last sample; the hand position plays no part
+    assert sorted(twin.c_out) == list(range(k0, k0 + sig.size))
+    assert [twin.c_out[k] for k in sorted(twin.c_out)] == [(False, int(h)) for h in sig]
+    st = status_of(twin)
+    assert (st.state, st.output, st.fault) == (m.State.IDLE, 0, m.Fault.NONE)
+    assert compare_outputs(twin, twin.close()) == sig.size
+    compare_streams(twin)  # replies and telemetry (the position, still reported)
+
+
+def test_play_signal_refusals_and_play_by_position_after_it(core, tmp_path):
+    twin = Twin(core, tmp_path)
+    twin.send(m.Hello(1, 0, m.FEATURE_TIME_SIGNAL))
+    twin.send(m.PlaySignal())  # no table selected: NO_TABLE
+    twin.raw(encode_frame(77, m.PlaySignal.TYPE, b"\x00"))  # a body: BAD_LENGTH
+    heights = table(300, seed=9)
+    twin.upload(0, heights, 5.0)
+    twin.send(m.Select(0))
+    twin.send(m.Play())
+    twin.advance(30)
+    k0 = twin.c.next_k
+    twin.send(m.PlaySignal())  # while playing by position: the signal from its start
+    twin.advance(100)
+    twin.send(m.Play())  # by position again, mid-signal
+    twin.advance(400)
+    twin.link_lost()  # FAULT LINK_LOST ...
+    twin.advance(80)
+    twin.send(m.PlaySignal())  # ... refused with FAULT_ACTIVE (value: the fault)
+    twin.send(m.ClearFault())
+    twin.send(m.PlaySignal())
+    twin.advance(heights.size + 10)
+    acks = [a for a in frames_of(twin, m.Ack) if a.request_type == m.PlaySignal.TYPE]
+    assert [(a.status, a.value) for a in acks] == [
+        (m.Status.NO_TABLE, 0),
+        (m.Status.BAD_LENGTH, 0),
+        (m.Status.OK, 0),
+        (m.Status.FAULT_ACTIVE, m.Fault.LINK_LOST),
+        (m.Status.OK, 0),
+    ]
+    assert [twin.c_out[k][1] for k in range(k0, k0 + 100)] == heights[:100].tolist()
+    assert status_of(twin).state == m.State.IDLE
+    compare_outputs(twin, twin.close())
+    compare_streams(twin)
+
+
+def test_stop_ramps_a_signal_and_the_signal_end_cuts_the_ramp(core, tmp_path):
+    sig = np.full(600, 20000, np.int16)  # a 0.2 s step: the ramp's closed form is visible
+    twin = signal_started(core, tmp_path, heights=sig)
+    k0 = twin.c.next_k
+    twin.send(m.PlaySignal())
+    twin.advance(300)
+    k_stop = twin.c.next_k
+    twin.send(m.Stop(50))  # 150 refreshes down; the signal has 300 samples left
+    twin.advance(200)
+    a, length = 2 * k_stop - 1, 300  # half-ticks
+    ramp = [k for k in twin.c_out if k >= k_stop]
+    assert len(ramp) == 151 and twin.c_out[ramp[-1]][1] == 0
+    for k in ramp:
+        exact = 20000 * max(Fraction(0), 1 - Fraction(2 * k - a, length))
+        assert abs(twin.c_out[k][1] - exact) <= Fraction(1, 2) + Fraction(1, 2**15), k
+    assert all(twin.c_out[k] == (False, 20000) for k in range(k0, k_stop))
+    # a Stop ramp longer than what is left of the signal: the signal's end ends it, at 0
+    twin.send(m.PlaySignal())
+    k1 = twin.c.next_k
+    twin.advance(500)
+    twin.send(m.Stop(1000))
+    twin.advance(200)
+    last = max(twin.c_out)
+    assert last == k1 + sig.size - 1 and 0 < twin.c_out[last][1] < 20000
+    st = status_of(twin)
+    assert (st.state, st.output) == (m.State.IDLE, 0)
+    compare_outputs(twin, twin.close())
+    compare_streams(twin)
+
+
+def test_heartbeat_guards_a_signal_and_its_fault_ramp_outlives_the_signal(core, tmp_path):
+    sig = burst(330)
+    twin = signal_started(core, tmp_path, heartbeat_ms=100, heights=sig)
+    twin.send(m.TelemetryControl(1))
+    k0 = twin.c.next_k
+    twin.send(m.PlaySignal())  # the last sign of life: the watchdog expires 300 refreshes
+    twin.advance(400)  # later, 30 before the signal's end; the 60-refresh ramp outlives it
+    expiry = 2 * k0 - 1 + 100 * 6
+    for k in range(k0, k0 + sig.size):
+        ramped, out = twin.c_out[k]
+        g = max(Fraction(0), 1 - Fraction(2 * k - expiry, 120)) if 2 * k > expiry else 1
+        assert abs(out - sig[k - k0] * g) <= Fraction(1, 2) + Fraction(1, 2**15), k
+        assert ramped == (2 * k > expiry)
+    after = [k for k in twin.c_out if k >= k0 + sig.size]  # zeros until the ramp ends
+    assert after and all(twin.c_out[k][1] == 0 for k in after)
+    assert max(after) == -(-(expiry + 120) // 2)  # the refresh at gain 0 ends the ramp
+    st = status_of(twin)
+    assert (st.state, st.fault) == (m.State.FAULT, m.Fault.HEARTBEAT)
+    (report,) = frames_of(twin, m.FaultReport)
+    assert report.fault == m.Fault.HEARTBEAT
+    # a new Hello while a signal plays ramps it down over 20 ms, as by position
+    twin.send(m.Hello(1, 0, m.FEATURE_TIME_SIGNAL))
+    twin.send(m.PlaySignal())
+    twin.advance(50)
+    twin.send(m.Hello(1, 0, m.FEATURE_TIME_SIGNAL))
+    twin.advance(100)
+    assert status_of(twin).state == m.State.IDLE
+    compare_outputs(twin, twin.close())
+    compare_streams(twin)
+
+
+def test_a_stall_skips_signal_samples_by_time(core):
+    """vt_refresh_skip (a stall) moves time on: the samples of the skipped refreshes are
+    never played, and a stall past the end ends the signal at the next refresh."""
+    core.reset()
+    sig = burst(200)
+    data = sig.astype("<i2").tobytes()
+    for msg in [
+        m.Hello(1, 0, 1),
+        m.BeginUpload(0, sig.size, 1e6 / FS, 1e-3, zlib.crc32(data)),
+        m.Chunk(0, 0, data),
+        m.Commit(0),
+        m.Select(0),
+        m.PlaySignal(),
+    ]:
+        core.rx(encode_frame(1 + msg.TYPE, msg.TYPE, msg.encode()))
+    outs = [core.refresh(0, 0)[2] for _ in range(10)]
+    core.lib.tl_skip(50)
+    outs += [core.refresh(0, 0)[2] for _ in range(10)]
+    assert outs == sig[:10].tolist() + sig[60:70].tolist()
+    core.lib.tl_skip(1000)
+    assert core.refresh(0, 0) == (True, False, 0)  # past the end: 0, and idle after it
+    assert core.refresh(0, 0) == (False, False, 0)
+
+
 # ------------------------------------------------------------------ random sessions
 
 TABLES = [table(n, seed=n) for n in (1, 2, 37, 300, 1025)]
 DX = [5.0, 2.5, 0.5, 3.7, 11.0]
 
 ops = st.one_of(
-    st.tuples(st.just("hello"), st.sampled_from([0, 0, 20, 1000]), st.sampled_from([1, 1, 1, 2])),
+    st.tuples(
+        st.just("hello"),
+        st.sampled_from([0, 0, 20, 1000]),
+        st.sampled_from([1, 1, 1, 2]),
+        st.sampled_from([None, None, 1, 0, 3]),
+    ),
     st.tuples(st.just("upload"), st.integers(0, 8), st.integers(0, 4), st.integers(0, 4)),
     st.tuples(st.just("bad_upload"), st.integers(0, 7), st.sampled_from(["skip", "crc"])),
     st.tuples(st.just("select"), st.integers(0, 9)),
     st.tuples(st.just("play")),
+    st.tuples(st.just("play_signal")),
     st.tuples(st.just("stop"), st.sampled_from([0, 1, 20, 60])),
     st.tuples(st.just("telemetry"), st.sampled_from([0, 1, 7])),
     st.tuples(st.just("status")),
@@ -379,7 +571,7 @@ def test_random_sessions_match_the_emulator(core, tmp_path, program):
     last = None
     for op, *args in program:
         if op == "hello":
-            last = twin.send(m.Hello(args[1], args[0]))
+            last = twin.send(m.Hello(args[1], args[0], args[2]))
         elif op == "upload":
             twin.upload(args[0], TABLES[args[1]], DX[args[2]])
         elif op == "bad_upload":
@@ -392,6 +584,8 @@ def test_random_sessions_match_the_emulator(core, tmp_path, program):
             last = twin.send(m.Select(args[0]))
         elif op == "play":
             last = twin.send(m.Play())
+        elif op == "play_signal":
+            last = twin.send(m.PlaySignal())
         elif op == "stop":
             last = twin.send(m.Stop(args[0]))
         elif op == "telemetry":

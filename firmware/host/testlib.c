@@ -18,6 +18,7 @@ int tl_init(void);
 int tl_rx(const uint8_t *data, size_t n);
 int tl_link_lost(void);
 int tl_refresh(int32_t pos_nm, uint32_t latency_ns, int16_t *out);
+void tl_skip(uint64_t n);
 size_t tl_take(uint8_t *dst, size_t cap);
 uint64_t tl_next_k(void);
 size_t tl_sizeof_device(void);
@@ -73,6 +74,9 @@ int tl_refresh(int32_t pos_nm, uint32_t latency_ns, int16_t *o)
     vt_poll(&dev);
     return rendering | (dev.cur_ramped << 1);
 }
+
+/* A stall: n refreshes that could not be rendered. */
+void tl_skip(uint64_t n) { vt_refresh_skip(&dev, n); }
 
 size_t tl_take(uint8_t *dst, size_t cap)
 {
