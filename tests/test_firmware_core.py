@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from firmware_tools import (
     CoreLib,
+    build,
     GridHand,
     Twin,
     compare_outputs,
@@ -43,6 +44,12 @@ FS = 3000
 @pytest.fixture(scope="module")
 def core(firmware_build):
     return CoreLib(firmware_build / "libvibrotex_core.so")
+
+
+def core_variant(tmp_path_factory, defs: str) -> CoreLib:
+    """The core built with other compile-time options (its own folder, its own device)."""
+    dest = build(tmp_path_factory.mktemp("firmware-variant"), "lib", f"DEFS={defs}")
+    return CoreLib(dest / "libvibrotex_core.so")
 
 
 def table(n=700, seed=1):
@@ -528,6 +535,44 @@ def test_a_stall_skips_signal_samples_by_time(core):
     core.lib.tl_skip(1000)
     assert core.refresh(0, 0) == (True, False, 0)  # past the end: 0, and idle after it
     assert core.refresh(0, 0) == (False, False, 0)
+
+
+def test_a_build_without_the_extension_is_the_version_1_emulator(tmp_path_factory, tmp_path):
+    v1 = core_variant(tmp_path_factory, "-DVT_NO_TIME_SIGNAL")
+    assert v1.config["features"] == 0
+    twin = Twin(v1, tmp_path)  # against the emulator with time_signal=False
+    twin.send(m.Hello(1, 0, m.FEATURE_TIME_SIGNAL))  # BAD_LENGTH, not executed
+    twin.send(m.Hello(1, 0))
+    twin.upload(0, burst(), 1e6 / FS)
+    twin.send(m.Select(0))
+    twin.send(m.PlaySignal())  # UNKNOWN_TYPE
+    twin.advance(20)
+    compare_streams(twin)
+    acks = [a.status for a in frames_of(twin, m.Ack) if a.request_type in (1, 0x0E)]
+    assert acks == [m.Status.BAD_LENGTH, m.Status.UNKNOWN_TYPE]
+    assert frames_of(twin, m.Caps)[0].features is None and not twin.c_out
+
+
+def test_a_signal_rate_below_the_refresh_rate_holds_each_sample_d_refreshes(tmp_path_factory):
+    """-DVT_SIGNAL_RATE_HZ=1000 at 3 kHz: D = 3, out(k) = h[(k - k0) / 3] (section 8)."""
+    slow = core_variant(tmp_path_factory, "-DVT_SIGNAL_RATE_HZ=1000")
+    slow.reset()
+    sig = burst(150)
+    data = sig.astype("<i2").tobytes()
+    for msg in [
+        m.Hello(1, 0, 1),
+        m.BeginUpload(0, sig.size, 1000.0, 1e-3, zlib.crc32(data)),
+        m.Chunk(0, 0, data),
+        m.Commit(0),
+        m.Select(0),
+        m.PlaySignal(),
+    ]:
+        slow.rx(encode_frame(1 + msg.TYPE, msg.TYPE, msg.encode()))
+    caps = next(f for f in FrameDecoder().feed(slow.take()) if f.type == m.Caps.TYPE)
+    assert m.Caps.decode(caps.body).signal_rate_hz == 1000
+    outs = [slow.refresh(40_000_000, 0) for _ in range(3 * sig.size + 5)]
+    assert [o[2] for o in outs[: 3 * sig.size]] == np.repeat(sig, 3).tolist()
+    assert all(o[0] for o in outs[: 3 * sig.size]) and not any(o[0] for o in outs[3 * sig.size :])
 
 
 # ------------------------------------------------------------------ random sessions
