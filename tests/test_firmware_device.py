@@ -40,6 +40,7 @@ from experiment.display import messages as m
 from experiment.display.base import open_display
 from experiment.display.emulator import read_record
 from experiment.display.serial_link import DeviceDisconnected, DeviceFault, DeviceTimeout
+from experiment.display.signal import make_signal, sine_burst_um
 from experiment.display.table import make_table
 
 CLI = [sys.executable, "-m", "experiment.cli"]
@@ -118,6 +119,18 @@ def test_a_driven_session_replays_identically_through_the_emulator(
     assert st["state"] == "playing" and st["slot"] == 3
     d.stop(30)
     time.sleep(0.1)
+    # extension 1: a burst played by time, ending by itself; then by position again
+    assert caps["features"] == ["time_signal"] and caps["signal_rate_hz"] == FS
+    sig = make_signal(sine_burst_um(250.0, 1.0, 0.1, 0.02, FS), FS)
+    d.upload(5, sig)
+    d.select(5)
+    d.play_signal()
+    time.sleep(0.25)
+    assert d.status()["state"] == "idle"
+    d.play_signal()  # and one cut short by Stop
+    time.sleep(0.03)
+    d.stop(10)
+    d.select(0)
     d.play()
     time.sleep(0.1)
     d.set_telemetry(0)
@@ -127,9 +140,15 @@ def test_a_driven_session_replays_identically_through_the_emulator(
 
     r = replay(rec, traj, device_caps(binary), tmp_path)
     fw = r["firmware"]
-    assert [t["data"] for t in fw["tables"]] == [table.to_bytes(), other.to_bytes()]  # bit for bit
-    assert [t["crc32"] for t in fw["tables"]] == [table.crc32, other.crc32]
-    assert compare_replay(r) > 1500  # at least the 0.6 s of sleeps above, at 3 kHz
+    tables = [table, other, sig]
+    assert [t["data"] for t in fw["tables"]] == [t.to_bytes() for t in tables]  # bit for bit
+    assert [t["crc32"] for t in fw["tables"]] == [t.crc32 for t in tables]
+    assert compare_replay(r) > 1800  # at least the 0.6 s of sleeps above, at 3 kHz
+    # the first burst: every sample once, at consecutive refreshes, then idle
+    out, index = fw["out"], fw["index"]  # the rendered refreshes, in order
+    h = sig.heights
+    starts = [i for i in range(out.size - h.size) if np.array_equal(out[i : i + h.size], h)]
+    assert len(starts) == 1 and np.all(np.diff(index[starts[0] : starts[0] + h.size]) == 1)
     assert sum(1 for f in r["firmware_frames"] if f.type == m.Telemetry.TYPE) > 10
     assert fw["out"][-1] == 0  # ramped to zero at the end
 
@@ -308,6 +327,8 @@ def test_caps_option_tells_what_the_handshake_tells(device, binary):
     for key in ("name", "refresh_hz", "dac_bits", "travel_um", "max_table", "max_chunk", "slots"):
         assert got[key] == caps[key], key
     assert got["deadline_us"] == caps["deadline_us"] and got["protocol"] == m.PROTOCOL_VERSION
+    assert got["features"] == caps["features"] == ["time_signal"]  # extension 1, negotiated
+    assert got["signal_rate_hz"] == caps["signal_rate_hz"] == caps["refresh_hz"]
     assert caps["table_bytes"] == (caps["slots"] + 1) * caps["max_table"] * 2
 
 
