@@ -18,20 +18,36 @@ FUZZ_SECONDS = int(os.environ.get("VIBROTEX_FUZZ_SECONDS", "20"))
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("defs", ["", "-DVT_NO_TIME_SIGNAL"])  # with extension 1 and without
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
-def test_every_c_file_builds_as_c11_with_all_warnings_as_errors(tmp_path, cc):
+def test_every_c_file_builds_as_c11_with_all_warnings_as_errors(tmp_path, cc, defs):
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed")
     if shutil.which("make") is None:
         pytest.skip("make is not installed")
     proc = subprocess.run(
-        ["make", "-s", "-C", str(FIRMWARE), f"BUILD={tmp_path}", f"WARN_CCS={cc}", "warnings"],
+        ["make", "-s", "-C", str(FIRMWARE), f"BUILD={tmp_path}", f"WARN_CCS={cc}", f"DEFS={defs}"]
+        + ["warnings"],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f"{cc}: -std=c11 -Wall -Wextra -Wpedantic -Werror" in proc.stdout
+
+
+def test_a_signal_rate_that_does_not_divide_the_refresh_rate_is_a_build_error(tmp_path):
+    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc is None or shutil.which("make") is None:
+        pytest.skip("no C compiler or make")
+    proc = subprocess.run(
+        ["make", "-s", "-C", str(FIRMWARE), f"BUILD={tmp_path}", f"CC={cc}"]
+        + ["DEFS=-DVT_SIGNAL_RATE_HZ=700", "lib"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0 and "VT_SIGNAL_RATE_HZ must divide VT_REFRESH_HZ" in proc.stderr
 
 
 def test_the_core_builds_for_a_cortex_m0_plus(tmp_path):
@@ -61,7 +77,8 @@ def _op(code: int, payload: bytes) -> bytes:
 
 
 def seed_corpus(folder) -> None:
-    """Programs for fuzz/fuzz_frame.c: a session that plays, ramps and times out."""
+    """Programs for fuzz/fuzz_frame.c: a session that plays, ramps and times out; one that
+    plays a time signal (extension 1) past its end."""
     folder.mkdir()
     hello = _op(1, bytes([1, 1]) + struct.pack("<HH", 1, 20))
     samples = struct.pack("<300h", *[(i * 997) % 60000 - 30000 for i in range(300)])
@@ -73,6 +90,9 @@ def seed_corpus(folder) -> None:
     read = _op(1, b"\x06\x0d" + struct.pack("<BIH", 0, 10, 200))
     (folder / "play").write_bytes(hello + upload + select + telemetry + play + refresh + stop)
     (folder / "heartbeat").write_bytes(hello + upload + select + play + refresh * 3 + read)
+    hello_ext = _op(1, bytes([7, 1]) + struct.pack("<HHI", 1, 20, 1))
+    signal = _op(1, b"\x08\x0e")
+    (folder / "signal").write_bytes(hello_ext + upload + select + signal + refresh * 9 + stop)
     (folder / "garbage").write_bytes(_op(0, b"\x03\x01\x02\x00" + b"\x01" * 300 + b"\x00"))
 
 

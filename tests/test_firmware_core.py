@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from firmware_tools import (
     CoreLib,
-    build,
     GridHand,
     Twin,
+    build,
     compare_outputs,
     compare_streams,
     exact_height,

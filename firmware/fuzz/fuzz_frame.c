@@ -116,7 +116,8 @@ static void refreshes(const uint8_t *p, size_t n)
     uint32_t latency = (uint32_t)p[7] * 20000u; /* 0..5.1 ms: some deadlines missed */
     for (unsigned i = 0; i < count; i++) {
         int16_t out;
-        vt_refresh(&dev, pos, &out);
+        if (!vt_refresh(&dev, pos, &out) && out != 0)
+            abort(); /* idle (also after a time signal's end) is exactly 0 */
         vt_refresh_done(&dev, latency);
         pos = (int32_t)((uint32_t)pos + (uint32_t)step); /* wraps: the extremes of int32 */
         if (i % 64 == 63)
