@@ -131,11 +131,12 @@ def worst_stack(entry: str, frames: dict, calls: dict) -> tuple[int, list[str], 
     return depth, chain, unknown
 
 
-def memory(build: Path, target: str) -> dict:
-    """Flash, static RAM and worst-case stack of the core for one target."""
+def memory(build: Path, target: str, defs: str = "") -> dict:
+    """Flash, static RAM and worst-case stack of the core for one target (``defs``: other
+    compile-time options, e.g. ``-DVT_NO_TIME_SIGNAL``)."""
     t = TARGETS[target]
-    size_dir = build / f"size-{target}"
-    args = ["size", f"SIZE_DIR={size_dir}"]
+    size_dir = build / f"size-{target}{'-variant' if defs else ''}"
+    args = ["size", f"SIZE_DIR={size_dir}", f"DEFS={defs}"]
     if t["cross"]:
         args += [f"CROSS={t['cross']}", f"TARGET_FLAGS={t['flags']}"]
     sizes = parse_size(_make(build, *args))
@@ -198,6 +199,16 @@ def run(quick: bool = False) -> dict:
         targets = ["host"] + (["rp2040"] if shutil.which("arm-none-eabi-gcc") else [])
         print(f"bench_firmware: sizes for {', '.join(targets)} ...", file=sys.stderr, flush=True)
         mem = {t: memory(build, t) for t in targets}
+        v1 = {t: memory(build, t, "-DVT_NO_TIME_SIGNAL") for t in targets}
+        ext1 = {
+            t: {
+                "flash_bytes": mem[t]["flash_bytes"] - v1[t]["flash_bytes"],
+                "static_ram_bytes": mem[t]["static_ram_bytes"] - v1[t]["static_ram_bytes"],
+                "stack_refresh_interrupt_bytes": mem[t]["stack_bytes"]["refresh_interrupt"]
+                - v1[t]["stack_bytes"]["refresh_interrupt"],
+            }
+            for t in targets
+        }
         print("bench_firmware: timing the rendering step ...", file=sys.stderr, flush=True)
         tim = timing(build, quick)
         caps = subprocess.run(
@@ -216,6 +227,9 @@ def run(quick: bool = False) -> dict:
         "benchmark": "firmware",
         "capabilities": caps_json,
         "memory": mem,
+        # what wire-protocol extension 1 (the time-signal mode) adds: the default build
+        # against one with -DVT_NO_TIME_SIGNAL
+        "extension_1": ext1,
         "rendering_step": tim,
         "skipped_targets": [] if "rp2040" in mem else ["rp2040: arm-none-eabi-gcc not on PATH"],
     }
@@ -271,6 +285,20 @@ def report_markdown(res: dict) -> str:
         "board's; the library helpers use a few words).",
         "",
     ]
+    if res.get("extension_1"):
+        rows = [
+            [t, e["flash_bytes"], e["static_ram_bytes"], e["stack_refresh_interrupt_bytes"]]
+            for t, e in res["extension_1"].items()
+        ]
+        lines += [
+            "What wire-protocol extension 1 (the time-signal mode) adds: the default build "
+            "against one with `-DVT_NO_TIME_SIGNAL`:",
+            "",
+            markdown_table(
+                ["target", "flash B", "static RAM B", "stack refresh irq B"], rows, align="lrrr"
+            ),
+            "",
+        ]
     tim = res["rendering_step"]
     rows = [
         [

@@ -75,7 +75,7 @@ SIZE_DIR     ?= $(BUILD)/size$(if $(CROSS),-$(CROSS:%-=%))
 size: | $(BUILD)
 	@mkdir -p $(SIZE_DIR)
 	@for f in $(CORE_SRC) bench/size_probe.c; do \
-	  $(CROSS)gcc $(STD) $(WARN) $(TARGET_FLAGS) -Os -Icore -fstack-usage -fcallgraph-info=su \
+	  $(CROSS)gcc $(STD) $(WARN) $(TARGET_FLAGS) $(DEFS) -Os -Icore -fstack-usage -fcallgraph-info=su \
 	    -c $$f -o $(SIZE_DIR)/$$(basename $$f .c).o || exit 1; \
 	done
 	$(CROSS)size $(SIZE_DIR)/*.o

@@ -224,7 +224,7 @@ VT_FAST static int16_t render(const vt_device *d, int32_t pos, int64_t two_k, ui
     if (b == VT_NO_BUF)
         return 0;
     int64_t den = 1, num;
-    if (d->signal) {
+    if (HAS_TIME_SIGNAL && d->signal) {
         uint64_t n = (d->k - d->k0) / SIGNAL_D;
         if (n >= d->info[b].n)
             return 0;
@@ -330,7 +330,8 @@ VT_FAST int vt_refresh(vt_device *d, int32_t pos_nm, int16_t *out)
             d->last_output = 0;
         }
     }
-    if (rendering && d->signal && (d->state == VT_PLAYING || d->state == VT_STOPPING))
+    if (HAS_TIME_SIGNAL && rendering && d->signal &&
+        (d->state == VT_PLAYING || d->state == VT_STOPPING))
         finish_signal(d);
     d->k++;
     d->refreshes++;
@@ -461,7 +462,7 @@ static size_t caps(vt_device *d, int ext, uint32_t extensions)
     b[32] = (uint8_t)(sizeof name - 1);
     memcpy(b + 33, name, sizeof name - 1);
     size_t len = 33 + sizeof name - 1;
-    if (!ext)
+    if (!HAS_TIME_SIGNAL || !ext) /* (a build without extensions refuses an 8-byte Hello) */
         return len;
     wr32(b + len, extensions & VT_FEATURES);
     wr32(b + len + 4, VT_SIGNAL_RATE_HZ);
@@ -695,7 +696,7 @@ static size_t execute(vt_device *d, uint8_t type, const uint8_t *q, size_t n, ui
         } else {
             d->state = VT_PLAYING;
             d->ramp_on = 0;
-            d->signal = type == VT_PLAY_SIGNAL;
+            d->signal = HAS_TIME_SIGNAL && type == VT_PLAY_SIGNAL;
             d->k0 = d->k;
         }
         unlock(d);
