@@ -25,7 +25,9 @@
  *    renderer's range; vibrotex uses 0.5 to 50 um);
  *  - StatusReport.refreshes counts every refresh since power-up, position_nm is the
  *    position of the last refresh (the emulator counts refreshes while active and reports
- *    the position at the request).
+ *    the position at the request);
+ *  - a time signal may play at VT_SIGNAL_RATE_HZ below the refresh rate (each sample held
+ *    D = VT_REFRESH_HZ / VT_SIGNAL_RATE_HZ refreshes; the emulator plays D = 1 only).
  */
 #ifndef VT_DEVICE_H
 #define VT_DEVICE_H
