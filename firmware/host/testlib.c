@@ -18,6 +18,7 @@ int tl_init(void);
 int tl_rx(const uint8_t *data, size_t n);
 int tl_link_lost(void);
 int tl_refresh(int32_t pos_nm, uint32_t latency_ns, int16_t *out);
+void tl_skip(uint64_t n);
 size_t tl_take(uint8_t *dst, size_t cap);
 uint64_t tl_next_k(void);
 size_t tl_sizeof_device(void);
@@ -74,6 +75,9 @@ int tl_refresh(int32_t pos_nm, uint32_t latency_ns, int16_t *o)
     return rendering | (dev.cur_ramped << 1);
 }
 
+/* A stall: n refreshes that could not be rendered. */
+void tl_skip(uint64_t n) { vt_refresh_skip(&dev, n); }
+
 size_t tl_take(uint8_t *dst, size_t cap)
 {
     size_t n = out_len < cap ? out_len : cap;
@@ -87,12 +91,14 @@ uint64_t tl_next_k(void) { return dev.k; }
 
 size_t tl_sizeof_device(void) { return sizeof dev; }
 
-/* refresh_hz, dac_bits, travel_um, max_table, max_chunk, slots, deadline_us, ring */
+/* refresh_hz, dac_bits, travel_um, max_table, max_chunk, slots, deadline_us, ring,
+ * features (the extension bits of the build), signal_rate_hz */
 int tl_config(uint32_t *v, size_t n)
 {
-    const uint32_t c[8] = {VT_REFRESH_HZ, VT_DAC_BITS, VT_TRAVEL_UM, VT_MAX_TABLE,
-                           VT_MAX_CHUNK,  VT_SLOTS,    VT_DEADLINE_US, VT_TELEMETRY_RING};
-    for (size_t i = 0; i < n && i < 8; i++)
+    const uint32_t c[10] = {VT_REFRESH_HZ, VT_DAC_BITS, VT_TRAVEL_UM,      VT_MAX_TABLE,
+                            VT_MAX_CHUNK,  VT_SLOTS,    VT_DEADLINE_US,    VT_TELEMETRY_RING,
+                            VT_FEATURES,   VT_SIGNAL_RATE_HZ};
+    for (size_t i = 0; i < n && i < 10; i++)
         v[i] = c[i];
-    return 8;
+    return 10;
 }
