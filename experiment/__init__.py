@@ -15,6 +15,6 @@ except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
 
 #: Version of the codec's numerical definition and .vtc layout. Bump it whenever encoded output or
 #: decoded values could change; stimulus caches are keyed by it.
-CODEC_VERSION = "2"
+CODEC_VERSION = "3"
 
 __all__ = ["CODEC_VERSION", "__version__"]

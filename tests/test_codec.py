@@ -64,10 +64,18 @@ def test_decoding_is_bit_exact_and_sizes_are_honest(wood, params):
     assert s.nonzero_components == np.count_nonzero(dec.spectrum)
 
 
+def _ac(values):
+    """The AC part: the values less their exactly rounded mean (a second implementation)."""
+    return values - math.fsum(values.tolist()) / values.size
+
+
 def test_method_none_is_lossless_within_the_band(wood):
     enc = encode(wood, CodecParams())
-    c = dct(wood.values)
+    c = dct(_ac(wood.values))
     np.testing.assert_array_equal(enc.spectrum, c[: enc.header.k])
+    assert enc.header.detrend == "mean" and enc.header.offset == math.fsum(wood.values) / wood.n
+    plain = encode(wood, CodecParams(detrend="none"))
+    np.testing.assert_array_equal(plain.spectrum, dct(wood.values)[: plain.header.k])
     full = encode(wood, CodecParams(skin_limit_hz=None))
     np.testing.assert_allclose(decode(full.data).texture.values, wood.values, atol=1e-9)
 
@@ -119,7 +127,7 @@ def _interp_threshold(curve, f):
 def test_threshold_truncation_matches_a_scalar_reference(shift):
     tex = synthetic("sandpaper", seed=1)
     enc = encode(tex, CodecParams("threshold", shift_db=shift))
-    c = dct(tex.values)
+    c = dct(_ac(tex.values))
     curve = load_curve("fingertip-default")
     n = tex.n
     kept = []
@@ -235,10 +243,13 @@ def test_round_trip_error_within_the_quantizer_bound(values, levels, kind):
     enc = encode(tex, CodecParams(method, levels, quantizer=quantizer, skin_limit_hz=None))
     dec = decode(enc.data)
     np.testing.assert_array_equal(dec.spectrum, enc.spectrum)
-    c = dct(tex.values)
+    c = dct(_ac(tex.values))
     h = enc.header
     if kind == "log":
         nz = np.abs(c) > 16 * np.finfo(float).eps * np.linalg.norm(c)  # round-off floor
+        for side in (c > 0, c < 0):  # and the 60 dB floor below each sign's maximum
+            if side.any():
+                nz[side] &= np.abs(c[side]) >= np.abs(c[side]).max() * 1e-3
         step = max(h.step, h.step2)
         assert np.all(np.sign(dec.spectrum[nz]) == np.sign(c[nz]))
         ratio = np.abs(np.log(np.abs(dec.spectrum[nz])) - np.log(np.abs(c[nz])))

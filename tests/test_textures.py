@@ -465,9 +465,8 @@ def test_save_errors_and_atomicity(tmp_path, monkeypatch):
         save(t, tmp_path / "w.txt")
     with pytest.raises(InputError, match="does not exist"):
         save(t, tmp_path / "no" / "w.csv")
-    bad = Texture(values=np.ones(3), kind="profile", dx_um=1.0, unit="mm")
     with pytest.raises(InputError, match="heights in um"):
-        save(bad, tmp_path / "b.csv")
+        Texture(values=np.ones(3), kind="profile", dx_um=1.0, unit="mm")
     target = tmp_path / "keep.npy"
     target.write_bytes(b"old contents")
 

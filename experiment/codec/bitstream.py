@@ -4,7 +4,8 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
 
     offset size  field
     0      4     magic b"VTC\\x1a"
-    4      1     format version (1)
+    4      1     format version (2; version 1 files, without the removed-trend fields,
+                 still decode)
     5      1     kind: 0 profile, 1 time signal
     6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log
     7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log
@@ -24,6 +25,11 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
     88     8*4   quantizer parameters base, step, base2, step2 (float64)
     120    1+n   length n and UTF-8 name of the threshold curve (informative)
     ...    1+u   length u and UTF-8 unit of the samples ("um" for height profiles)
+    ...    1+8t  (version 2) u8: bits 0-1 detrend (0 none, 1 mean, 2 linear), bit 2 set
+                 when a log range follows; then the removed part's offset (float64, unless
+                 none) and slope per sample (float64, linear only), exact: the decoder adds
+                 (i - (N-1)/2) slope + offset to sample i; then the log range R in dB of the
+                 log quantizer's floor (float64, informative)
     ...    4+Z   zero-map section: u32 length Z, then Z bytes
     ...    4+S   symbol section: u32 length S, then S bytes
     ...    4     CRC-32 (zlib) of every byte before it
@@ -46,6 +52,7 @@ import struct
 import zlib
 from dataclasses import dataclass, fields
 
+from experiment.codec.detrend import DETRENDS
 from experiment.codec.huffman import need
 from experiment.errors import CodecError
 
@@ -63,7 +70,9 @@ __all__ = [
 ]
 
 MAGIC = b"VTC\x1a"
-VERSION = 1
+VERSION = 2
+#: Versions this decoder reads (1: before the removed-trend fields).
+READABLE_VERSIONS = (1, 2)
 METHODS = ("none", "linear", "log", "threshold", "threshold+linear", "threshold+log")
 QUANTIZERS = ("raw", "paper", "midtread", "log")
 ENTROPY = ("raw", "huffman", "fixed")
@@ -118,11 +127,15 @@ class Header:
     unit: str = "um"
     fill: int = 0
     version: int = VERSION
+    detrend: str = "none"
+    offset: float = 0.0
+    slope: float = 0.0
+    log_range_db: float = math.nan
 
     def as_dict(self) -> dict:
-        """JSON-able dict (NaN shift becomes None)."""
+        """JSON-able dict (NaN shift and log range become None)."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
-        for key in ("shift_db",):
+        for key in ("shift_db", "log_range_db"):
             if isinstance(d[key], float) and math.isnan(d[key]):
                 d[key] = None
         return d
@@ -165,6 +178,7 @@ def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
             name,
             struct.pack("<B", len(unit)),
             unit,
+            _pack_trend(header),
             struct.pack("<I", len(zeromap)),
             zeromap,
             struct.pack("<I", len(symbols)),
@@ -172,6 +186,40 @@ def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
         ]
     )
     return body + struct.pack("<I", zlib.crc32(body))
+
+
+def _pack_trend(header: Header) -> bytes:
+    """Version 2's trend field: flags, then offset, slope and log range as they apply."""
+    code = DETRENDS.index(header.detrend)
+    has_range = not math.isnan(header.log_range_db)
+    values = [header.offset] if code >= 1 else []
+    if code == 2:
+        values.append(header.slope)
+    if has_range:
+        values.append(header.log_range_db)
+    return struct.pack(f"<B{len(values)}d", code | (4 if has_range else 0), *values)
+
+
+def _unpack_trend(buf: memoryview, off: int) -> tuple[dict, int]:
+    """Read what :func:`_pack_trend` wrote at ``off``; return its fields and the new offset."""
+    need(buf, off, 1)
+    (flags,) = struct.unpack_from("<B", buf, off)
+    off += 1
+    if flags & ~0b111:
+        raise CodecError(f"unknown trend flags {flags:#x}")
+    code, has_range = flags & 3, bool(flags & 4)
+    kind = _enum(DETRENDS, code, "detrend")
+    count = min(code, 2) + has_range
+    need(buf, off, 8 * count)
+    values = list(struct.unpack_from(f"<{count}d", buf, off))
+    off += 8 * count
+    out = {
+        "detrend": kind,
+        "offset": values.pop(0) if code >= 1 else 0.0,
+        "slope": values.pop(0) if code == 2 else 0.0,
+        "log_range_db": values.pop(0) if has_range else math.nan,
+    }
+    return out, off
 
 
 def _enum(table: tuple[str, ...], value: int, what: str) -> str:
@@ -198,8 +246,11 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         raise CodecError("CRC-32 mismatch: the file is corrupt or truncated")
     f = _FIXED.unpack_from(buf, 0)
     version = f[1]
-    if version != VERSION:
-        raise CodecError(f"unsupported .vtc version {version} (this vibrotex reads {VERSION})")
+    if version not in READABLE_VERSIONS:
+        raise CodecError(
+            f"unsupported .vtc version {version} "
+            f"(this vibrotex reads {', '.join(map(str, READABLE_VERSIONS))})"
+        )
     kind = _enum(KINDS, f[2], "kind")
     method = _enum(METHODS, f[3], "method")
     quantizer = _enum(QUANTIZERS, f[4], "quantizer")
@@ -221,6 +272,9 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
             raise CodecError(f"{what} is not UTF-8") from None
         off += length
     curve, unit = strings
+    trend: dict = {}
+    if version >= 2:
+        trend, off = _unpack_trend(buf, off)
     h = Header(
         kind,
         method,
@@ -236,6 +290,8 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         curve=curve,
         unit=unit,
         fill=fill,
+        version=version,
+        **trend,
     )
     _check(h)
     sections = []
@@ -281,3 +337,14 @@ def _check(h: Header) -> None:
             raise CodecError(f"quantizer parameter {name} is not finite")
     if h.step < 0 or h.step2 < 0:
         raise CodecError("negative quantizer step")
+    _check_trend(h)
+
+
+def _check_trend(h: Header) -> None:
+    """The removed part must be finite and match its kind; the log range NaN or >= 0."""
+    if not (math.isfinite(h.offset) and math.isfinite(h.slope)):
+        raise CodecError("the removed trend is not finite")
+    if (h.detrend == "none" and (h.offset or h.slope)) or (h.detrend == "mean" and h.slope):
+        raise CodecError(f"removed trend does not match detrend {h.detrend}")
+    if not (math.isnan(h.log_range_db) or h.log_range_db >= 0):
+        raise CodecError(f"implausible log range {h.log_range_db!r} dB")

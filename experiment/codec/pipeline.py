@@ -2,7 +2,10 @@
 
 Pipeline (``encode``):
 
-1. Spectrum: orthonormal DCT-II C_k of the N-sample signal (:mod:`experiment.codec.dct`).
+0. DC and trend (:mod:`experiment.codec.detrend`): the mean (``detrend="mean"``, the
+   default) or a least-squares line (``"linear"``) is removed and stored exactly in the
+   header; the decoder adds it back. ``"none"`` keeps the paper's pipeline, C_0 included.
+1. Spectrum: orthonormal DCT-II C_k of the N-sample AC part (:mod:`experiment.codec.dct`).
 2. Band limit: keep k < K, the components that the display can render (temporal frequency
    at most refresh/2 at the fastest velocity of the scene) and the skin can feel (at most
    the skin limit, 1 kHz by default, at the slowest velocity). ``skin_limit_hz=None`` keeps
@@ -10,9 +13,12 @@ Pipeline (``encode``):
 3. Threshold truncation (``threshold*`` methods): zero every component whose peak amplitude
    20 log10(|C_k| sqrt(2/N) / 1 um) lies below T(f_k) + b0 (Sec. 3.4). With a velocity range,
    a component is kept if it is above the shifted threshold at any velocity of the range.
-   The mean (k = 0) is not a vibration and is always kept.
+   The mean (k = 0) is not a vibration and is always kept. A time signal's amplitudes are
+   converted to displacement first (velocity / (2 pi f), acceleration / (2 pi f)^2;
+   :mod:`experiment.codec.units`); a signal of unknown unit (``arb``) is refused.
 4. Quantization of what survives (:mod:`experiment.codec.quantize`): linear between min and max in
-   L steps (the paper's definition), its mid-tread variant, or log quantization.
+   L steps (the paper's definition), its mid-tread variant, or log quantization, whose levels
+   span at most ``log_range_db`` below each sign's maximum (smaller values go to the zero map).
 5. Lossless stage (:mod:`experiment.codec.streams`): canonical Huffman coding of the indices
    (or fixed length), and a zero map of the stored positions (bitmap, Huffman-coded run
    lengths, or a short position list, whichever is smallest). A dominant level (the mid-tread zero, or over the full band the
@@ -20,7 +26,8 @@ Pipeline (``encode``):
    symbol, and the positions the map leaves out take it (the header's ``fill``).
 6. The ``.vtc`` container (:mod:`experiment.codec.bitstream`) with a CRC-32.
 
-``decode`` inverts steps 6-4 bit for bit and returns the inverse DCT, zero-padded to N.
+``decode`` inverts steps 6-4 bit for bit and returns the inverse DCT, zero-padded to N, plus
+the removed trend. :func:`evaluate` measures errors and SNR on the AC part, what is felt.
 """
 
 from __future__ import annotations
@@ -32,8 +39,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec import dct as dctmod
+from experiment.codec import units
 from experiment.codec.bitstream import METHODS, Header, pack, unpack
-from experiment.codec.quantize import QuantParams, dequantize, quantize
+from experiment.codec.detrend import (
+    DETRENDS,
+    Trend,
+    fit_trend,
+    remove_trend,
+    restore_trend,
+)
+from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
 from experiment.codec.streams import (
     dequantize_checked,
     fill_value,
@@ -51,6 +66,8 @@ from experiment.errors import CodecError
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
 LOG_FLOOR_EPS = 16.0
+#: Dynamic range (dB below each sign's maximum) of the log quantizer without a threshold curve.
+DEFAULT_LOG_RANGE_DB = 60.0
 
 __all__ = [
     "CodecParams",
@@ -91,6 +108,12 @@ class CodecParams:
     entropy : {"huffman", "fixed"}
     curve : str
         Threshold curve name (see :data:`experiment.codec.threshold.CURVE_NAMES`) or CSV path.
+    detrend : {"mean", "linear", "none"}
+        What is removed before the DCT and stored exactly (:mod:`experiment.codec.detrend`).
+    log_range_db : float or None
+        Log quantizer: levels span at most this many dB below each sign's maximum; smaller
+        values go to the zero map. None: for ``threshold+log`` down to the lowest shifted
+        threshold of the band, else :data:`DEFAULT_LOG_RANGE_DB` (60 dB).
     """
 
     method: str = "none"
@@ -103,6 +126,8 @@ class CodecParams:
     refresh_hz: float = 3000.0
     entropy: str = "huffman"
     curve: str = DEFAULT_CURVE
+    detrend: str = "mean"
+    log_range_db: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -121,6 +146,7 @@ class CodecParams:
             raise CodecError(f"unknown linear quantizer {self.quantizer!r} (paper or midtread)")
         if self.entropy not in ("huffman", "fixed"):
             raise CodecError(f"unknown entropy coder {self.entropy!r} (huffman or fixed)")
+        _check_dc_and_range(self.method, self.detrend, self.log_range_db)
         _positive("velocity", self.velocity_mm_s)
         _positive("refresh rate", self.refresh_hz)
         if self.skin_limit_hz is not None:
@@ -151,6 +177,17 @@ class CodecParams:
         if d["velocity_range_mm_s"] is not None:
             d["velocity_range_mm_s"] = list(d["velocity_range_mm_s"])
         return d
+
+
+def _check_dc_and_range(method: str, detrend: str, log_range_db: float | None) -> None:
+    """``detrend`` is one of :data:`DETRENDS`; a log range only for log methods, > 0 dB."""
+    if detrend not in DETRENDS:
+        raise CodecError(f"unknown detrend {detrend!r} (choose from {', '.join(DETRENDS)})")
+    if log_range_db is None:
+        return
+    if not method.endswith("log"):
+        raise CodecError(f"method {method} takes no --log-range (only the log quantizer)")
+    _positive("log range", log_range_db)
 
 
 def _positive(what: str, value: float) -> None:
@@ -186,17 +223,22 @@ def _frequencies(texture: Texture, k: NDArray[np.int64], v: float) -> NDArray[np
 
 
 def threshold_db(texture: Texture, k: int, params: CodecParams, curve: ThresholdCurve) -> NDArray:
-    """Detection threshold (dB re 1 um) of components 0..k-1 in the scene of ``params``.
+    """Detection threshold of components 0..k-1 in the scene of ``params``, in dB re 1 unit
+    of the texture (dB re 1 um for profiles).
 
     With a velocity range, the lowest threshold over the frequencies the component takes as
-    the velocity sweeps [v_min, v_max] (keep it if it is felt at any speed).
+    the velocity sweeps [v_min, v_max] (keep it if it is felt at any speed). A time signal's
+    threshold is the displacement curve moved into its unit (:mod:`experiment.codec.units`);
+    a signal without a physical unit raises :class:`CodecError` naming ``--unit``.
     """
     ks = np.arange(k)
     v_min, v_max = params.velocities
-    if texture.kind == "time" or v_min == v_max:
-        return curve.at(
-            _frequencies(texture, ks, params.velocity_mm_s if v_min == v_max else v_min)
-        )
+    if texture.kind == "time":
+        units.check_physical(texture.unit)
+        f = _frequencies(texture, ks, v_min)
+        return units.threshold_in_unit_db(curve.at(f), texture.unit, f)
+    if v_min == v_max:
+        return curve.at(_frequencies(texture, ks, params.velocity_mm_s))
     return curve.min_over_band(_frequencies(texture, ks, v_min), _frequencies(texture, ks, v_max))
 
 
@@ -245,14 +287,19 @@ class CompressionStats:
 
 @dataclass(frozen=True)
 class ErrorStats:
-    """Reconstruction error of a decoded texture against the original."""
+    """Reconstruction error of a decoded texture against the original (see :func:`evaluate`).
+
+    ``error_basis`` is ``"ac"`` when the SNRs' signal is the AC part (the removed mean or
+    trend travels exactly, so it has no error) and ``"signal"`` with ``detrend="none"``.
+    """
 
     snr_db: float | None
     snr_in_band_db: float | None
     max_abs_error: float
     rms_error: float
-    perceptual_error_components: int
-    perceptual_error_energy: float
+    perceptual_error_components: int | None
+    perceptual_error_energy: float | None
+    error_basis: str = "ac"  # "ac": on the signal less its removed trend; "signal": all of it
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -271,6 +318,7 @@ class Encoded:
     spectrum: NDArray[np.float64]  # quantized in-band spectrum, K values
     stats: CompressionStats
     params: CodecParams
+    trend: Trend = field(default_factory=Trend)  # the removed part, stored exactly
 
 
 @dataclass(frozen=True)
@@ -293,29 +341,53 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     """
     n = texture.n
     k = band_limit(texture, params)
-    c = dctmod.dct(texture.values)[:k]
+    trend = fit_trend(texture.values, params.detrend)
+    c = dctmod.dct(remove_trend(texture.values, trend))[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    mask, curve_name = _stored_mask(texture, c, params)
+    mask, curve_name, log_range = _stored_mask(texture, c, params)
     stage = _entropy_stage(c[mask], mask, params)
-    header = _header(texture, params, k, stage, curve_name)
+    header = _with_trend(_header(texture, params, k, stage, curve_name), trend, log_range)
     data = pack(header, stage.zblock, stage.sym_block)
     spectrum = np.full(k, fill_value(header))
     spectrum[stage.mask] = stage.stored
     stats = _stats(params, n, k, int(stage.stored.size), data, stage, spectrum)
-    return Encoded(data=data, header=header, spectrum=spectrum, stats=stats, params=params)
+    return Encoded(
+        data=data, header=header, spectrum=spectrum, stats=stats, params=params, trend=trend
+    )
+
+
+def _with_trend(header: Header, trend: Trend, log_range_db: float | None) -> Header:
+    """The header with the removed trend (step 0) and the log quantizer's range (step 4)."""
+    from dataclasses import replace
+
+    return replace(
+        header,
+        detrend=trend.kind,
+        offset=trend.offset,
+        slope=trend.slope,
+        log_range_db=math.nan if log_range_db is None else float(log_range_db),
+    )
+
+
+def header_trend(header: Header) -> Trend:
+    """The removed part a header records (none for version 1 files)."""
+    return Trend(header.detrend, header.offset, header.slope)
 
 
 def _stored_mask(
     texture: Texture, c: NDArray[np.float64], params: CodecParams
-) -> tuple[NDArray[np.bool_], str]:
-    """Steps 3-4 of the pipeline: which in-band components are stored, and the curve's name.
+) -> tuple[NDArray[np.bool_], str, float | None]:
+    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name and
+    the log quantizer's range R in dB (None without the log quantizer).
 
     Threshold methods keep the supra-threshold components (and always the mean); log
-    quantization also drops exact zeros and the round-off floor, which have no log level.
+    quantization also drops exact zeros, the round-off floor, which have no log level, and
+    every value more than R dB below its sign's maximum (:func:`log_floor`).
     """
     k = c.size
     curve_name = ""
+    thr = None
     if params.method.startswith("threshold"):
         curve = load_curve(params.curve)
         curve_name = params.curve
@@ -326,13 +398,39 @@ def _stored_mask(
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
-    if params.quantizer_kind == "log":
-        # Exact zeros travel in the zero map (log 0 has no level), and so do components at
-        # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
-        # are noise, and on a log scale they would stretch the level range by decades.
-        floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
-        mask &= np.abs(c) > floor
-    return mask, curve_name
+    if params.quantizer_kind != "log":
+        return mask, curve_name, None
+    # Exact zeros travel in the zero map (log 0 has no level), and so do components at
+    # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
+    # are noise, and on a log scale they would stretch the level range by decades.
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
+    mask &= np.abs(c) > floor
+    log_range = log_range_db(c, mask, texture.n, params, thr)
+    mask[mask] = within_log_range(c[mask], log_range)
+    return mask, curve_name, log_range
+
+
+def log_range_db(
+    c: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    n: int,
+    params: CodecParams,
+    shifted_threshold_db: NDArray[np.float64] | None,
+) -> float:
+    """R, the dynamic range of the log quantizer's levels below each sign's maximum (dB).
+
+    ``params.log_range_db`` when given. Otherwise, with a threshold curve (``threshold+log``),
+    from the largest stored peak amplitude down to the lowest shifted threshold T(f_k) + b0
+    of the band (k >= 1), so that no component the truncation kept falls below the floor;
+    without one, :data:`DEFAULT_LOG_RANGE_DB`.
+    """
+    if params.log_range_db is not None:
+        return float(params.log_range_db)
+    if shifted_threshold_db is None or shifted_threshold_db.size < 2 or not mask.any():
+        return DEFAULT_LOG_RANGE_DB
+    top = float(amplitude_db(float(dctmod.peak_amplitude(c, n)[mask].max())))
+    lowest = float(np.min(shifted_threshold_db[1:]))
+    return max(0.0, top - lowest) if math.isfinite(top - lowest) else DEFAULT_LOG_RANGE_DB
 
 
 @dataclass(frozen=True)
@@ -476,7 +574,7 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
         One-line reason when the file is corrupt, truncated or implausible.
     """
     header, spectrum = decode_spectrum(data)
-    values = dctmod.idct(spectrum, n=header.n)
+    values = restore_trend(dctmod.idct(spectrum, n=header.n), header_trend(header))
     profile = header.kind == "profile"
     texture = Texture(
         values=values,
@@ -491,38 +589,56 @@ def decode(data: bytes, *, source: str | None = None) -> Decoded:
 
 
 def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None) -> ErrorStats:
-    """Error of the decoded texture against the original.
+    """Error of the decoded texture against the original, on what is felt: the AC part.
 
-    SNR = 10 log10(sum x^2 / sum (x - x')^2) over the whole signal (band limit included) and,
-    ``snr_in_band_db``, over the kept band only (the lossy stage alone, by Parseval in the
-    DCT domain). The perceptual error counts the error components E_k = C_k - C'_k whose
-    amplitude lies above the detection threshold (b0 = 0) in the scene, and their energy
-    sum E_k^2 / N (mean square, in unit^2).
+    With ``x`` the original, ``t`` the removed trend (step 0; stored exactly and added back,
+    so it carries no error) and ``r = x - t`` the AC part: SNR = 10 log10(sum r^2 /
+    sum (x - x')^2) over the whole signal (band limit included) and, ``snr_in_band_db``,
+    over the kept band only (the lossy stage alone, by Parseval in the DCT domain of r).
+    With ``detrend="none"`` r = x, the offset counting as signal (``error_basis`` says which).
+    The perceptual error counts the error components E_k = C_k - C'_k whose amplitude lies
+    above the detection threshold (b0 = 0) in the scene, and their energy sum E_k^2 / N
+    (mean square, in unit^2); None for a signal without a physical unit.
     """
     params = encoded.params
+    trend = encoded.trend
     x = original.values
-    xr = decoded.values if decoded is not None else dctmod.idct(encoded.spectrum, n=original.n)
+    if decoded is not None:
+        xr = decoded.values
+    else:
+        xr = restore_trend(dctmod.idct(encoded.spectrum, n=original.n), trend)
     err = x - xr
-    c = dctmod.dct(x)
+    ac = remove_trend(x, trend)
+    c = dctmod.dct(ac)
     k = encoded.header.k
     e_band = c[:k] - encoded.spectrum
     # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
-    sig = float(np.sum(x * x))
+    sig = float(np.sum(ac * ac))
     noise = float(np.sum(err * err))
     sig_band = float(np.sum(c[:k] * c[:k]))
     noise_band = float(np.sum(e_band * e_band))
-    curve = load_curve(params.curve)
-    thr = threshold_db(original, k, params, curve)
-    above = supra_threshold(e_band, original.n, thr)
-    above[0] = False
+    components, energy = _perceptual_error(original, e_band, params)
     return ErrorStats(
         snr_db=_snr(sig, noise),
         snr_in_band_db=_snr(sig_band, noise_band),
         max_abs_error=float(np.max(np.abs(err))),
         rms_error=math.sqrt(noise / original.n),
-        perceptual_error_components=int(above.sum()),
-        perceptual_error_energy=float(np.sum(e_band[above] ** 2) / original.n),
+        perceptual_error_components=components,
+        perceptual_error_energy=energy,
+        error_basis="signal" if trend.kind == "none" else "ac",
     )
+
+
+def _perceptual_error(
+    original: Texture, e_band: NDArray[np.float64], params: CodecParams
+) -> tuple[int | None, float | None]:
+    """Error components above the detection threshold, and their mean-square energy."""
+    if original.kind == "time" and original.unit not in units.PHYSICAL_UNITS:
+        return None, None  # no threshold in an unknown unit
+    thr = threshold_db(original, e_band.size, params, load_curve(params.curve))
+    above = supra_threshold(e_band, original.n, thr)
+    above[0] = False
+    return int(above.sum()), float(np.sum(e_band[above] ** 2) / original.n)
 
 
 def _snr(signal: float, noise: float) -> float | None:
@@ -544,7 +660,8 @@ class Report:
     def as_dict(self) -> dict:
         s = self.encoded.stats.as_dict()
         e = self.errors.as_dict()
-        return {**s, **e, "params": self.encoded.params.as_dict(), **self.extra}
+        removed = self.encoded.trend.as_dict()
+        return {**s, **e, "removed": removed, "params": self.encoded.params.as_dict(), **self.extra}
 
 
 def compress(texture: Texture, params: CodecParams) -> Report:

@@ -21,6 +21,16 @@ Log (log-PCM style, Weber-law motivated)
     components at the float64 round-off floor of the DCT, 16 eps ||C||_2) out of the
     quantizer and codes them in the zero map, so they decode as exact zeros.
     Index order follows value: 0 is the most negative level, L-1 the most positive.
+Log, its floor (:func:`within_log_range`)
+    A log grid spanning min..max of each sign is fragile: one tiny component (a zero that
+    round-off made 1e-9 of the maximum) stretches the span by decades and every step with
+    it. So the codec first sends to the zero map every value more than R dB below the
+    largest magnitude of its sign, |C| < max_s |C| 10^(-R/20); the levels then span at most
+    R dB below each sign's maximum. R is the ``log_range_db`` of
+    :class:`~experiment.codec.pipeline.CodecParams`: by default 60 dB, and for
+    ``threshold+log`` the range from the largest stored amplitude down to the lowest
+    (shifted) detection threshold of the band, so that the floor never removes a component
+    that the truncation kept.
 
 ``round`` is round-half-up, floor(u + 1/2).
 """
@@ -34,7 +44,7 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["QuantParams", "quantize", "dequantize", "MAX_LEVELS", "KINDS"]
+__all__ = ["QuantParams", "quantize", "dequantize", "within_log_range", "MAX_LEVELS", "KINDS"]
 
 #: Largest number of levels (indices must fit 16 bits, like the paper's uncompressed data).
 MAX_LEVELS = 65536
@@ -136,6 +146,31 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     j_pos = np.minimum(np.maximum(_log_index(lmag, base2, step2, n_pos), 0), max(n_pos - 1, 0))
     idx = np.where(neg, n_neg - 1 - j_neg, n_neg + j_pos).astype(np.int64)
     return idx, QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+def within_log_range(values: NDArray[np.floating], range_db: float) -> NDArray[np.bool_]:
+    """Mask of the non-zero values within ``range_db`` dB of the largest magnitude of their sign.
+
+    |C| >= max_s |C| 10^(-R/20), max_s over the values of the same sign; zeros are outside.
+    The log quantizer's levels then span at most R dB below each sign's maximum (see the
+    module docstring, "Log, its floor").
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> within_log_range(np.array([1.0, 1e-2, 1e-4, -0.5, -1e-3, 0.0]), 60.0).tolist()
+    [True, True, False, True, True, False]
+    """
+    c = np.asarray(values, dtype=np.float64)
+    if not (range_db >= 0.0):  # NaN too
+        raise CodecError(f"log range must be a non-negative number of dB, got {range_db!r}")
+    keep = np.zeros(c.shape, dtype=bool)
+    ratio = 10.0 ** (-float(range_db) / 20.0)
+    for side in (c > 0, c < 0):
+        if side.any():
+            mag = np.abs(c[side])
+            keep[side] = mag >= float(mag.max()) * ratio
+    return keep
 
 
 def quantize(

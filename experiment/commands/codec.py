@@ -111,6 +111,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME|CSV",
         help="detection-threshold curve (default fingertip-default)",
     )
+    p.add_argument(
+        "--detrend",
+        choices=["mean", "linear", "none"],
+        default="mean",
+        help="removed before the DCT and stored exactly: the mean (default), a least-squares "
+        "line, or nothing (the paper's pipeline, C_0 quantized); errors are on the rest",
+    )
+    p.add_argument(
+        "--log-range",
+        type=_float,
+        metavar="DB",
+        help="log quantizer: levels span at most DB below each sign's maximum, smaller values "
+        "become zeros (default: down to the lowest shifted threshold for threshold+log, "
+        "else 60 dB)",
+    )
+    p.add_argument(
+        "--unit",
+        choices=["um", "m/s2", "g", "m/s", "arb"],
+        help="unit of a time signal's samples where the file states none (default arb); "
+        "threshold methods convert m/s and m/s2 or g to displacement and refuse arb",
+    )
     s = p.add_mutually_exclusive_group()
     s.add_argument(
         "--dx",
@@ -186,14 +207,25 @@ def _in_user_terms(message: str, asked: str, resolved: str) -> str:
     return message.replace(f"method {resolved}", asked, 1)
 
 
-def load_input(spec: str, *, dx_um: float | None = None, rate_hz: float | None = None):
-    """Load IN: a texture file, or ``synthetic:NAME[:SEED]``."""
+def load_input(
+    spec: str,
+    *,
+    dx_um: float | None = None,
+    rate_hz: float | None = None,
+    unit: str | None = None,
+):
+    """Load IN: a texture file, or ``synthetic:NAME[:SEED]`` (a profile in um)."""
     from experiment.codec import textures
+    from experiment.errors import InputError
 
     if spec.startswith("synthetic:"):
         name, _, seed = spec[len("synthetic:") :].partition(":")
-        return textures.synthetic(name, seed=int(seed) if seed.isdigit() else 0)
-    return textures.load(spec, dx_um=dx_um, rate_hz=rate_hz)
+        tex = textures.synthetic(name, seed=int(seed) if seed.isdigit() else 0)
+    else:
+        tex = textures.load(spec, dx_um=dx_um, rate_hz=rate_hz, unit=unit)
+    if tex.kind == "profile" and unit not in (None, "um"):
+        raise InputError(f"a height profile is in um; --unit {unit} is for time signals", path=spec)
+    return tex
 
 
 def _compress(args: argparse.Namespace) -> int:
@@ -201,7 +233,7 @@ def _compress(args: argparse.Namespace) -> int:
     from experiment.errors import CodecError
     from experiment.fileio import atomic_write
 
-    texture = load_input(args.input, dx_um=args.dx, rate_hz=args.rate)
+    texture = load_input(args.input, dx_um=args.dx, rate_hz=args.rate, unit=args.unit)
     method = resolve_method(args.method, args.levels, args.shift)
     try:
         params = CodecParams(
@@ -215,6 +247,8 @@ def _compress(args: argparse.Namespace) -> int:
             refresh_hz=args.refresh_hz,
             entropy=args.entropy,
             curve=args.curve,
+            detrend=args.detrend,
+            log_range_db=args.log_range,
         )
         report = compress(texture, params)
     except CodecError as exc:
@@ -231,6 +265,18 @@ def _compress(args: argparse.Namespace) -> int:
         e = report.errors
         pr = "n/a" if s.paper_ratio is None else f"{100 * s.paper_ratio:.1f} %"
         snr = "exact" if e.snr_db is None or math.isinf(e.snr_db) else f"{e.snr_db:.2f} dB"
+        tr = report.encoded.trend
+        basis = {
+            "none": "the whole signal, its mean included (--detrend none)",
+            "mean": f"the AC part; the mean {tr.offset:.6g} {texture.unit} is stored exactly",
+            "linear": f"the AC part; the line {tr.offset:.6g} {texture.unit} + "
+            f"{tr.slope:.6g} {texture.unit}/sample is stored exactly",
+        }[tr.kind]
+        perc = (
+            "no threshold for unit " + repr(texture.unit)
+            if e.perceptual_error_components is None
+            else f"{e.perceptual_error_components} error components above threshold"
+        )
         print(
             f"{args.output}: {s.compressed_bytes} bytes = {100 * s.ratio:.2f} % of "
             f"{s.original_bytes} (16-bit original), {100 * s.ratio_in_band:.1f} % of the "
@@ -238,8 +284,8 @@ def _compress(args: argparse.Namespace) -> int:
             f"components: {s.kept_components} in band of {s.total_components} "
             f"({s.dropped_components} above the display/skin limit dropped), "
             f"{s.nonzero_components} non-zero\n"
-            f"error: SNR {snr}, max |error| {e.max_abs_error:.4g} {texture.unit}, "
-            f"{e.perceptual_error_components} error components above threshold"
+            f"error on {basis}: SNR {snr}, max |error| {e.max_abs_error:.4g} {texture.unit}, "
+            f"{perc}"
         )
     return 0
 

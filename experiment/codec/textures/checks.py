@@ -14,6 +14,7 @@ from experiment.codec.textures.model import MAX_FILE_BYTES, SPACING_TOLERANCE, T
 from experiment.errors import InputError
 
 __all__ = [
+    "choose_unit",
     "check_file",
     "interval_from_axis",
     "make_texture",
@@ -153,3 +154,14 @@ def texture_name(name: str | None, prov: dict[str, str] | None, p: Path) -> str:
     if prov and prov.get("name"):
         return prov["name"]
     return p.stem
+
+
+def choose_unit(p: Path, given: str | None, stated: str | None) -> str:
+    """A time signal's unit: the caller's (``--unit``), else the file's, else ``"arb"``.
+
+    A unit given and a different one stated by the file is refused: which one is right
+    cannot be told, and a wrong one would scale every threshold comparison.
+    """
+    if given is not None and stated is not None and given != stated:
+        raise InputError(f"the file states unit {stated!r}, but {given!r} was given", path=p)
+    return given or stated or "arb"

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from experiment.codec.textures.checks import (
     check_file,
+    choose_unit,
     interval_from_axis,
     make_texture,
     rate_from_axis,
@@ -108,6 +109,12 @@ def load(
     if suffix == ".npy":
         return _load_npy(p, dx_um=dx_um, rate_hz=rate_hz, name=name, unit=unit)
     if suffix in _WAV_SUFFIXES:
+        if unit is not None:
+            raise InputError(
+                f"a WAV file holds full-scale samples; unit {unit!r} does not apply "
+                "(save the signal as CSV t_s,value_<unit>)",
+                path=p,
+            )
         return _load_wav(p, dx_um=dx_um, rate_hz=rate_hz, name=name)
     return load_text(p, dx_um=dx_um, rate_hz=rate_hz, name=name, unit=unit)
 
@@ -141,7 +148,7 @@ def _load_npy(
     stated = prov_float(prov, "rate_hz", p)
     rate = rate_from_axis(p, axis, given=rate_hz, stated=stated, lines=None)
     meta["t0_s"] = float(axis[0])
-    the_unit = unit or (prov.get("unit") if prov else None) or "arb"
+    the_unit = choose_unit(p, unit, prov.get("unit") if prov else None)
     if not UNIT_RE.match(the_unit):
         raise InputError(f"provenance line: unit {the_unit!r} is not valid", path=p)
     return make_texture(p, kind="time", rate_hz=float(rate), unit=the_unit, meta=meta, **common)

@@ -48,7 +48,9 @@ class Texture:
     source : str
         Where it came from: a path, or ``"synthetic:wood:seed=0"``.
     unit : str
-        Unit of ``values``; ``"um"`` for height profiles.
+        Unit of ``values``: always ``"um"`` for height profiles; for time signals ``"um"``,
+        ``"m/s"``, ``"m/s2"``, ``"g"`` or ``"arb"`` (unknown; see
+        :mod:`experiment.codec.units`), or another spelling, which threshold methods refuse.
     """
 
     values: NDArray[np.float64]
@@ -75,10 +77,16 @@ class Texture:
                 f"texture {self.name!r}: sample {bad} is {float(v[bad])!r}; NaN and Inf are not allowed"
             )
         object.__setattr__(self, "values", v)
+        if not isinstance(self.unit, str) or not UNIT_RE.match(self.unit):
+            raise InputError(f"texture {self.name!r}: unit {self.unit!r} is not valid")
         if self.kind == "profile":
             if self.dx_um is None or not np.isfinite(self.dx_um) or self.dx_um <= 0:
                 raise InputError(
                     f"texture {self.name!r}: a profile needs a positive sampling interval dx_um"
+                )
+            if self.unit != "um":
+                raise InputError(
+                    f"texture {self.name!r}: a profile holds heights in um, not {self.unit!r}"
                 )
         elif self.kind == "time":
             if self.rate_hz is None or not np.isfinite(self.rate_hz) or self.rate_hz <= 0:

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec.textures.checks import (
+    choose_unit,
     interval_from_axis,
     make_texture,
     rate_from_axis,
@@ -269,7 +270,7 @@ def _table_texture(
         rate = rate_hz if rate_hz is not None else stated
         if rate is None:
             raise InputError(f"{cols.what} needs a sampling rate: give rate_hz (--rate)", path=p)
-    the_unit = unit or cols.unit or (prov.get("unit") if prov else None) or "arb"
+    the_unit = choose_unit(p, unit, cols.unit or (prov.get("unit") if prov else None))
     return make_texture(p, kind="time", rate_hz=float(rate), unit=the_unit, meta=meta, **common)
 
 
