@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from experiment.codec.textures import exact
 from experiment.codec.textures.model import MAX_SAMPLES, Texture, is_real
 from experiment.errors import InputError
 
@@ -70,7 +71,8 @@ class SpectralPeak:
         s, nu0 = self.log_width, self.frequency_per_mm
         out = np.zeros_like(nu)
         pos = nu > 0
-        out[pos] = np.exp(-(np.log(nu[pos] / nu0) ** 2) / (2 * s * s))
+        ln = exact.log(nu[pos] / nu0)
+        out[pos] = exact.exp(-(ln * ln) / (2 * s * s))
         # integral of exp(-ln(nu/nu0)^2/(2 s^2)) d nu = nu0 s sqrt(2 pi) exp(s^2 / 2)
         return out / (nu0 * s * math.sqrt(2 * math.pi) * math.exp(s * s / 2))
 
@@ -135,15 +137,16 @@ class MaterialModel:
 
     def background(self, nu: NDArray[np.float64]) -> NDArray[np.float64]:
         """Unit-variance self-affine background B(nu)."""
-        from scipy.special import gamma
-
         h, nuc = self.hurst, self.corner_per_mm
-        norm = nuc * math.sqrt(math.pi) * gamma(h) / (2.0 * gamma(h + 0.5))
-        return (1.0 + (nu / nuc) ** 2) ** (-(1.0 + 2.0 * h) / 2.0) / norm
+        norm = nuc * math.sqrt(math.pi) * math.gamma(h) / (2.0 * math.gamma(h + 0.5))
+        u = np.asarray(nu, dtype=np.float64) / nuc
+        power = -(1.0 + 2.0 * h) / 2.0
+        return exact.power(1.0 + u * u, power) / norm
 
     def roughness_filter(self, nu: NDArray[np.float64]) -> NDArray[np.float64]:
         """Amplitude transmission G(nu) of the ISO 16610-21 Gaussian roughness filter."""
-        return 1.0 - np.exp(-math.pi * (_ISO_ALPHA * self.cutoff_mm * nu) ** 2)
+        a = _ISO_ALPHA * self.cutoff_mm * np.asarray(nu, dtype=np.float64)
+        return 1.0 - exact.exp(-math.pi * (a * a))
 
     def psd(self, nu: NDArray[np.floating] | float) -> NDArray[np.float64]:
         """Relative one-sided PSD P(nu) at spatial frequencies ``nu`` (cycles/mm).
@@ -154,7 +157,8 @@ class MaterialModel:
         total = self.background_weight * self.background(f)
         for peak in self.peaks:
             total = total + peak.weight * peak.shape(f)
-        return total * self.roughness_filter(f) ** 2
+        g = self.roughness_filter(f)
+        return total * (g * g)
 
 
 _BASIS = "Plausible modelled values, not measurements (no profilometer data ships with vibrotex). "
@@ -244,11 +248,16 @@ def synthetic(name: str, seed: int = 0, *, n: int = 20000, dx_um: float = 0.5) -
     ========= ======= ======= ============= =========
 
     These are plausible modelled values, not measurements; see ``MaterialModel.basis``.
+
+    The same seed gives the same bits on every numpy from the floor (1.26) up: the PSD's
+    ``exp``, ``log`` and ``pow``, the sums and the inverse DFT are those of
+    :mod:`experiment.codec.textures.exact`, elementwise IEEE arithmetic in a fixed order
+    (numpy's own ``exp``, ``power`` and FFT changed between versions).
     """
     model = _check_arguments(name, seed, n, dx_um)
     n, dx = int(n), float(dx_um)
     x = _gaussian_profile(model, np.random.default_rng(int(seed)), n, dx)
-    rms = float(np.sqrt(np.mean(x * x)))
+    rms = math.sqrt(exact.exact_sum(x * x) / n)
     if not rms > 0:
         raise InputError(
             f"texture {name!r}: no energy on this grid (n={n}, dx_um={dx_um}); "
@@ -299,6 +308,6 @@ def _gaussian_profile(
     if n % 2 == 0:
         amp[-1] = 0.0  # the Nyquist bin cannot carry a random phase
     g = rng.standard_normal((2, m))
-    x = np.fft.irfft((g[0] + 1j * g[1]) * amp, n=n)
-    x -= x.mean()
+    x = exact.irfft(g[0] * amp, g[1] * amp, n)
+    x -= exact.exact_sum(x) / n
     return x
