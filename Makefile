@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint typecheck bench bench-quick docs clean
+.PHONY: demo demo-results test lint typecheck bench bench-quick docs clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,6 +14,10 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/vibrotex demo
+
+# the demo's figures in the documentation come from this run (tests/test_demo.py checks it)
+demo-results: $(STAMP)
+	$(VENV)/bin/vibrotex demo --out out/demo --results-json docs/demo-results.json
 
 test: $(STAMP)
 	$(PY) -m ruff check .

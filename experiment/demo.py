@@ -25,14 +25,22 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from experiment.errors import VibrotexError
 from experiment.resources import shipped_protocols
 
-__all__ = ["DemoOptions", "run", "start_emulator", "model_expectations"]
+__all__ = [
+    "DemoOptions",
+    "compare_with_analysis",
+    "demo_results",
+    "implied_levels",
+    "model_expectations",
+    "run",
+    "start_emulator",
+]
 
 _MARKER = ".vibrotex-demo"
 
@@ -46,6 +54,9 @@ class DemoOptions:
     out_dir: str = "out/demo"
     time_scale: float = 0.25
     emulator_args: tuple[str, ...] = ()
+    results_json: str | None = None
+    #: run the device check before every session (False: before the first one only)
+    check_every_session: bool = True
 
 
 def _emulator_command(extra: tuple[str, ...]) -> list[str]:
@@ -111,19 +122,28 @@ def _prepare_out(out: Path) -> Path:
 
 
 def model_expectations(
-    protocol_path: str | Path, cache_dir: str | Path | None = None
+    protocol_path: str | Path,
+    cache_dir: str | Path | None = None,
+    *,
+    participants: int = 8,
+    design: Any = None,
 ) -> list[dict[str, Any]]:
-    """For each compressed condition: the observer's D, expected rating and detectability.
+    """For each compressed condition: what the observer model expects the analysis to find.
 
-    Rows ``{texture, method, level, condition, data_size_ratio, D, expected, control_expected,
-    detectable}``; ``implied_acceptable`` rows per texture x method come from
-    :meth:`experiment.session.observer.Observer.implied_acceptable`.
+    Rows ``{texture, method, condition, levels, shift_db, data_size_ratio, D, S, expected,
+    control_expected, mean_difference, predicted_p, detectable}`` for ``participants``
+    simulated participants and the protocol's design
+    (:class:`experiment.session.detection.Design`): ``predicted_p`` is the one-sided paired
+    t-test's expected p (:meth:`~experiment.session.observer.Observer.predicted_p`);
+    :func:`implied_levels` applies the correction and the paper rule.
     """
     from experiment.protocol.model import load_protocol
     from experiment.session import stimuli as st
-    from experiment.session.observer import Observer
+    from experiment.session.detection import Design
+    from experiment.session.observer import Observer, felt
 
     proto = load_protocol(protocol_path)
+    design = design or Design.from_protocol(proto, participants)
     prepared = st.prepare(proto, None, cache_dir)
     ids = st.stimulus_ids(proto)
     obs = Observer("model", seed=proto.seed)
@@ -133,6 +153,8 @@ def model_expectations(
             continue
         ref, comp = ids[cond.id]
         a, b = prepared[ref].texture, prepared[comp].texture
+        d = obs.difference(a, b)
+        p = obs.predicted_p(a, b, design)
         rows.append(
             {
                 "texture": cond.texture,
@@ -141,30 +163,164 @@ def model_expectations(
                 "levels": cond.levels,
                 "shift_db": cond.shift_db,
                 "data_size_ratio": prepared[comp].data_size_ratio,
-                "D": obs.difference(a, b),
+                "D": d,
+                "S": felt(d, obs.params),
                 "expected": obs.expected(a, b),
                 "control_expected": obs.expected(a, a),
-                "detectable": obs.detectable(a, b),
+                "mean_difference": obs.expected_difference(a, b, design),
+                "predicted_p": p,
+                "detectable": p < design.alpha,
             }
         )
     return rows
 
 
-def _implied(rows: list[dict[str, Any]]) -> dict[tuple[str, str], str]:
-    """Texture x method -> the most compressed level with every gentler one undetectable."""
-    out: dict[tuple[str, str], str] = {}
+def implied_levels(
+    rows: list[dict[str, Any]], alpha: float = 0.05, correction: str = "holm"
+) -> dict[tuple[str, str], str]:
+    """Texture x method -> the acceptable level the model implies, by the analysis's rule.
+
+    The rows' predicted p's are adjusted over the levels of each texture x method with
+    ``correction`` and the paper rule of :mod:`analysis.acceptable` is applied (the most
+    compressed level with it and every milder level not significant). The label is the
+    analysis's (``L = 14``, ``b0 = 4 dB``), or ``"none acceptable"``.
+    """
+    from analysis.acceptable import LevelEvidence, paper_rule
+    from analysis.multicomp import adjust
+    from analysis.summary import level_label
+
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["texture"], r["method"]), []).append(r)
+    out: dict[tuple[str, str], str] = {}
     for key, rs in groups.items():
-        rs.sort(key=lambda r: -r["data_size_ratio"])  # least compressed first
-        best = "none acceptable"
-        for r in rs:
-            if r["detectable"]:
-                break
-            best = r["condition"].split("/", 1)[1]
-        out[key] = best
+        adj = adjust([r["predicted_p"] for r in rs], correction)
+        evidence = [
+            LevelEvidence(
+                r["condition"],
+                level_label(r["method"], r["levels"], r["shift_db"]),
+                r["levels"],
+                r["shift_db"],
+                r["data_size_ratio"],
+                float(pa),
+                float("nan"),
+            )
+            for r, pa in zip(rs, adj, strict=True)
+        ]
+        result = paper_rule(key[0], key[1], evidence, alpha)
+        out[key] = result.label or "none acceptable"
     return out
+
+
+def compare_with_analysis(
+    protocol: str | Path, significance_json: str | Path, participants: int
+) -> dict[str, Any]:
+    """The model's implied levels next to the analysis's (paper rule), as data and text.
+
+    Returns ``{"design", "rows", "families", "agree", "text"}``: ``families`` lists per
+    texture x method the model's predicted p per level, its implied level and the
+    analysis's; ``agree`` is True when they are the same for every family.
+    """
+    from experiment.protocol.model import load_protocol
+    from experiment.session.detection import Design
+
+    doc = json.loads(Path(significance_json).read_text(encoding="utf-8"))
+    # the analysis's own test: one-sided unless its settings say otherwise (an analysis
+    # without the "alternative" setting tested two-sided)
+    alternative = doc.get("settings", {}).get("alternative", "two-sided")
+    design = replace(
+        Design.from_protocol(load_protocol(protocol), participants), alternative=alternative
+    )
+    model = model_expectations(protocol, participants=participants, design=design)
+    implied = implied_levels(model, design.alpha, design.correction)
+    found = doc.get("acceptable", [])
+    paper = {
+        (a["texture"], a["method"]): (a.get("label") or "none acceptable")
+        for a in found
+        if a.get("rule") == "paper"
+    }
+    families = []
+    lines = [
+        f"Observer model ({design.alternative} paired t-test at alpha = {design.alpha:g}, "
+        f"{design.correction}, paper rule; n = {participants}) against the analysis (paper rule):",
+        f"  {'texture':<9} {'method':<10} {'model implies':<16} {'analysis':<16} "
+        "model's predicted p per level",
+    ]
+    for (tex, method), level in sorted(implied.items()):
+        rs = sorted(
+            (r for r in model if (r["texture"], r["method"]) == (tex, method)),
+            key=lambda r: -r["data_size_ratio"],
+        )
+        ps = ", ".join(f"{r['condition'].rsplit('/', 1)[1]} {r['predicted_p']:.2g}" for r in rs)
+        found_level = paper.get((tex, method), "?")
+        families.append(
+            {
+                "texture": tex,
+                "method": method,
+                "levels": [
+                    {k: r[k] for k in ("condition", "D", "S", "mean_difference", "predicted_p")}
+                    for r in rs
+                ],
+                "model_implies": level,
+                "analysis_finds": found_level,
+            }
+        )
+        lines.append(f"  {tex:<9} {method:<10} {level:<16} {found_level:<16} {ps}")
+    agree = all(f["model_implies"] == f["analysis_finds"] for f in families)
+    lines.append(
+        "  the model's levels and the analysis's agree"
+        if agree
+        else "  the model's levels and the analysis's DISAGREE (see the predicted p's)"
+    )
+    return {
+        "design": {
+            "participants": design.participants,
+            "repetitions": design.repetitions,
+            "controls": design.controls,
+            "alpha": design.alpha,
+            "correction": design.correction,
+            "alternative": design.alternative,
+        },
+        "families": families,
+        "agree": agree,
+        "text": "\n".join(lines),
+    }
+
+
+def demo_results(
+    significance_md: str | Path, comparison: dict[str, Any], participants: int, protocol: str
+) -> dict[str, Any]:
+    """What the documentation shows of a demo run (``docs/demo-results.json``).
+
+    ``markdown`` is the significance tables of the run (without the provenance comment,
+    which holds the time and the paths) and the model comparison; ``comparison`` the data.
+    Nothing in it depends on the time, the machine's speed or the output folder, so a test
+    can run the demo again and require the same text.
+    """
+    text = Path(significance_md).read_text(encoding="utf-8")
+    body = [ln for ln in text.splitlines() if not ln.startswith("<!-- provenance:")]
+    body = [("##" + ln) if ln.startswith("#") else ln for ln in body]  # below the page title
+    name = Path(protocol).stem
+    md = [
+        f"`vibrotex demo --participants {participants}` (protocol `{name}`, simulated "
+        "participants, the emulator over TCP), then `vibrotex analyze`:",
+        "",
+        *body,
+        "",
+        "### The observer model against the analysis",
+        "",
+        "```",
+        comparison["text"],
+        "```",
+        "",
+    ]
+    return {
+        "format": "vibrotex-demo-results/1",
+        "participants": participants,
+        "protocol": name,
+        "comparison": {k: v for k, v in comparison.items() if k != "text"},
+        "markdown": "\n".join(md),
+    }
 
 
 def run(opts: DemoOptions, *, out_stream: Any = None) -> int:
@@ -205,7 +361,7 @@ def run(opts: DemoOptions, *, out_stream: Any = None) -> int:
                 responses="simulated",
                 data_dir=str(data_dir),
                 time_scale=opts.time_scale,
-                device_check=True,
+                device_check=opts.check_every_session or i == 1,
                 max_reconnects=30,
                 verbose=(i == 1),
                 on_trial=progress,
@@ -262,26 +418,17 @@ def run(opts: DemoOptions, *, out_stream: Any = None) -> int:
     say(table_md.read_text(encoding="utf-8").rstrip())
     say()
     try:
-        model = model_expectations(protocol)
-        implied = _implied(model)
-        found = json.loads(table_json.read_text(encoding="utf-8")).get("acceptable", [])
-        paper = {
-            (a["texture"], a["method"]): (a.get("label") or "none acceptable")
-            for a in found
-            if a.get("rule") == "paper"
-        }
-        say("Observer model (D in JNDs; detectable at D >= 1) against the analysis (paper rule):")
-        say(
-            f"  {'texture':<9} {'method':<17} {'model D per level':<34} {'model implies':<16} analysis"
+        comparison = compare_with_analysis(protocol, table_json, opts.participants)
+        say(comparison["text"])
+        (out / "model-comparison.json").write_text(
+            json.dumps(comparison, indent=2, allow_nan=False) + "\n", encoding="utf-8"
         )
-        for (tex, method), level in sorted(implied.items()):
-            ds = ", ".join(
-                f"{r['condition'].rsplit('/', 1)[1]} {r['D']:.1f}"
-                for r in sorted(model, key=lambda r: -r["data_size_ratio"])
-                if (r["texture"], r["method"]) == (tex, method)
-            )
-            short = level.rsplit("/", 1)[-1]
-            say(f"  {tex:<9} {method:<17} {ds:<34} {short:<16} {paper.get((tex, method), '?')}")
+        if opts.results_json:
+            doc = demo_results(table_md, comparison, opts.participants, protocol)
+            from experiment.fileio import atomic_write
+
+            atomic_write(opts.results_json, (json.dumps(doc, indent=2) + "\n").encode())
+            say(f"results for the documentation: {opts.results_json}")
     except Exception as exc:  # noqa: BLE001 - the comparison is a bonus, not the demo
         say(f"  (model comparison unavailable: {exc})")
     say()

@@ -24,9 +24,9 @@ textures:
   - id: wood
     synthetic: wood
     seed: 1
-  - id: leather
-    synthetic: leather
-    seed: 3
+  - id: sandpaper
+    synthetic: sandpaper
+    seed: 2
 
 codec:
   quantizer: paper
@@ -34,18 +34,23 @@ codec:
   skin_limit_hz: 1000.0
   curve: fingertip-default
 
+# The levels span the paper's pattern where the calibrated observer decides them clearly
+# (python -m experiment.session.calibration; the demo prints each level's predicted p):
+# wood L = 14 not significant, L = 12 significant; sandpaper significant only at L = 6
+# (16.2 %); truncation of wood not felt at b0 = 0 dB, felt at +6 dB. The knife-edge levels
+# of the paper (wood b0 = 2 and 4 dB, sandpaper L = 8) are left to the okamoto2013 protocols.
 conditions:
   linear:
-    levels: [8, 14, 24]          # 18.8 %, 23.8 % (the paper's accepted level), 28.7 %
+    levels: [16, 14, 12, 10, 6]  # 25.0 %, 23.8 % (the paper's accepted level), 22.4 %, 20.8 %, 16.2 %
   threshold:
     shift_db: [-10, 0, 6]        # keep more than the curve, the curve itself, truncate more
     textures: [wood]
 
 controls:
-  per_texture: 2
+  per_texture: 4
 
 design:
-  repetitions: 2
+  repetitions: 3
   blocks: repetition
   break_s: 1
   no_repeat: true

@@ -166,6 +166,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="X",
         help="presentation time factor (default 0.25)",
     )
+    d.add_argument(
+        "--results-json",
+        default=None,
+        metavar="FILE",
+        help="also write the tables and the model comparison for the documentation "
+        "(make demo-results writes docs/demo-results.json)",
+    )
     d.set_defaults(func=run_demo)
 
 
@@ -237,6 +244,7 @@ def run_demo(args: argparse.Namespace) -> int:
                 protocol=None if args.protocol is None else resolve_protocol(args.protocol),
                 out_dir=args.out,
                 time_scale=args.time_scale,
+                results_json=args.results_json,
             )
         )
     finally:
