@@ -100,7 +100,7 @@ class Condition:
     A control condition (``method == "none"``) pairs the reference with itself.
     ``count`` is the number of presentations per session; ``codec`` holds the keyword
     arguments of :class:`experiment.codec.pipeline.CodecParams` for the compressed stimulus, and
-    ``reference_codec`` those of the uncompressed (16-bit) reference.
+    ``reference_codec`` those of the reference (method ``none``: band-limited float64).
     """
 
     id: str

@@ -1,8 +1,9 @@
 """Stimuli: encode exactly what a schedule uses, once, and cache it on disk.
 
 Every stimulus is a texture encoded with one set of codec parameters
-(:class:`experiment.codec.pipeline.CodecParams`): the uncompressed 16-bit reference (method
-``none``) and each compressed variant of Okamoto and Yamada (IEEE ToH 6(1), 2013). Its id
+(:class:`experiment.codec.pipeline.CodecParams`): the reference (method ``none``: the
+in-band DCT components as float64, a band-limited float64 file, not 16-bit samples) and each
+compressed variant of Okamoto and Yamada (IEEE ToH 6(1), 2013). Its id
 is a content hash::
 
     id = sha256(texture digest, canonical JSON of the codec parameters,
