@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo demo-results test lint typecheck bench bench-quick docs clean
+.PHONY: demo demo-results observer-calibration test lint typecheck bench bench-quick docs clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,6 +18,10 @@ demo: $(STAMP)
 # the demo's figures in the documentation come from this run (tests/test_demo.py checks it)
 demo-results: $(STAMP)
 	$(VENV)/bin/vibrotex demo --out out/demo --results-json docs/demo-results.json
+
+# the observer's calibration and sensitivity in the documentation (tests/test_calibration.py)
+observer-calibration: $(STAMP)
+	$(PY) -m experiment.session.calibration --out docs/observer-calibration.json
 
 test: $(STAMP)
 	$(PY) -m ruff check .

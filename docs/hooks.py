@@ -20,8 +20,12 @@ unknown name, or a generator that fails, stops the build (so ``mkdocs build --st
     The shipped protocols: description, trials per session and the estimated duration of
     ``vibrotex protocol preview`` (for participant P01).
 ``observer-levels``
-    The simulated participant's perceived difference D (in JNDs) between the synthetic wood
-    (seed 1) and its compressed versions, computed at build time.
+    The calibrated simulated participant on the paper's target levels (D, felt S, predicted
+    p, power, agreement with the paper), computed at build time
+    (:func:`experiment.session.calibration.target_probabilities`).
+``observer-sensitivity``
+    How the implied levels move with each parameter, from ``docs/observer-calibration.json``
+    (``make observer-calibration``; ``tests/test_calibration.py`` checks it is current).
 ``materials``
     The parameters of the synthetic materials (:data:`experiment.codec.textures.MATERIALS`).
 ``benchmark AREA``
@@ -271,23 +275,24 @@ def materials(_: str | None = None) -> str:
 
 
 def observer_levels(_: str | None = None) -> str:
-    """D of the default observer model for wood (seed 1) at a few levels of two methods."""
-    from experiment.codec.pipeline import CodecParams, decode, encode
-    from experiment.codec.textures import synthetic
-    from experiment.session.observer import Observer
+    """The calibrated observer on the paper's target levels, computed at build time."""
+    from experiment.session import calibration
 
-    wood = synthetic("wood", seed=1)
-    observer = Observer("P01")
-    cases = [("linear", f"L = {n}", CodecParams("linear", n)) for n in (12, 14, 16)] + [
-        ("threshold", f"b0 = {b:+d} dB", CodecParams("threshold", shift_db=float(b)))
-        for b in (-10, 0, 4)
-    ]
-    rows = []
-    for method, label, params in cases:
-        compressed = decode(encode(wood, params).data).texture
-        d = observer.difference(wood, compressed)
-        rows.append([method, label, f"{d:.2f}", "yes" if d >= 1 else "no"])
-    return _table(["method", "level", "D (JND)", "detectable"], rows) + "\n"
+    return calibration.levels_markdown(calibration.target_probabilities())
+
+
+def observer_sensitivity(_: str | None = None) -> str:
+    """``docs/observer-calibration.json`` (``make observer-calibration``): the sensitivity."""
+    path = DOCS / "observer-calibration.json"
+    if not path.is_file():
+        return (
+            '!!! note "Not generated yet"\n    Run `make observer-calibration` and commit '
+            "`docs/observer-calibration.json`.\n"
+        )
+    from experiment.session import calibration
+
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    return calibration.sensitivity_markdown(doc["sensitivity"], doc["paper"])
 
 
 # --------------------------------------------------------------------------- benchmarks
@@ -343,6 +348,7 @@ GENERATORS: dict[str, Callable[[str | None], str]] = {
     "shipped-protocols": shipped_protocols,
     "materials": materials,
     "observer-levels": observer_levels,
+    "observer-sensitivity": observer_sensitivity,
     "benchmark": benchmark,
     "demo-results": demo_results,
 }

@@ -64,6 +64,10 @@ def test_an_offset_profile_compresses_as_well_as_without_it(wood):
     assert old.errors.rms_error > 4 * a.errors.rms_error
     assert old.errors.max_abs_error > 10 * a.errors.max_abs_error
     assert old.errors.snr_db > a.errors.snr_db and old.errors.error_basis == "signal"
+    # the figures of issue 16 and docs/explanation/codec.md
+    assert (round(a.errors.rms_error, 2), round(a.errors.max_abs_error, 2)) == (1.65, 8.95)
+    assert (round(old.errors.rms_error, 2), round(old.errors.max_abs_error)) == (7.83, 182)
+    assert round(old.errors.snr_db, 2) == 10.25
     assert b.errors.error_basis == "ac"
 
 

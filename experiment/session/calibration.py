@@ -17,7 +17,8 @@ non-significant one. :func:`fit` chooses the free parameters (the curve's anchor
 ``threshold_offset_db``, the scale ``d0_jnd`` and the exponent ``transducer_exponent``) that
 maximise the smallest of these probabilities: the worst-placed level is as far from the knife
 edge as the model allows. :func:`sensitivity` moves one parameter at a time and reports the
-implied levels. ``python -m experiment.session.calibration`` prints the report.
+implied levels. ``python -m experiment.session.calibration`` prints the report;
+``make observer-calibration`` writes it to ``docs/observer-calibration.json`` for the docs.
 """
 
 from __future__ import annotations
@@ -158,9 +159,13 @@ def _holm_alphas(p: Sequence[float], alpha: float, correction: str) -> list[floa
 
 
 def target_probabilities(
-    params: ObserverParams, design: Design = PAPER_DESIGN, targets: tuple[Target, ...] = TARGETS
+    params: ObserverParams | None = None,
+    design: Design = PAPER_DESIGN,
+    targets: tuple[Target, ...] = TARGETS,
 ) -> list[dict]:
-    """Per target level: D, felt S, predicted p, power and P(the analysis decides as the paper)."""
+    """Per target level: D, felt S, predicted p, power and P(the analysis decides as the paper)
+    (``params`` defaults to the shipped observer)."""
+    params = params or ObserverParams()
     model = rating_model(params)
     rows = []
     for case in cases(targets):
@@ -234,7 +239,7 @@ SENSITIVITY = (
     ("gain_sd", (0.5, 2.0)),
     ("bias_sd", (0.5, 2.0)),
     ("pooling_p", (1.5, 3.0)),  # values
-    ("band_width_octaves", (0.25, 0.5)),  # values
+    ("band_width_octaves", (1.0 / 3.0, 1.0)),  # values
 )
 _ADDITIVE = {"threshold_offset_db"}
 _VALUES = {"weber_fraction", "pooling_p", "band_width_octaves"}
@@ -304,25 +309,42 @@ def report(params: ObserverParams | None = None, design: Design = PAPER_DESIGN) 
     }
 
 
-def report_markdown(doc: dict) -> str:
-    """The report as Markdown tables."""
+def levels_markdown(rows: list[dict]) -> str:
+    """The per-level fit as a Markdown table."""
     lines = [
         "| texture | method | level | paper | D (JND) | S | predicted p | power | agreement |",
         "|---|---|---|---|---:|---:|---:|---:|---:|",
     ]
-    for r in doc["levels"]:
+    for r in rows:
         lines.append(
             f"| {r['texture']} | {r['method']} | {r['level']} | "
             f"{'significant' if r['paper_significant'] else 'n.s.'} | {r['D']:.2f} | "
             f"{r['S']:.3f} | {r['predicted_p']:.3g} | {r['power']:.2f} | {r['agreement']:.2f} |"
         )
-    lines += ["", "| parameter | value | implied levels | worst agreement |", "|---|---:|---|---:|"]
-    for s in doc["sensitivity"]:
-        implied = "; ".join(f"{k}: {v}" for k, v in s["implied"].items())
+    return "\n".join(lines) + "\n"
+
+
+def sensitivity_markdown(sensitivity: list[dict], paper: dict[str, str]) -> str:
+    """The sensitivity table: implied levels when one parameter moves (* where they differ
+    from the paper's)."""
+    lines = ["| parameter | value | implied levels | worst agreement |", "|---|---:|---|---:|"]
+    for s in sensitivity:
+        implied = "; ".join(
+            f"{k}: {v}{'' if paper.get(k) == v else ' *'}" for k, v in s["implied"].items()
+        )
         lines.append(
             f"| {s['parameter']} | {s['value']:.4g} | {implied} | {s['worst_agreement']:.2f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def report_markdown(doc: dict) -> str:
+    """The report as Markdown tables (the per-level fit, then the sensitivity)."""
+    return (
+        levels_markdown(doc["levels"])
+        + "\n"
+        + sensitivity_markdown(doc["sensitivity"], doc["paper"])
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -332,9 +354,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiment.session.calibration")
     ap.add_argument("--fit", action="store_true", help="search the grid (slow) and report it")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--out", metavar="FILE", help="write the JSON report to FILE")
     args = ap.parse_args(argv)
     params = fit()[0] if args.fit else ObserverParams()
     doc = report(params)
+    if args.out:
+        from experiment.fileio import atomic_write
+
+        atomic_write(args.out, (json.dumps(doc, indent=2) + "\n").encode())
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
