@@ -49,6 +49,7 @@ __all__ = [
     "LOSSLESS_TIMING",
     "REAL_FILE",
     "REAL_RATE_HZ",
+    "REAL_UNIT",
     "SHIFTS_DB",
     "STAGE_CASES",
     "SYNTHETIC",
@@ -77,6 +78,9 @@ COMBOS: tuple[tuple[float, int], ...] = ((0.0, 14), (4.0, 8))
 SYNTHETIC: tuple[str, ...] = ("wood", "sandpaper", "leather")
 REAL_FILE = "G1EpoxyRasterPlate_Movement_X_test1.txt"
 REAL_RATE_HZ = 10_000.0
+#: The recording is an acceleration; the file states no unit. Threshold methods need one to
+#: convert it to displacement: m/s2 is taken here, as in the tests (an assumption).
+REAL_UNIT = "m/s2"
 BANDS = ("default", "full")
 
 #: Timing settings: (repeats, min_batch_s) for the cases and for the baselines.
@@ -396,7 +400,7 @@ def load_textures(names: Sequence[str], skipped: list[dict]) -> list[BenchTextur
             skipped.append({"texture": name, "reason": reason})
             print(f"bench_codec: skipping {name}: {reason}", file=sys.stderr)
             continue
-        tex = textures.load(path, rate_hz=REAL_RATE_HZ, name=name)
+        tex = textures.load(path, rate_hz=REAL_RATE_HZ, name=name, unit=REAL_UNIT)
         out.append(BenchTexture(name, tex, str(path)))
     return out
 

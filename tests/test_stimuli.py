@@ -86,9 +86,9 @@ def test_paper_sizes(prepared):
 
 def test_ids_are_content_hashes(demo, tmp_path):
     tex = demo.load_texture("wood")
-    kw = demo.condition("wood/linear/L8").codec
+    kw = demo.condition("wood/linear/L12").codec
     sid = stimuli.stimulus_id(stimuli.texture_digest(tex), kw)
-    assert sid == stimuli.stimulus_ids(demo)["wood/linear/L8"][1]
+    assert sid == stimuli.stimulus_ids(demo)["wood/linear/L12"][1]
     # any change of texture, parameter or codec version changes the id
     bumped = type(tex)(tex.values + 1e-9, dx_um=tex.dx_um, name=tex.name)
     assert stimuli.stimulus_id(stimuli.texture_digest(bumped), kw) != sid
@@ -117,15 +117,15 @@ def test_same_texture_under_another_id_shares_the_cache(tmp_path):
     )
     a = stimuli.stimulus_ids(load_protocol(DEMO))
     b = stimuli.stimulus_ids(loads_protocol(text))
-    assert a["wood/linear/L8"] == b["oak/linear/L8"]
+    assert a["wood/linear/L12"] == b["oak/linear/L12"]
 
 
 def test_corrupt_entry_is_recomputed(demo, tmp_path):
-    out = stimuli.prepare(demo, ["wood/linear/L8"], tmp_path)
-    sid = demo.condition("wood/linear/L8")
+    out = stimuli.prepare(demo, ["wood/linear/L12"], tmp_path)
+    sid = demo.condition("wood/linear/L12")
     comp = stimuli.stimulus_ids(demo)[sid.id][1]
     out[comp].vtc_path.write_bytes(b"garbage")
-    again = stimuli.prepare(demo, ["wood/linear/L8"], tmp_path)
+    again = stimuli.prepare(demo, ["wood/linear/L12"], tmp_path)
     assert again[comp].computed
     assert not [s for k, s in again.items() if k != comp and s.computed]
 
