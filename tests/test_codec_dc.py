@@ -147,6 +147,16 @@ def test_implausible_trend_fields_are_refused(wood):
         decode(_resign(bytes(body)))
 
 
+@pytest.mark.parametrize("unit", [b"u\x01", b"mm"])
+def test_a_profile_with_an_implausible_unit_is_a_codec_error(wood, unit):
+    """A corrupt unit string is the file's fault (CodecError), not a caller's InputError."""
+    body = bytearray(encode(wood, CodecParams("linear", 8)).data[:-4])
+    at = body.index(b"\x02um")
+    body[at + 1 : at + 3] = unit
+    with pytest.raises(CodecError, match="unit"):
+        decode(_resign(bytes(body)))
+
+
 # ------------------------------------------------------------------ item 3: units
 
 

@@ -54,6 +54,7 @@ from dataclasses import dataclass, fields
 
 from experiment.codec.detrend import DETRENDS
 from experiment.codec.huffman import need
+from experiment.codec.textures.model import UNIT_RE
 from experiment.errors import CodecError
 
 __all__ = [
@@ -337,6 +338,8 @@ def _check(h: Header) -> None:
             raise CodecError(f"quantizer parameter {name} is not finite")
     if h.step < 0 or h.step2 < 0:
         raise CodecError("negative quantizer step")
+    if not UNIT_RE.match(h.unit) or (h.kind == "profile" and h.unit != "um"):
+        raise CodecError(f"implausible unit {h.unit!r} for a {h.kind}")
     _check_trend(h)
 
 
