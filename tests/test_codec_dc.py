@@ -259,6 +259,13 @@ def test_the_real_recording_compresses_by_threshold_once_its_unit_is_given():
     np.testing.assert_array_equal(np.flatnonzero(enc.spectrum[1:]) + 1, np.flatnonzero(above))
     lower = encode(sig, CodecParams("threshold", shift_db=-20.0)).header.m
     assert lower > m  # a lower curve keeps more
+    # what is kept is a finding the docs state (codec.md, limitations.md): read as m/s2, no
+    # component in the skin's band (10 Hz - 1 kHz) reaches the curve; only slow drift below
+    # 10 Hz does, where a / (2 pi f)^2 is a large displacement
+    assert f[np.flatnonzero(enc.spectrum)].max() < 10.0
+    skin = (f >= 10.0) & (f <= 1000.0)
+    margin = 20 * np.log10(disp_um[skin]) - load_curve("fingertip-default").at(f[skin])
+    assert -30.0 < margin.max() < -20.0
 
 
 # ------------------------------------------------------------------ item 4: the log floor
