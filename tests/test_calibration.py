@@ -75,19 +75,26 @@ def test_simulated_studies_reproduce_the_implied_levels():
 
 
 @pytest.mark.slow
-def test_the_defaults_are_the_fit_on_a_grid_around_them():
+def test_the_defaults_are_the_fit():
+    """``python -m experiment.session.calibration --fit`` gives the shipped observer."""
     p = ObserverParams()
-    grid = {
-        "threshold_offset_db": (p.threshold_offset_db - 1.0, p.threshold_offset_db, 13.25),
-        "d0_jnd": (p.d0_jnd * 0.9, p.d0_jnd, p.d0_jnd * 1.1),
-        "transducer_exponent": (4.0, p.transducer_exponent),
-    }
-    best, _ = cal.fit(p, grid)
-    assert (best.threshold_offset_db, best.d0_jnd, best.transducer_exponent) == (
-        p.threshold_offset_db,
-        p.d0_jnd,
-        p.transducer_exponent,
+    for name, value in (
+        ("threshold_offset_db", 12.25),
+        ("d0_jnd", 4.75),
+        ("transducer_exponent", 5),
+    ):
+        assert any(v == pytest.approx(value) for v in cal.FIT_GRID[name]), name
+    best, _ = cal.fit(p)
+    assert (best.threshold_offset_db, best.d0_jnd, best.transducer_exponent) == pytest.approx(
+        (p.threshold_offset_db, p.d0_jnd, p.transducer_exponent)
     )
+
+
+def test_the_pattern_rewards_a_steeper_transducer(rows):
+    """Why gamma is chosen, not fitted: a steeper observer scores higher on the same criterion."""
+    steeper = cal.target_probabilities(replace(ObserverParams(), **cal.STEEPER))
+    assert cal._implied(steeper) == cal.paper_implied()
+    assert min(r["agreement"] for r in steeper) > min(r["agreement"] for r in rows) + 0.03
 
 
 @pytest.mark.slow

@@ -14,9 +14,10 @@ the probability that the analysis of ``participants`` simulated participants dec
 paper did: the power of the one-sided test at the Holm step the level takes in the expected
 ordering (:mod:`experiment.session.detection`) for a significant target, one minus it for a
 non-significant one. :func:`fit` chooses the free parameters (the curve's anchor
-``threshold_offset_db``, the scale ``d0_jnd`` and the exponent ``transducer_exponent``) that
-maximise the smallest of these probabilities: the worst-placed level is as far from the knife
-edge as the model allows. :func:`sensitivity` moves one parameter at a time and reports the
+``threshold_offset_db`` and the scale ``d0_jnd``, on :data:`FIT_GRID`) that maximise the
+smallest of these probabilities: the worst-placed level is as far from the knife edge as the
+model allows at the chosen steepness ``transducer_exponent`` = 5, which the pattern does not
+determine (see :data:`FIT_GRID`). :func:`sensitivity` moves one parameter at a time and reports the
 implied levels. ``python -m experiment.session.calibration`` prints the report;
 ``make observer-calibration`` writes it to ``docs/observer-calibration.json`` for the docs.
 """
@@ -202,11 +203,22 @@ def _score(rows: Iterable[dict]) -> tuple[float, float]:
     return min(a), float(np.mean(np.log(a)))
 
 
-#: The grid of :func:`fit`: anchor offset (dB), D_0 (JND) and gamma.
-FIT_GRID = {
-    "threshold_offset_db": tuple(np.arange(6.0, 16.01, 1.0)),
-    "d0_jnd": tuple(np.geomspace(2.0, 12.0, 19)),
-    "transducer_exponent": (2.0, 2.5, 3.0, 3.5, 4.0),
+#: The grid of :func:`fit`: the curve's anchor offset (dB) and D_0 (JND) around the shipped
+#: values, at gamma = 5. gamma is not fitted: the criterion grows with the steepness without
+#: bound (a step transducer, gamma -> infinity, turns every level into a sure decision, the
+#: D >= D_0 rule of the old observer), so the paper's pattern cannot tell gamma; 5 is a
+#: modelling choice (:data:`STEEPER`, ``tests/test_calibration.py``).
+FIT_GRID: dict[str, tuple[float, ...]] = {
+    "threshold_offset_db": (10.25, 11.25, 11.75, 12.0, 12.25, 12.5, 12.75, 13.25, 14.25),
+    "d0_jnd": tuple(4.75 * 2.0 ** (k / 8) for k in range(-3, 4)),
+    "transducer_exponent": (5.0,),
+}
+#: A steeper transducer with its own anchor and D_0 that the criterion scores higher than the
+#: shipped observer (why gamma is a choice, not a fit).
+STEEPER = {
+    "threshold_offset_db": 12.5,
+    "d0_jnd": 4.75 * 2.0 ** (-1 / 8),
+    "transducer_exponent": 7.0,
 }
 
 

@@ -55,8 +55,10 @@ says how often.
 
 Calibration
 -----------
-``threshold_offset_db`` = 12.25 dB, ``d0_jnd`` = 4.75 and ``transducer_exponent`` = 5 are
-fitted (:mod:`experiment.session.calibration`) to the paper's published pattern on the
+``threshold_offset_db`` = 12.25 dB and ``d0_jnd`` = 4.75 are fitted
+(:mod:`experiment.session.calibration`), at the chosen ``transducer_exponent`` = 5 (the
+pattern rewards any steeper transducer, so gamma is a modelling choice), to the paper's
+published pattern on the
 synthetic textures of the shipped protocols, for 8 participants and their design (4
 repetitions, 8 control pairs, one-sided alpha = 0.05, Holm): wood, linear L = 14 not
 significant and L <= 12 significant; wood truncation significant from b0 = 4 dB; sandpaper
