@@ -359,3 +359,30 @@ def test_closed_form_power_and_p_against_simulated_t_tests():
         assert np.mean(pv < 0.05) == pytest.approx(detection.power(s, m, design), abs=0.07)
         rate, _ = detection.simulate_family([s], m, design, replicates=4000, seed=3)
         assert rate[0] == pytest.approx(np.mean(pv < 0.05), abs=0.04)
+
+
+def test_only_the_band_model_grows_as_the_quantizer_coarsens():
+    """The docs' reason for the default model: on the sandpaper of the shipped protocol the
+    two-channel D is not monotone in L (with the shipped anchor or the curve unshifted),
+    the half-octave bands' D is."""
+    from experiment.codec.pipeline import CodecParams, decode, encode
+    from experiment.codec.textures import synthetic
+
+    tex = synthetic("sandpaper", seed=2)
+    ref = decode(encode(tex, CodecParams("none", skin_limit_hz=None)).data).texture
+    levels = (14, 12, 10, 8, 6, 4)
+    comp = [
+        decode(encode(tex, CodecParams("linear", n, skin_limit_hz=None)).data).texture
+        for n in levels
+    ]
+
+    def ds(params: ObserverParams) -> dict[int, float]:
+        o = Observer("P01", params=params)
+        return {n: o.difference(ref, c) for n, c in zip(levels, comp, strict=True)}
+
+    bands = list(ds(ObserverParams()).values())
+    assert all(b > a for a, b in zip(bands[:-1], bands[1:], strict=True))
+    shipped = ds(ObserverParams(model="channels"))
+    assert shipped[6] < shipped[8]
+    unshifted = ds(ObserverParams(model="channels", threshold_offset_db=0.0))
+    assert unshifted[8] < unshifted[10]

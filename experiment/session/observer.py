@@ -25,7 +25,8 @@ Model
    Pacinian from 40 Hz to 1 kHz (REFERENCES.md: non-Pacinian about 8-31.5 Hz, Pacinian
    about 63-250 Hz; 40 Hz is where Verrillo's curve leaves its flat part). It is blind to
    errors that keep a channel's energy, which makes its D of the paper's quantizer erratic
-   in L (sandpaper: D = 0.48 at L = 8 but 0.69 at L = 10).
+   in L (sandpaper, seed 2: D is smaller at L = 6 than at L = 8 with the shipped anchor,
+   smaller at L = 8 than at L = 10 with the curve unshifted).
    ``"octaves"``. A component counts only when it is above T(f_k) in either texture; counted
    components are grouped in octave bands, E_b = sqrt(sum A_k^2 + T_b^2) with T_b the band's
    lowest threshold amplitude. It cannot sum sub-threshold components.
