@@ -428,7 +428,7 @@ def log_range_db(
         return float(params.log_range_db)
     if shifted_threshold_db is None or shifted_threshold_db.size < 2 or not mask.any():
         return DEFAULT_LOG_RANGE_DB
-    top = float(amplitude_db(float(dctmod.peak_amplitude(c, n)[mask].max())))
+    top = float(amplitude_db(dctmod.peak_amplitude(c, n)[mask]).max())
     lowest = float(np.min(shifted_threshold_db[1:]))
     return max(0.0, top - lowest) if math.isfinite(top - lowest) else DEFAULT_LOG_RANGE_DB
 

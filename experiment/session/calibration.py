@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import itertools
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class Target:
     seed: int
     method: str
     labels: tuple[str, ...]
-    codec: tuple[tuple[tuple[str, object], ...], ...]
+    codec: tuple[tuple[tuple[str, Any], ...], ...]
     significant: tuple[bool, ...]
 
 
@@ -132,6 +133,7 @@ def cases(targets: tuple[Target, ...] = TARGETS) -> tuple[Case, ...]:
             comp = decode(encode(tex, CodecParams(skin_limit_hz=None, **dict(kw))).data).texture
             f, a_ref, a_oth = felt_spectra(ref, comp, p)
             spectra.append(a_oth)
+        assert f is not None and a_ref is not None  # every target has levels
         out.append(Case(t, f, a_ref, tuple(spectra)))
     return tuple(out)
 
@@ -224,16 +226,17 @@ STEEPER = {
 
 def fit(
     base: ObserverParams | None = None,
-    grid: dict[str, Sequence[float]] | None = None,
+    grid: Mapping[str, Sequence[float]] | None = None,
     design: Design = PAPER_DESIGN,
 ) -> tuple[ObserverParams, list[dict]]:
     """Grid search of the free parameters maximising the worst target agreement."""
     base = base or ObserverParams()
-    grid = grid or FIT_GRID
-    names = list(grid)
+    axes: Mapping[str, Sequence[float]] = FIT_GRID if grid is None else grid
+    names = list(axes)
     best = None
-    for values in itertools.product(*(grid[k] for k in names)):
-        params = replace(base, **{k: float(v) for k, v in zip(names, values, strict=True)})
+    for values in itertools.product(*(axes[k] for k in names)):
+        moved: dict[str, Any] = {k: float(v) for k, v in zip(names, values, strict=True)}
+        params = replace(base, **moved)
         score = _score(target_probabilities(params, design))
         if best is None or score > best[0]:
             best = (score, params)
@@ -264,7 +267,8 @@ def sensitivity(params: ObserverParams, design: Design = PAPER_DESIGN) -> list[d
         for m in moves:
             v0 = getattr(params, name)
             v = v0 + m if name in _ADDITIVE else (m if name in _VALUES else v0 * m)
-            rows = target_probabilities(replace(params, **{name: v}), design)
+            moved: dict[str, Any] = {name: v}
+            rows = target_probabilities(replace(params, **moved), design)
             out.append(
                 {
                     "parameter": name,

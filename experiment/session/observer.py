@@ -312,7 +312,7 @@ def _band_edges(params: ObserverParams) -> NDArray[np.float64]:
     lo, hi = params.band_hz
     j0 = math.floor(math.log2(lo / 250.0) / w + 1e-9)
     j1 = math.ceil(math.log2(hi / 250.0) / w - 1e-9)
-    edges = 250.0 * 2.0 ** (np.arange(j0, j1 + 1) * w)
+    edges = np.asarray(250.0 * 2.0 ** (np.arange(j0, j1 + 1) * w), dtype=np.float64)
     edges[-1] = max(edges[-1], hi * (1 + 1e-12))  # the top frequency belongs to the last band
     return edges
 

@@ -243,9 +243,8 @@ def fft(x: Pair, sign: int = -1) -> Pair:
         yr, yi = yr.reshape(rows, b, m), yi.reshape(rows, b, m)
     for p in reversed(small):
         yr, yi = _combine((yr, yi), p, sign)
-    yr = yr.reshape(rows, n)
-    yi = yi.reshape(rows, n)
-    return (yr[0], yi[0]) if flat else (yr, yi)
+    outr, outi = yr.reshape(rows, n), yi.reshape(rows, n)
+    return (outr[0], outi[0]) if flat else (outr, outi)
 
 
 def irfft(re: NDArray[np.floating], im: NDArray[np.floating], n: int) -> NDArray[np.float64]:
