@@ -392,9 +392,8 @@ def _stored_mask(
         curve = load_curve(params.curve)
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
-        mask = supra_threshold(
-            c, texture.n, threshold_db(texture, k, params, curve), params.shift_db
-        )
+        thr = threshold_db(texture, k, params, curve) + params.shift_db
+        mask = supra_threshold(c, texture.n, thr)
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
