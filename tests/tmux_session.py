@@ -32,12 +32,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-DEMO = ROOT / "protocols" / "demo.yaml"
+#: The demo protocol as it was before issue 16 enlarged it (23 trials): byte for byte, so that
+#: the transcript's protocol digest stays the page's. The scenario's trial numbers, counts and
+#: transcript are this protocol's, not the shipped demo's.
+DEMO = ROOT / "tests" / "data" / "keyboard" / "demo-v1.yaml"
 PROMPT = "How different were the two textures?"
 CONFIRM = "Enter = confirm, u = undo"
 BEGIN = "<!-- transcript: begin (tests/tmux_session.py writes it) -->"
 END = "<!-- transcript: end -->"
-#: The protocol of the scenario: the demo protocol with a response timeout, in seconds.
+#: The protocol of the scenario: that demo protocol with a response timeout, in seconds.
 TIMEOUT_S = 6
 RUN = "vibrotex run timed.yaml --participant T01 --device loop:// --data ds --cache-dir cache"
 
@@ -122,7 +125,7 @@ class _Driver:
 
 
 def write_protocol(workdir: Path) -> Path:
-    """``timed.yaml``: the demo protocol with ``response_timeout_s``."""
+    """``timed.yaml``: the earlier demo protocol (:data:`DEMO`) with ``response_timeout_s``."""
     text = DEMO.read_text(encoding="utf-8")
     text = text.replace("presentation:\n", f"presentation:\n  response_timeout_s: {TIMEOUT_S}\n", 1)
     path = workdir / "timed.yaml"

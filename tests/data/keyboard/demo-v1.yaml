@@ -1,0 +1,74 @@
+# vibrotex demo protocol: a few conditions and short presentations, so that a simulated
+# participant on the emulator finishes a session in well under two minutes.
+#   vibrotex protocol preview protocols/demo.yaml --participant P01
+# Every value here is "our choice:" (a demonstration, not the paper's design).
+format: vibrotex-protocol/1
+
+study:
+  name: demo
+  version: "1.0"
+  description: Short demonstration of the vibrotex session loop (two textures, short stimuli).
+
+display:
+  url: "loop://"                 # in-process emulator
+  refresh_hz: 3000.0             # paper: 3.0 kHz
+  contactor_diameter_mm: 11.6    # paper: 11.6 mm
+  velocity_mm_s: 50.0            # paper: 50 mm/s
+  velocity_range_mm_s: null
+  # The demo runs on the emulator, a process on a shared computer: its refresh deadlines
+  # depend on the host's load, not on a device, so the demo tolerates any number of missed
+  # deadlines (the preflight still reports them). A study on a display keeps the default, 0.01.
+  max_missed_fraction: 1.0
+
+textures:
+  - id: wood
+    synthetic: wood
+    seed: 1
+  - id: leather
+    synthetic: leather
+    seed: 3
+
+codec:
+  quantizer: paper
+  entropy: huffman
+  skin_limit_hz: 1000.0
+  curve: fingertip-default
+
+conditions:
+  linear:
+    levels: [8, 14, 24]          # 18.8 %, 23.8 % (the paper's accepted level), 28.7 %
+  threshold:
+    shift_db: [-10, 0, 6]        # keep more than the curve, the curve itself, truncate more
+    textures: [wood]
+
+controls:
+  per_texture: 2
+
+design:
+  repetitions: 2
+  blocks: repetition
+  break_s: 1
+  no_repeat: true
+  practice_trials: 1
+
+presentation:
+  mode: sequential
+  stimulus_s: 0.2
+  isi_s: 0.1
+  iti_s: 0.1
+  expected_response_s: 0.3
+
+rating:
+  points:
+    - {value: 0, label: same, key: "1"}
+    - {value: 1, label: probably same, key: "2"}
+    - {value: 2, label: probably different, key: "3"}
+    - {value: 3, label: different, key: "4"}
+
+randomisation:
+  seed: 1
+
+analysis:
+  alpha: 0.05
+  correction: holm
+  equivalence_margin: 0.5
