@@ -40,10 +40,14 @@ def test_the_shipped_protocols_use_pinned_textures():
     from experiment.protocol.model import load_protocol
     from experiment.resources import shipped_protocols
 
+    checked = 0
     for path in shipped_protocols().values():
-        for t in load_protocol(path).textures:
+        # threshold protocols (sinusoid bursts) have no textures
+        for t in getattr(load_protocol(path), "textures", ()):
             if t.synthetic:
                 assert (t.synthetic, t.seed) in SHIPPED, (path, t.id)
+                checked += 1
+    assert checked >= 4  # demo (wood, sandpaper) and the okamoto2013 protocols
 
 
 def test_synthesis_agrees_with_numpys_own_arithmetic():
