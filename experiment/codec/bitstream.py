@@ -4,12 +4,15 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
 
     offset size  field
     0      4     magic b"VTC\\x1a"
-    4      1     format version (2; version 1 files, without the removed-trend fields,
+    4      1     format version (3; versions 1 and 2, without the fields marked v2 or v3,
                  still decode)
     5      1     kind: 0 profile, 1 time signal
-    6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log
-    7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log
-    8      1     entropy coder: 0 raw, 1 canonical Huffman, 2 fixed length
+    6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log,
+                 6 perceptual (v2)
+    7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log,
+                 4 perceptual dead-zone mid-tread (v2)
+    8      1     entropy coder of the symbol section: 0 raw, 1 canonical Huffman, 2 fixed
+                 length, 3 rANS (v2)
     9      1     zero map: 0 none, 1 bitmap, 2 run lengths of the stored positions,
                  3 run lengths of the zeroed positions (both Huffman coded)
     10     2     fill: 0 = components the zero map leaves out are 0; f > 0 = they take the
@@ -23,19 +26,26 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
     40     8*6   velocity, v_min, v_max (mm/s), shift b0 (dB, NaN if none),
                  skin limit (Hz, 0 = no band limit), display refresh rate (Hz)
     88     8*4   quantizer parameters base, step, base2, step2 (float64)
-    120    1+n   length n and UTF-8 name of the threshold curve (informative)
+    120    2     fill2 (v2): 0, or f > 0: the zero map's unlisted positions take level fill - 1
+                 or level fill2 - 1, as the selector at the start of the symbol section says
+    122    1+n   length n and UTF-8 name of the threshold curve (informative) [v1: at 120]
     ...    1+u   length u and UTF-8 unit of the samples ("um" for height profiles)
-    ...    1+8t  (version 2) u8: bits 0-1 detrend (0 none, 1 mean, 2 linear), bit 2 set
-                 when a log range follows; then the removed part's offset (float64, unless
-                 none) and slope per sample (float64, linear only), exact: the decoder adds
+    ...    1+8t  (v3) u8: bits 0-1 detrend (0 none, 1 mean, 2 linear), bit 2 set when a
+                 log range follows; then the removed part's offset (float64, unless none)
+                 and slope per sample (float64, linear only), exact: the decoder adds
                  (i - (N-1)/2) slope + offset to sample i; then the log range R in dB of the
                  log quantizer's floor (float64, informative)
+    ...    4+Q   quantizer side section (v2): u32 length Q, then Q bytes (the perceptual
+                 quantizer's step table and envelope; empty for the other quantizers)
     ...    4+Z   zero-map section: u32 length Z, then Z bytes
     ...    4+S   symbol section: u32 length S, then S bytes
     ...    4     CRC-32 (zlib) of every byte before it
 
 A run-length zero map starts with a byte: 1, then the marked positions as u32 (for at most
 8 of them), or 0, then a Huffman block of the gaps between marked positions.
+With fill2 the symbol section starts with the selector: one bit (MSB first, packed, padded to
+a byte) for each position the zero map leaves out, 0 = fill, 1 = fill2; the coded symbols follow.
+An rANS symbol section is the block of :mod:`experiment.codec.rans`.
 A Huffman block (zero map or symbols) is: u8 symbol width w (1, 2 or 4 bytes), the table
 (u8 longest code length m, m x u32 number of codes per length, symbols in canonical order as
 w-byte integers), u64 payload length in bits, payload bytes. A fixed-length symbol section is
@@ -65,18 +75,31 @@ __all__ = [
     "QUANTIZERS",
     "ENTROPY",
     "ZEROMAPS",
+    "READABLE_VERSIONS",
     "pack",
     "unpack",
+    "unpack_all",
     "MAX_SAMPLES",
 ]
 
 MAGIC = b"VTC\x1a"
-VERSION = 2
-#: Versions this decoder reads (1: before the removed-trend fields).
-READABLE_VERSIONS = (1, 2)
-METHODS = ("none", "linear", "log", "threshold", "threshold+linear", "threshold+log")
-QUANTIZERS = ("raw", "paper", "midtread", "log")
-ENTROPY = ("raw", "huffman", "fixed")
+VERSION = 3
+#: Versions this decoder reads (1: before fill2, the side section and the methods, quantizers
+#: and coders marked v2; 2: before the removed-trend field).
+READABLE_VERSIONS = (1, 2, 3)
+METHODS = (
+    "none",
+    "linear",
+    "log",
+    "threshold",
+    "threshold+linear",
+    "threshold+log",
+    "perceptual",
+)
+QUANTIZERS = ("raw", "paper", "midtread", "log", "perceptual")
+ENTROPY = ("raw", "huffman", "fixed", "rans")
+#: Enumeration values a version-1 file may hold (method, quantizer, entropy coder).
+_V1_LIMITS = (6, 4, 3)
 ZEROMAPS = ("none", "bitmap", "runlength", "zeroruns")
 KINDS = ("profile", "time")
 #: Largest signal a decoder will reconstruct (2**24 samples = 128 MiB of float64).
@@ -97,6 +120,7 @@ _FLOAT_FIELDS = (
     "base2",
     "step2",
 )
+_V2_EXTRA = struct.Struct("<H")
 
 
 @dataclass(frozen=True)
@@ -128,6 +152,7 @@ class Header:
     unit: str = "um"
     fill: int = 0
     version: int = VERSION
+    fill2: int = 0
     detrend: str = "none"
     offset: float = 0.0
     slope: float = 0.0
@@ -142,8 +167,8 @@ class Header:
         return d
 
 
-def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
-    """Serialise a header and its two sections and append the CRC-32."""
+def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> bytes:
+    """Serialise a header and its sections (version 3) and append the CRC-32."""
     fixed = _FIXED.pack(
         MAGIC,
         VERSION,
@@ -175,11 +200,14 @@ def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
     body = b"".join(
         [
             fixed,
+            _V2_EXTRA.pack(header.fill2),
             struct.pack("<B", len(name)),
             name,
             struct.pack("<B", len(unit)),
             unit,
             _pack_trend(header),
+            struct.pack("<I", len(side)),
+            side,
             struct.pack("<I", len(zeromap)),
             zeromap,
             struct.pack("<I", len(symbols)),
@@ -190,7 +218,7 @@ def pack(header: Header, zeromap: bytes, symbols: bytes) -> bytes:
 
 
 def _pack_trend(header: Header) -> bytes:
-    """Version 2's trend field: flags, then offset, slope and log range as they apply."""
+    """Version 3's trend field: flags, then offset, slope and log range as they apply."""
     code = DETRENDS.index(header.detrend)
     has_range = not math.isnan(header.log_range_db)
     values = [header.offset] if code >= 1 else []
@@ -230,13 +258,19 @@ def _enum(table: tuple[str, ...], value: int, what: str) -> str:
 
 
 def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
-    """Parse and check a ``.vtc`` file; return its header and its two raw sections.
+    """Parse and check a ``.vtc`` file; return its header, zero-map and symbol sections.
 
     Raises
     ------
     CodecError
         If the file is truncated, fails its CRC, or holds an implausible field.
     """
+    header, zeromap, symbols, _ = unpack_all(data)
+    return header, zeromap, symbols
+
+
+def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]:
+    """:func:`unpack`, and the quantizer side section (empty in version 1 files)."""
     buf = memoryview(data)
     if len(buf) < 4 or bytes(buf[:4]) != MAGIC:
         raise CodecError("not a .vtc file (bad magic number)")
@@ -249,9 +283,11 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
     version = f[1]
     if version not in READABLE_VERSIONS:
         raise CodecError(
-            f"unsupported .vtc version {version} "
-            f"(this vibrotex reads {', '.join(map(str, READABLE_VERSIONS))})"
+            f"unsupported .vtc version {version} (this vibrotex reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))})"
         )
+    if version == 1 and any(v >= lim for v, lim in zip(f[3:6], _V1_LIMITS, strict=True)):
+        raise CodecError("version 1 file with a method, quantizer or coder of version 2")
     kind = _enum(KINDS, f[2], "kind")
     method = _enum(METHODS, f[3], "method")
     quantizer = _enum(QUANTIZERS, f[4], "quantizer")
@@ -261,6 +297,11 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
     n, k, m, levels, n_neg = f[8:13]
     floats = f[13:]
     off = _FIXED.size
+    fill2 = 0
+    if version >= 2:
+        need(buf, off, _V2_EXTRA.size)
+        (fill2,) = _V2_EXTRA.unpack_from(buf, off)
+        off += _V2_EXTRA.size
     strings = []
     for what in ("curve name", "unit"):
         need(buf, off, 1)
@@ -274,7 +315,7 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         off += length
     curve, unit = strings
     trend: dict = {}
-    if version >= 2:
+    if version >= 3:
         trend, off = _unpack_trend(buf, off)
     h = Header(
         kind,
@@ -292,11 +333,14 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         unit=unit,
         fill=fill,
         version=version,
+        fill2=fill2,
         **trend,
     )
     _check(h)
-    sections = []
-    for what in ("zero map", "symbol"):
+    names = ("quantizer side", "zero map", "symbol") if version >= 2 else ("zero map", "symbol")
+    # a version 1 file has no side section
+    sections: list[memoryview] = [] if version >= 2 else [buf[off:off]]
+    for what in names:
         need(buf, off, 4)
         (size,) = struct.unpack_from("<I", buf, off)
         off += 4
@@ -306,7 +350,10 @@ def unpack(data: bytes) -> tuple[Header, memoryview, memoryview]:
         off += size
     if off != len(buf) - 4:
         raise CodecError(f"{len(buf) - 4 - off} unexpected bytes before the CRC")
-    return h, sections[0], sections[1]
+    side_sec, zeromap_sec, symbol_sec = sections
+    if len(side_sec) and h.quantizer != "perceptual":
+        raise CodecError(f"quantizer side section present for the {h.quantizer} quantizer")
+    return h, zeromap_sec, symbol_sec, side_sec
 
 
 def _check(h: Header) -> None:
@@ -329,6 +376,8 @@ def _check(h: Header) -> None:
         raise CodecError(f"n_neg={h.n_neg} exceeds L={h.levels}")
     if h.fill and (h.quantizer in ("raw", "log") or h.fill > h.levels):
         raise CodecError(f"fill level {h.fill - 1} is not a level of this {h.quantizer} quantizer")
+    if h.fill2 and (not h.fill or h.fill2 == h.fill or h.fill2 > h.levels):
+        raise CodecError(f"second fill level {h.fill2 - 1} without a distinct first fill level")
     if h.zeromap == "none" and h.m != h.k:
         raise CodecError(f"no zero map but M={h.m} != K={h.k}")
     if not (math.isfinite(h.spacing) and h.spacing > 0):

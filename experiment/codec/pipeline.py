@@ -33,35 +33,32 @@ the removed trend. :func:`evaluate` measures errors and SNR on the AC part, what
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+import os
+from dataclasses import asdict, dataclass, field, replace
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
+from experiment.codec import perceptual as pq
 from experiment.codec import units
-from experiment.codec.bitstream import METHODS, Header, pack, unpack
-from experiment.codec.detrend import (
-    DETRENDS,
-    Trend,
-    fit_trend,
-    remove_trend,
-    restore_trend,
-)
+from experiment.codec.bitstream import METHODS, Header, pack
+from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
+from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
+from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
 from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
-from experiment.codec.streams import (
-    dequantize_checked,
-    fill_value,
-    fixed_block,
-    huffman_block,
-    level_to_map,
-    read_fixed_block,
-    read_huffman_block,
-    read_zeromap,
-    zeromap_block,
-)
+from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
-from experiment.codec.threshold import DEFAULT_CURVE, ThresholdCurve, amplitude_db, load_curve
+from experiment.codec.threshold import (
+    CURVE_NAMES,
+    DEFAULT_CURVE,
+    ThresholdCurve,
+    amplitude_db,
+    load_curve,
+)
 from experiment.errors import CodecError
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
@@ -81,6 +78,7 @@ __all__ = [
     "compress",
     "band_limit",
     "paper_ratio",
+    "synthesize",
 ]
 
 
@@ -105,7 +103,12 @@ class CodecParams:
         Highest frequency the skin is taken to feel; None keeps every component.
     refresh_hz : float
         Display refresh rate; components above refresh/2 at v_max cannot be rendered.
-    entropy : {"huffman", "fixed"}
+    entropy : {"auto", "huffman", "rans", "fixed"}
+        Coder of the symbol section; ``auto`` (default) takes the smallest of Huffman,
+        rANS and the fill variants (:mod:`experiment.codec.entropy`).
+    step : float or None
+        Relative step w of the perceptual quantizer (a Weber fraction of the signal's RMS;
+        :mod:`experiment.codec.perceptual`).
     curve : str
         Threshold curve name (see :data:`experiment.codec.threshold.CURVE_NAMES`) or CSV path.
     detrend : {"mean", "linear", "none"}
@@ -124,8 +127,9 @@ class CodecParams:
     velocity_range_mm_s: tuple[float, float] | None = None
     skin_limit_hz: float | None = 1000.0
     refresh_hz: float = 3000.0
-    entropy: str = "huffman"
+    entropy: str = "auto"
     curve: str = DEFAULT_CURVE
+    step: float | None = None
     detrend: str = "mean"
     log_range_db: float | None = None
 
@@ -144,8 +148,17 @@ class CodecParams:
             raise CodecError(f"method {self.method} takes no shift (got b0={self.shift_db})")
         if self.quantizer not in ("paper", "midtread"):
             raise CodecError(f"unknown linear quantizer {self.quantizer!r} (paper or midtread)")
-        if self.entropy not in ("huffman", "fixed"):
-            raise CodecError(f"unknown entropy coder {self.entropy!r} (huffman or fixed)")
+        if self.entropy not in CODERS:
+            raise CodecError(
+                f"unknown entropy coder {self.entropy!r} (choose from {', '.join(CODERS)})"
+            )
+        if self.method == "perceptual":
+            if self.step is None or not math.isfinite(self.step) or self.step <= 0:
+                raise CodecError("method perceptual needs a positive finite --step")
+            if self.entropy == "fixed":
+                raise CodecError("method perceptual has no fixed-length code (auto, huffman, rans)")
+        elif self.step is not None:
+            raise CodecError(f"method {self.method} takes no step (got step={self.step})")
         _check_dc_and_range(self.method, self.detrend, self.log_range_db)
         _positive("velocity", self.velocity_mm_s)
         _positive("refresh rate", self.refresh_hz)
@@ -170,6 +183,8 @@ class CodecParams:
         """Quantizer used: raw, paper, midtread or log."""
         if self.method in ("none", "threshold"):
             return "raw"
+        if self.method == "perceptual":
+            return "perceptual"
         return "log" if self.method.endswith("log") else self.quantizer
 
     def as_dict(self) -> dict:
@@ -242,6 +257,45 @@ def threshold_db(texture: Texture, k: int, params: CodecParams, curve: Threshold
     return curve.min_over_band(_frequencies(texture, ks, v_min), _frequencies(texture, ks, v_max))
 
 
+def scene_threshold_db(texture: Texture, k: int, params: CodecParams) -> NDArray[np.float64]:
+    """:func:`threshold_db` with the curve of ``params``, remembered per scene (read-only).
+
+    Encoding the same kind of texture in the same scene again (a protocol's levels, the
+    rate control's search) looks the curve up once. A curve file enters the key by path,
+    size and modification time, so an edited file is read again.
+    """
+    spacing = texture.dx_um if texture.kind == "profile" else texture.rate_hz
+    curve_key: tuple = (params.curve,)
+    if params.curve not in CURVE_NAMES:
+        try:
+            st = os.stat(params.curve)
+            curve_key = (params.curve, st.st_size, st.st_mtime_ns)
+        except OSError:
+            pass  # load_curve gives the one-line error
+    key = (
+        texture.kind,
+        texture.unit,
+        texture.n,
+        spacing,
+        k,
+        params.velocity_mm_s,
+        params.velocities,
+        curve_key,
+    )
+    thr = _THRESHOLDS.get(key)
+    if thr is None:
+        thr = threshold_db(texture, k, params, load_curve(params.curve))
+        thr.flags.writeable = False
+        if len(_THRESHOLDS) >= _THRESHOLDS_MAX:
+            _THRESHOLDS.pop(next(iter(_THRESHOLDS)))  # the oldest
+        _THRESHOLDS[key] = thr
+    return thr
+
+
+_THRESHOLDS: dict[tuple, NDArray[np.float64]] = {}
+_THRESHOLDS_MAX = 64
+
+
 def supra_threshold(
     c: NDArray[np.float64], n: int, thr_db: NDArray[np.float64], shift_db: float = 0.0
 ) -> NDArray[np.bool_]:
@@ -255,6 +309,8 @@ def paper_ratio(params: CodecParams, n: int, m: int) -> float | None:
     Quantization to L levels costs log2(L) bits per component (log2(L)/16 of the original);
     truncation keeps M of N components. Combinations multiply.
     """
+    if params.method == "perceptual":
+        return None  # no fixed bits per component to count
     ratio = 1.0
     if params.method.startswith("threshold"):
         ratio *= m / n
@@ -280,6 +336,11 @@ class CompressionStats:
     zeromap_bytes: int
     payload_bytes: int
     bits_per_component: float
+    entropy_coder: str = "raw"
+    side_bytes: int = 0
+    index_entropy_bits: float = 0.0
+    entropy_bound_bytes: float = 0.0
+    entropy_vs_bound: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -309,25 +370,34 @@ class ErrorStats:
         return d
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Encoded:
-    """Result of :func:`encode`: the ``.vtc`` bytes and what the decoder will reproduce."""
+    """Result of :func:`encode`: the ``.vtc`` bytes and what the decoder will reproduce.
+
+    ``spectrum`` (the K quantized components that :func:`decode` reproduces bit for bit) and
+    ``stats`` (the honest sizes) are computed on first access: encoding itself needs only
+    the file.
+    """
 
     data: bytes
     header: Header
-    spectrum: NDArray[np.float64]  # quantized in-band spectrum, K values
-    stats: CompressionStats
     params: CodecParams
+    side: pq.Side | None = None  # the perceptual quantizer's envelope and step table
+    stage: Any = field(default=None, repr=False)  # what the stats are computed from
     trend: Trend = field(default_factory=Trend)  # the removed part, stored exactly
 
+    @cached_property
+    def spectrum(self) -> NDArray[np.float64]:
+        st = self.stage
+        spectrum = spectrum_of(self.header, st.mask, st.stored, st.selector)
+        if self.header.quantizer == "perceptual":
+            spectrum[0] = self.header.base  # the mean, stored exactly
+        return spectrum
 
-@dataclass(frozen=True)
-class Decoded:
-    """Result of :func:`decode`."""
-
-    texture: Texture
-    spectrum: NDArray[np.float64]
-    header: Header
+    @cached_property
+    def stats(self) -> CompressionStats:
+        h = self.header
+        return _stats(self.params, h.n, h.k, self.stage.m, self.data, self.stage)
 
 
 def encode(texture: Texture, params: CodecParams) -> Encoded:
@@ -339,28 +409,29 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
         ``.data`` is the ``.vtc`` file; ``.spectrum`` the K quantized components that
         :func:`decode` reproduces bit for bit; ``.stats`` the honest sizes.
     """
-    n = texture.n
     k = band_limit(texture, params)
     trend = fit_trend(texture.values, params.detrend)
-    c = dctmod.dct(remove_trend(texture.values, trend))[:k]
-    if not np.all(np.isfinite(c)):
-        raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    mask, curve_name, log_range = _stored_mask(texture, c, params)
-    stage = _entropy_stage(c[mask], mask, params)
+    ac = remove_trend(texture.values, trend)
+    log_range: float | None = None
+    if params.method == "perceptual":
+        ac_texture = replace(texture, values=ac)
+        stage, curve_name = _perceptual_stage(ac_texture, params, k), params.curve
+    else:
+        c = _sfft.dct(ac, type=2, norm="ortho")[:k]  # float64 already (Texture)
+        if not np.isfinite(c).all():
+            raise CodecError("spectrum overflows float64 (input magnitude too large)")
+        mask, curve_name, every, log_range = _stored_mask(texture, c, params)
+        stage = _entropy_stage(c if every else c[mask], mask, params)
     header = _with_trend(_header(texture, params, k, stage, curve_name), trend, log_range)
-    data = pack(header, stage.zblock, stage.sym_block)
-    spectrum = np.full(k, fill_value(header))
-    spectrum[stage.mask] = stage.stored
-    stats = _stats(params, n, k, int(stage.stored.size), data, stage, spectrum)
+    side = stage.side.to_bytes() if stage.side is not None else b""
+    data = pack(header, stage.zblock, stage.sym_block, side)
     return Encoded(
-        data=data, header=header, spectrum=spectrum, stats=stats, params=params, trend=trend
+        data=data, header=header, params=params, side=stage.side, stage=stage, trend=trend
     )
 
 
 def _with_trend(header: Header, trend: Trend, log_range_db: float | None) -> Header:
     """The header with the removed trend (step 0) and the log quantizer's range (step 4)."""
-    from dataclasses import replace
-
     return replace(
         header,
         detrend=trend.kind,
@@ -370,16 +441,12 @@ def _with_trend(header: Header, trend: Trend, log_range_db: float | None) -> Hea
     )
 
 
-def header_trend(header: Header) -> Trend:
-    """The removed part a header records (none for version 1 files)."""
-    return Trend(header.detrend, header.offset, header.slope)
-
-
 def _stored_mask(
     texture: Texture, c: NDArray[np.float64], params: CodecParams
-) -> tuple[NDArray[np.bool_], str, float | None]:
-    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name and
-    the log quantizer's range R in dB (None without the log quantizer).
+) -> tuple[NDArray[np.bool_], str, bool, float | None]:
+    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name,
+    whether every component is (so that the caller need not gather them), and the log
+    quantizer's range R in dB (None without the log quantizer).
 
     Threshold methods keep the supra-threshold components (and always the mean); log
     quantization also drops exact zeros, the round-off floor, which have no log level, and
@@ -389,16 +456,17 @@ def _stored_mask(
     curve_name = ""
     thr = None
     if params.method.startswith("threshold"):
-        curve = load_curve(params.curve)
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
-        thr = threshold_db(texture, k, params, curve) + params.shift_db
+        thr = scene_threshold_db(texture, k, params) + params.shift_db
         mask = supra_threshold(c, texture.n, thr)
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
+        if params.quantizer_kind != "log":
+            return mask, curve_name, True, None
     if params.quantizer_kind != "log":
-        return mask, curve_name, None
+        return mask, curve_name, False, None
     # Exact zeros travel in the zero map (log 0 has no level), and so do components at
     # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
     # are noise, and on a log scale they would stretch the level range by decades.
@@ -406,7 +474,7 @@ def _stored_mask(
     mask &= np.abs(c) > floor
     log_range = log_range_db(c, mask, texture.n, params, thr)
     mask[mask] = within_log_range(c[mask], log_range)
-    return mask, curve_name, log_range
+    return mask, curve_name, False, log_range
 
 
 def log_range_db(
@@ -432,18 +500,37 @@ def log_range_db(
     return max(0.0, top - lowest) if math.isfinite(top - lowest) else DEFAULT_LOG_RANGE_DB
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Stage:
-    """Output of the quantization and lossless stages (steps 4-5)."""
+    """Output of the quantization and lossless stages (steps 4-5).
+
+    What only the statistics and the encoder's spectrum need (the stored values as the
+    decoder reproduces them, and the K H0 bound) is computed on first use.
+    """
 
     qp: QuantParams
-    entropy: str  # "raw", "huffman" or "fixed"
+    entropy: str  # "raw", "huffman", "rans" or "fixed"
     zkind: str  # zero-map encoding
     zblock: bytes  # zero-map section
     sym_block: bytes  # symbol section
-    stored: NDArray[np.float64]  # the M stored values as the decoder reproduces them
     mask: NDArray[np.bool_]  # which of the K components the zero map stores
+    m: int  # how many it stores
     fill: int  # the header's fill field (0 or level + 1)
+    fill2: int = 0  # the header's fill2 field (0 or level + 1)
+    selector: NDArray[np.bool_] | None = None  # fill2: which unlisted positions take fill2
+    side: pq.Side | None = None
+    stored_fn: Any = field(default=None, repr=False)  # () -> the M stored values
+    bound_fn: Any = field(default=None, repr=False)  # () -> K H0 in bits
+
+    @cached_property
+    def stored(self) -> NDArray[np.float64]:
+        """The M stored values as the decoder reproduces them."""
+        return self.stored_fn()
+
+    @cached_property
+    def bound_bits(self) -> float:
+        """K H0 of the quantizer's K in-band outputs (0 for raw spectra)."""
+        return self.bound_fn() if self.bound_fn is not None else 0.0
 
 
 def _entropy_stage(
@@ -454,22 +541,83 @@ def _entropy_stage(
     if qkind == "raw":
         zkind, zblock = zeromap_block(mask)
         qp = QuantParams("raw", 0)
-        return _Stage(qp, "raw", zkind, zblock, values.astype("<f8").tobytes(), values, mask, 0)
-    levels = params.levels
-    assert levels is not None  # CodecParams requires L for every quantizer but raw
-    idx, qp = quantize(values, levels, qkind)
-    entropy = params.entropy
-    fill = 0
-    if qkind in ("midtread", "paper") and entropy == "huffman":
-        idx, mask, fill = level_to_map(idx, qp, mask)
-    zkind, zblock = zeromap_block(mask)
-    if idx.size == 0:
-        sym_block = b""
-    elif entropy == "huffman":
-        sym_block = huffman_block(idx, levels)
-    else:
-        sym_block = fixed_block(idx, levels)
-    return _Stage(qp, entropy, zkind, zblock, sym_block, dequantize(idx, qp), mask, fill)
+        raw = values.astype("<f8").tobytes()
+        return _Stage(qp, "raw", zkind, zblock, raw, mask, values.size, 0, stored_fn=lambda: values)
+    levels = int(params.levels or 0)
+    idx, qp = quantize(values, levels, qkind, checked=True)
+    zero_level = None
+    if qkind == "midtread" and qp.step > 0 and 0 <= -round(qp.base / qp.step) < levels:
+        zero_level = -round(qp.base / qp.step)
+    paper_fill = qkind == "paper" and qp.step > 0 and mask.size >= _FILL_MIN_SYMBOLS
+    coded = code_indices(
+        idx, mask, levels, params.entropy, zero_level=zero_level, dominant_nonzero=paper_fill
+    )
+    stored_idx = coded.idx
+    return _Stage(
+        qp,
+        coded.entropy,
+        coded.zkind,
+        coded.zblock,
+        coded.sym_block,
+        coded.mask,
+        int(stored_idx.size),
+        coded.fill,
+        coded.fill2,
+        coded.selector,
+        stored_fn=lambda: dequantize(stored_idx, qp),
+        bound_fn=lambda: stream_entropy_bits(idx, mask, levels),
+    )
+
+
+#: The paper's mid-rise fill levels are only tried for at least this many components (the
+#: full band); below it the saving is at most a few dozen bytes.
+_FILL_MIN_SYMBOLS = 1024
+
+
+def _scene_rate_hz(texture: Texture, params: CodecParams) -> float:
+    """Samples per second of the texture as played: fs, or v / dx at the scene velocity."""
+    if texture.kind == "time":
+        return float(texture.rate_hz or 0.0)
+    return 1000.0 * params.velocity_mm_s / float(texture.dx_um or 1.0)
+
+
+def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
+    """Steps 3-5 of the perceptual method (:mod:`experiment.codec.perceptual`)."""
+    n = texture.n
+    block, gains = pq.envelope_for(texture.values, _scene_rate_hz(texture, params))
+    c = dctmod.dct(texture.values / pq.gain(gains, block, n) if gains.size else texture.values)
+    c = c[:k]
+    if not np.all(np.isfinite(c)):
+        raise CodecError("spectrum overflows float64 (input magnitude too large)")
+    thr = scene_threshold_db(texture, k, params)
+    side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
+    sigma = pq.sigma(c, n)
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
+    # a constant signal (its AC part at the round-off floor): every step above its components
+    assert params.step is not None  # CodecParams requires a step for the perceptual method
+    delta = float(params.step) * sigma if sigma > floor else 1.0 + abs(float(c[0]))
+    steps = delta * pq.multipliers(side.steps, k)
+    q = np.zeros(k, np.int64)
+    q[1:] = pq.quantize(c[1:], steps[1:])  # the mean travels exactly in the header
+    z = pq.zigzag(q)
+    levels = max(2, int(z.max()) + 1)
+    mask = np.ones(k, dtype=bool)
+    coded = code_indices(z, mask, levels, params.entropy, zero_level=0)
+    qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
+    listed, listed_mask = coded.idx, coded.mask
+    return _Stage(
+        qp,
+        coded.entropy,
+        coded.zkind,
+        coded.zblock,
+        coded.sym_block,
+        listed_mask,
+        int(listed.size),
+        coded.fill,
+        side=side,
+        stored_fn=lambda: pq.dequantize(pq.unzigzag(listed), steps[listed_mask]),
+        bound_fn=lambda: stream_entropy_bits(z, mask, levels),
+    )
 
 
 def _header(
@@ -486,8 +634,8 @@ def _header(
         zeromap=stage.zkind,
         n=texture.n,
         k=k,
-        m=int(stage.stored.size),
-        levels=params.levels or 0,
+        m=stage.m,
+        levels=qp.levels if params.method == "perceptual" else (params.levels or 0),
         n_neg=qp.n_neg,
         spacing=texture.dx if texture.kind == "profile" else texture.fs,
         velocity_mm_s=float(params.velocity_mm_s),
@@ -503,7 +651,22 @@ def _header(
         curve=curve_name,
         unit=texture.unit,
         fill=stage.fill,
+        fill2=stage.fill2,
     )
+
+
+def _nonzero(stage: _Stage, k: int) -> int:
+    """Non-zero components of the decoded spectrum, without building it."""
+    stored = int(np.count_nonzero(stage.stored))
+    unlisted = k - stage.m
+    if stage.fill == 0 or not unlisted:
+        return stored
+    if not stage.fill2:
+        return stored + unlisted  # a non-zero fill level (a zero one is written as fill 0)
+    assert stage.selector is not None  # a fill2 stage has its selector
+    second = int(np.count_nonzero(stage.selector))
+    zero2 = float(dequantize(np.array([stage.fill2 - 1]), stage.qp)[0]) == 0.0
+    return stored + unlisted - (second if zero2 else 0)
 
 
 def _stats(
@@ -513,12 +676,13 @@ def _stats(
     m: int,
     data: bytes,
     stage: _Stage,
-    spectrum: NDArray[np.float64],
 ) -> CompressionStats:
     """Honest sizes of an encoding: the whole file against N 16-bit samples (and K)."""
     total = len(data)
     payload = len(stage.sym_block)
     zbytes = len(stage.zblock)
+    side = len(stage.side.to_bytes()) if stage.side is not None else 0
+    bound = stage.bound_bits / 8.0
     return CompressionStats(
         original_bytes=2 * n,
         compressed_bytes=total,
@@ -527,64 +691,18 @@ def _stats(
         paper_ratio=paper_ratio(params, n, m),
         kept_components=k,
         dropped_components=n - k,
-        nonzero_components=int(np.count_nonzero(spectrum)),
+        nonzero_components=_nonzero(stage, k),
         total_components=n,
         header_bytes=total - payload - zbytes,
         zeromap_bytes=zbytes,
         payload_bytes=payload,
         bits_per_component=8.0 * (payload + zbytes) / k,
+        entropy_coder=stage.entropy,
+        side_bytes=side,
+        index_entropy_bits=stage.bound_bits / k if k else 0.0,
+        entropy_bound_bytes=bound,
+        entropy_vs_bound=(payload + zbytes) / bound if bound > 0 else None,
     )
-
-
-def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
-    """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
-    header, zbuf, sbuf = unpack(data)
-    k, m = header.k, header.m
-    pos = read_zeromap(header.zeromap, zbuf, k, m)
-    if header.quantizer == "raw":
-        if len(sbuf) != 8 * m:
-            raise CodecError(f"raw spectrum section of {len(sbuf)} bytes for M={m} components")
-        values = np.frombuffer(sbuf, "<f8").astype(np.float64)
-        if not np.all(np.isfinite(values)):
-            raise CodecError("raw spectrum holds NaN or Inf")
-    else:
-        if m == 0:
-            if len(sbuf):
-                raise CodecError("symbol section present but no component is stored")
-            idx = np.zeros(0, np.int64)
-        elif header.entropy == "huffman":
-            idx = read_huffman_block(sbuf, header.levels, m)
-        else:
-            idx = read_fixed_block(sbuf, header.levels, m)
-        values = dequantize_checked(idx, header)
-    if pos is None:
-        return header, values
-    spectrum = np.full(k, fill_value(header))
-    spectrum[pos] = values
-    return header, spectrum
-
-
-def decode(data: bytes, *, source: str | None = None) -> Decoded:
-    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N).
-
-    Raises
-    ------
-    CodecError
-        One-line reason when the file is corrupt, truncated or implausible.
-    """
-    header, spectrum = decode_spectrum(data)
-    values = restore_trend(dctmod.idct(spectrum, n=header.n), header_trend(header))
-    profile = header.kind == "profile"
-    texture = Texture(
-        values=values,
-        kind="profile" if profile else "time",
-        dx_um=header.spacing if profile else None,
-        rate_hz=None if profile else header.spacing,
-        name="decoded",
-        source=source or "",
-        unit=header.unit,
-    )
-    return Decoded(texture=texture, spectrum=spectrum, header=header)
 
 
 def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None) -> ErrorStats:
@@ -597,7 +715,9 @@ def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None
     With ``detrend="none"`` r = x, the offset counting as signal (``error_basis`` says which).
     The perceptual error counts the error components E_k = C_k - C'_k whose amplitude lies
     above the detection threshold (b0 = 0) in the scene, and their energy sum E_k^2 / N
-    (mean square, in unit^2); None for a signal without a physical unit.
+    (mean square, in unit^2); None for a signal without a physical unit. For the perceptual
+    method, whose spectrum is that of the envelope-normalised signal, C'_k is the DCT of the
+    decoded AC part.
     """
     params = encoded.params
     trend = encoded.trend
@@ -605,12 +725,13 @@ def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None
     if decoded is not None:
         xr = decoded.values
     else:
-        xr = restore_trend(dctmod.idct(encoded.spectrum, n=original.n), trend)
+        xr = restore_trend(synthesize(encoded.spectrum, original.n, encoded.side), trend)
     err = x - xr
     ac = remove_trend(x, trend)
     c = dctmod.dct(ac)
     k = encoded.header.k
-    e_band = c[:k] - encoded.spectrum
+    c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(remove_trend(xr, trend))[:k]
+    e_band = c[:k] - c_dec
     # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
     sig = float(np.sum(ac * ac))
     noise = float(np.sum(err * err))
@@ -655,18 +776,36 @@ class Report:
     encoded: Encoded
     errors: ErrorStats
     extra: dict = field(default_factory=dict)
+    decoded: Texture | None = None
+    quality: Any = None  # metrics.Quality, when asked for
 
     def as_dict(self) -> dict:
         s = self.encoded.stats.as_dict()
         e = self.errors.as_dict()
+        q = self.quality.as_dict() if self.quality is not None else {}
         removed = self.encoded.trend.as_dict()
-        return {**s, **e, "removed": removed, "params": self.encoded.params.as_dict(), **self.extra}
+        params = self.encoded.params.as_dict()
+        return {**s, **e, **q, "removed": removed, "params": params, **self.extra}
 
 
-def compress(texture: Texture, params: CodecParams) -> Report:
-    """Encode, decode back and measure: what the CLI and the benchmarks report."""
+def compress(texture: Texture, params: CodecParams, *, quality: bool = False) -> Report:
+    """Encode, decode back and measure: what the CLI and the benchmarks report.
+
+    ``quality`` adds ST-SIM and SPQI of the decoded signal (:mod:`experiment.codec.metrics`;
+    ``None`` values where the optional extra is missing or the signal is too short).
+    """
     enc = encode(texture, params)
     dec = decode(enc.data)
     if not np.array_equal(dec.spectrum, enc.spectrum):  # pragma: no cover - a codec bug
         raise CodecError("internal error: decoded spectrum differs from the encoder's")
-    return Report(encoded=enc, errors=evaluate(texture, enc, dec.texture))
+    q = None
+    if quality:
+        from experiment.codec.metrics import objective_quality
+
+        q = objective_quality(texture, dec.texture, params.velocity_mm_s)
+    return Report(
+        encoded=enc,
+        errors=evaluate(texture, enc, dec.texture),
+        decoded=dec.texture,
+        quality=q,
+    )

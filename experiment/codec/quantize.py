@@ -44,7 +44,15 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["QuantParams", "quantize", "dequantize", "within_log_range", "MAX_LEVELS", "KINDS"]
+__all__ = [
+    "QuantParams",
+    "quantize",
+    "dequantize",
+    "log_levels",
+    "within_log_range",
+    "MAX_LEVELS",
+    "KINDS",
+]
 
 #: Largest number of levels (indices must fit 16 bits, like the paper's uncompressed data).
 MAX_LEVELS = 65536
@@ -92,15 +100,23 @@ def _linear(c: NDArray[np.float64], levels: int, midtread: bool) -> tuple[NDArra
         raise CodecError("spectrum range overflows float64")
     if step == 0.0:  # constant spectrum: one level reproduces it exactly
         return np.zeros(c.size, np.int64), QuantParams(kind, levels, base=cmin, step=0.0)
+    # the formulas of the module docstring, computed in one buffer (fresh arrays cost page
+    # faults): paper floor((C - Cmin) / step + 1/2), mid-tread floor(C / step + 1/2) - j0
     if midtread:
         j0 = float(_round_half_up(np.float64(cmin / step)))
         base = j0 * step
-        idx = _round_half_up(c / step) - j0
+        u = np.divide(c, step)
     else:
         base = cmin
-        idx = _round_half_up((c - cmin) / step)
-    idx = np.minimum(np.maximum(idx, 0), levels - 1).astype(np.int64)
-    return idx, QuantParams(kind, levels, base=base, step=step)
+        u = np.subtract(c, cmin)
+        u /= step
+    u += 0.5
+    np.floor(u, out=u)
+    if midtread:
+        u -= j0
+    np.maximum(u, 0.0, out=u)
+    np.minimum(u, float(levels - 1), out=u)
+    return u.astype(np.int64), QuantParams(kind, levels, base=base, step=step)
 
 
 def _log_grid(lo: float, hi: float, n: int) -> tuple[float, float]:
@@ -115,18 +131,19 @@ def _log_grid(lo: float, hi: float, n: int) -> tuple[float, float]:
     return lo, (hi - lo) / (n - 1)
 
 
-def _log_index(lmag: NDArray[np.float64], base: float, step: float, n: int) -> NDArray:
-    """Unclipped level of every value on one side's grid (the caller clips what it keeps)."""
-    if n <= 1 or step == 0.0:
-        return np.zeros(lmag.size)
-    return _round_half_up((lmag - base) / step)
-
-
 def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
-    if np.any(c == 0.0):
+    """Log quantization, branch-free and without gathers or ``np.where``: each element's side
+    is a 0/1 float (``negf``, ``posf``) and its base, step and top index are selected by
+    ``a * posf + b * negf``, which is exact (x * 1 = x, x * 0 = 0, x + 0 = x for finite x).
+    The per-side extremes are plain reductions of ``lmag`` pushed out of range (by 1e300)
+    on the other side. The same arithmetic per element as the definition, so the same
+    indices (``tests/test_quantize.py`` checks it against a one-value-at-a-time reference).
+    Every step writes into one of four buffers: fresh arrays cost page faults on every call.
+    """
+    if (c == 0.0).any():
         raise CodecError("log quantization cannot place exact zeros; code them in the zero map")
-    neg = c < 0
-    n_negvals = int(np.count_nonzero(neg))
+    negf = (c < 0).view(np.uint8).astype(np.float64)
+    n_negvals = int(negf.sum())
     if n_negvals == 0:
         n_neg = 0
     elif n_negvals == c.size:
@@ -134,18 +151,49 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     else:
         n_neg = levels // 2
     n_pos = levels - n_neg
-    lmag = np.log(np.abs(c))
+    posf = np.subtract(1.0, negf)
+    q = np.abs(c)
+    np.log(q, out=q)  # ln|C|
+    tmp = np.empty_like(q)
+    other = np.empty_like(q)
+
+    def select(a: float, b: float) -> NDArray[np.float64]:  # a on the positive side, b negative
+        np.multiply(posf, a, out=tmp)
+        np.multiply(negf, b, out=other)
+        return np.add(tmp, other, out=tmp)
+
+    def extremes(away: NDArray[np.float64]) -> tuple[float, float]:
+        np.multiply(away, _FAR, out=tmp)
+        lo = float(np.add(q, tmp, out=tmp).min())
+        np.multiply(away, -_FAR, out=tmp)
+        return lo, float(np.add(q, tmp, out=tmp).max())
+
     base = step = base2 = step2 = 0.0
     if n_negvals:
-        side = lmag[neg]
-        base, step = _log_grid(float(side.min()), float(side.max()), n_neg)
+        base, step = _log_grid(*extremes(posf), n_neg)
     if n_negvals < c.size:
-        side = lmag[~neg]
-        base2, step2 = _log_grid(float(side.min()), float(side.max()), n_pos)
-    j_neg = np.minimum(np.maximum(_log_index(lmag, base, step, n_neg), 0), max(n_neg - 1, 0))
-    j_pos = np.minimum(np.maximum(_log_index(lmag, base2, step2, n_pos), 0), max(n_pos - 1, 0))
-    idx = np.where(neg, n_neg - 1 - j_neg, n_neg + j_pos).astype(np.int64)
-    return idx, QuantParams("log", levels, base, step, base2, step2, n_neg)
+        base2, step2 = _log_grid(*extremes(negf), n_pos)
+    # a side with one level (or a zero step) puts every value on index 0
+    live_neg = n_neg > 1 and step != 0.0
+    live_pos = n_pos > 1 and step2 != 0.0
+    np.subtract(q, select(base2, base), out=q)
+    np.divide(q, select(step2 if live_pos else 1.0, step if live_neg else 1.0), out=q)
+    if not (live_neg and live_pos):
+        np.multiply(q, select(float(live_pos), float(live_neg)), out=q)
+    q += 0.5
+    np.floor(q, out=q)  # round half up
+    np.maximum(q, 0.0, out=q)
+    np.minimum(q, select(float(max(n_pos - 1, 0)), float(max(n_neg - 1, 0))), out=q)
+    # negative side: n_neg - 1 - j; positive side: n_neg + j (small integers, exact in float)
+    np.subtract(posf, negf, out=tmp)
+    q *= tmp
+    q += float(n_neg)
+    q -= negf
+    return q.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+#: Pushes the other side's log-magnitudes (|ln| < 800) out of a per-side min or max.
+_FAR = 1e300
 
 
 def within_log_range(values: NDArray[np.floating], range_db: float) -> NDArray[np.bool_]:
@@ -174,7 +222,7 @@ def within_log_range(values: NDArray[np.floating], range_db: float) -> NDArray[n
 
 
 def quantize(
-    values: NDArray[np.floating], levels: int, kind: str = "paper"
+    values: NDArray[np.floating], levels: int, kind: str = "paper", *, checked: bool = False
 ) -> tuple[NDArray[np.int64], QuantParams]:
     """Quantize ``values`` into ``levels`` levels with quantizer ``kind``.
 
@@ -186,6 +234,8 @@ def quantize(
         Number of levels L, 2 <= L <= 65536 (3 for ``midtread``).
     kind : {"paper", "midtread", "log"}
         See the module docstring for the formulas.
+    checked : bool
+        The caller has checked that every value is finite (the encoder checks its spectrum).
 
     Returns
     -------
@@ -195,7 +245,7 @@ def quantize(
     """
     _check_levels(levels, kind)
     c = np.asarray(values, dtype=np.float64)
-    if not np.all(np.isfinite(c)):
+    if not checked and not np.isfinite(c).all():
         raise CodecError("cannot quantize NaN or Inf")
     if kind == "log":
         return _log(c, int(levels))
@@ -209,13 +259,17 @@ def dequantize(indices: NDArray[np.integer], params: QuantParams) -> NDArray[np.
         return params.base + i.astype(np.float64) * params.step
     if params.kind != "log":
         raise CodecError(f"unknown quantizer {params.kind!r}")
-    neg = i < params.n_neg
-    # both branches elementwise, then a select: the same values as masked assignment,
-    # without the cost of boolean gathers
+    return log_levels(params)[i]
+
+
+def log_levels(params: QuantParams) -> NDArray[np.float64]:
+    """The L values of a log quantizer's levels, level i at index i (dequantization is a
+    table lookup; each level is the closed formula, the same arithmetic as elementwise)."""
+    i = np.arange(params.levels, dtype=np.int64)
     with np.errstate(over="ignore"):
         negative = -np.exp(params.base + (params.n_neg - 1 - i).astype(np.float64) * params.step)
         positive = np.exp(params.base2 + (i - params.n_neg).astype(np.float64) * params.step2)
-    return np.where(neg, negative, positive)
+    return np.where(i < params.n_neg, negative, positive)
 
 
 def max_error(params: QuantParams) -> tuple[float, str]:

@@ -1,0 +1,197 @@
+"""The decoder side of the codec: a ``.vtc`` file back to its spectrum and its signal.
+
+:func:`decode` inverts the pipeline of :mod:`experiment.codec.pipeline` bit for bit: the
+container (:mod:`experiment.codec.bitstream`), the entropy stage
+(:func:`experiment.codec.entropy.read_indices`), the dequantization and the fill levels
+(:func:`spectrum_of`), then the inverse DCT zero-padded to N, times the perceptual
+quantizer's envelope gain where there is one (:func:`synthesize`).
+
+:func:`render` decodes straight to another resolution, the display's: the in-band spectrum
+goes through an inverse DCT of the output's N_out points (band-limited resampling,
+:func:`experiment.codec.dct.resample`), so neither the N-point inverse DCT nor a second
+forward DCT of the decoded profile runs. ``vibrotex decompress`` still writes the full N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import fft as _sfft
+
+from experiment.codec import dct as dctmod
+from experiment.codec import perceptual as pq
+from experiment.codec.bitstream import Header, unpack_all
+from experiment.codec.detrend import Trend, restore_trend
+from experiment.codec.entropy import read_indices
+from experiment.codec.streams import dequantize_checked, fill_value, read_zeromap
+from experiment.codec.textures import Texture
+from experiment.errors import CodecError
+
+__all__ = [
+    "Decoded",
+    "Rendered",
+    "decode",
+    "decode_parts",
+    "decode_spectrum",
+    "header_trend",
+    "render",
+    "render_at",
+    "spectrum_of",
+    "synthesize",
+]
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """Result of :func:`decode`."""
+
+    texture: Texture
+    spectrum: NDArray[np.float64]
+    header: Header
+    side: pq.Side | None = None
+
+
+def spectrum_of(
+    header: Header,
+    mask: NDArray[np.bool_] | NDArray[np.int64] | None,
+    stored: NDArray[np.float64],
+    selector: NDArray[np.bool_] | None,
+) -> NDArray[np.float64]:
+    """The K in-band components: the stored values at the listed positions (a mask, or
+    positions; None: all K), the fill level(s) elsewhere."""
+    if mask is None:
+        return stored
+    spectrum = np.full(header.k, fill_value(header))
+    spectrum[mask] = stored
+    if header.fill2:
+        assert selector is not None
+        unlisted = np.ones(header.k, dtype=bool)
+        unlisted[mask] = False
+        second = float(dequantize_checked(np.array([header.fill2 - 1]), header)[0])
+        spectrum[np.flatnonzero(unlisted)[selector]] = second
+    return spectrum
+
+
+def decode_parts(data: bytes) -> tuple[Header, NDArray[np.float64], pq.Side | None]:
+    """Header, the K in-band spectral components and the perceptual side information."""
+    header, zbuf, sbuf, side_buf = unpack_all(data)
+    k, m = header.k, header.m
+    side = None
+    if header.quantizer == "raw":
+        pos = read_zeromap(header.zeromap, zbuf, k, m)
+        if len(sbuf) != 8 * m:
+            raise CodecError(f"raw spectrum section of {len(sbuf)} bytes for M={m} components")
+        values = np.frombuffer(sbuf, "<f8").astype(np.float64)
+        if not np.all(np.isfinite(values)):
+            raise CodecError("raw spectrum holds NaN or Inf")
+        return header, spectrum_of(header, pos, values, None), None
+    pos, idx, selector = read_indices(header, zbuf, sbuf)
+    if header.quantizer == "perceptual":
+        side = pq.Side.from_bytes(side_buf, header.n, k)
+        steps = header.step * pq.multipliers(side.steps, k)
+        listed = steps if pos is None else steps[pos]
+        values = pq.dequantize(pq.unzigzag(idx), listed)
+        spectrum = spectrum_of(header, pos, values, selector)
+        spectrum[0] = header.base
+        if not np.all(np.isfinite(spectrum)):
+            raise CodecError("perceptual quantizer parameters give non-finite values")
+        return header, spectrum, side
+    values = dequantize_checked(idx, header)
+    return header, spectrum_of(header, pos, values, selector), side
+
+
+def decode_spectrum(data: bytes) -> tuple[Header, NDArray[np.float64]]:
+    """Decode a ``.vtc`` file to its header and its K in-band spectral components."""
+    header, spectrum, _ = decode_parts(data)
+    return header, spectrum
+
+
+def synthesize(
+    spectrum: NDArray[np.float64], n: int, side: pq.Side | None = None
+) -> NDArray[np.float64]:
+    """The N-sample signal of an in-band spectrum: inverse DCT zero-padded to N, times the
+    perceptual quantizer's envelope gain where there is one."""
+    # zero-padded to N in the buffer that the inverse transform then overwrites: one N-sample
+    # array instead of two (fresh memory costs page faults)
+    values = np.zeros(n)
+    values[: spectrum.size] = spectrum
+    values = _sfft.idct(values, type=2, norm="ortho", overwrite_x=True)
+    if side is not None and side.has_envelope:
+        values *= pq.gain(side.gains, side.block, n)
+    return values
+
+
+def header_trend(header: Header) -> Trend:
+    """The removed part a header records (none for version 1 and 2 files)."""
+    return Trend(header.detrend, header.offset, header.slope)
+
+
+def decode(data: bytes, *, source: str | None = None) -> Decoded:
+    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N,
+    plus the removed mean or trend of the header, :mod:`experiment.codec.detrend`).
+
+    Raises
+    ------
+    CodecError
+        One-line reason when the file is corrupt, truncated or implausible.
+    """
+    header, spectrum, side = decode_parts(data)
+    values = restore_trend(synthesize(spectrum, header.n, side), header_trend(header))
+    profile = header.kind == "profile"
+    texture = Texture(
+        values=values,
+        kind="profile" if profile else "time",
+        dx_um=header.spacing if profile else None,
+        rate_hz=None if profile else header.spacing,
+        name="decoded",
+        source=source or "",
+        unit=header.unit,
+    )
+    return Decoded(texture=texture, spectrum=spectrum, header=header, side=side)
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """Result of :func:`render`: N_out samples on the output grid, and the file's header."""
+
+    values: NDArray[np.float64]
+    header: Header
+
+
+def render_at(
+    header: Header, spectrum: NDArray[np.float64], side: pq.Side | None, n_out: int
+) -> NDArray[np.float64]:
+    """The signal of a decoded spectrum at N_out cell centres, t_m = (m + 1/2) N / N_out - 1/2.
+
+    ``resample(C, N, N_out)`` = IDCT_{N_out}(C_0..C_{N_out - 1} sqrt(N_out / N)): exact for
+    the components below the new grid's Nyquist limit, the others dropped (anti-aliasing by
+    truncation in the DCT domain). The perceptual envelope g is evaluated at t_m and
+    multiplied in after resampling; g varies over tens of milliseconds, so the spectrum it
+    adds above the new limit (which exact resampling of g u would drop) is negligible.
+    The header's removed trend (:mod:`experiment.codec.detrend`) is added back at t_m:
+    (t_m - (N-1)/2) slope + offset, the line itself (not its band-limited resampling).
+    """
+    n = header.n
+    trend = header_trend(header)
+    if n_out == n:
+        return restore_trend(synthesize(spectrum, n, side), trend)
+    values = dctmod.resample(spectrum, n, n_out)
+    t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
+    if side is not None and side.has_envelope:
+        values *= pq.gain_at(side.gains, side.block, t)
+    if trend.kind != "none":
+        with np.errstate(over="ignore", invalid="ignore"):
+            values = values + ((t - (n - 1) / 2.0) * trend.slope + trend.offset)
+        if not np.all(np.isfinite(values)):
+            raise CodecError("the signal with its removed trend overflows float64")
+    return values
+
+
+def render(data: bytes, n_out: int) -> Rendered:
+    """Decode a ``.vtc`` file straight to ``n_out`` samples (see :func:`render_at`)."""
+    header, spectrum, side = decode_parts(data)
+    if not 1 <= n_out <= header.n:
+        raise CodecError(f"cannot render {header.n} samples to {n_out}")
+    return Rendered(render_at(header, spectrum, side, int(n_out)), header)
