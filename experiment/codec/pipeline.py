@@ -33,7 +33,6 @@ the removed trend. :func:`evaluate` measures errors and SNR on the AC part, what
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from typing import Any
@@ -50,21 +49,23 @@ from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
 from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
 from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
 from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
+from experiment.codec.scene import (
+    band_limit,
+    log_range_db,
+    scene_threshold_db,
+    supra_threshold,
+    threshold_db,
+)
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
 from experiment.codec.threshold import (
-    CURVE_NAMES,
     DEFAULT_CURVE,
-    ThresholdCurve,
-    amplitude_db,
     load_curve,
 )
 from experiment.errors import CodecError
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
 LOG_FLOOR_EPS = 16.0
-#: Dynamic range (dB below each sign's maximum) of the log quantizer without a threshold curve.
-DEFAULT_LOG_RANGE_DB = 60.0
 
 __all__ = [
     "CodecParams",
@@ -116,7 +117,7 @@ class CodecParams:
     log_range_db : float or None
         Log quantizer: levels span at most this many dB below each sign's maximum; smaller
         values go to the zero map. None: for ``threshold+log`` down to the lowest shifted
-        threshold of the band, else :data:`DEFAULT_LOG_RANGE_DB` (60 dB).
+        threshold of the band, else :data:`experiment.codec.scene.DEFAULT_LOG_RANGE_DB` (60 dB).
     """
 
     method: str = "none"
@@ -208,99 +209,6 @@ def _check_dc_and_range(method: str, detrend: str, log_range_db: float | None) -
 def _positive(what: str, value: float) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise CodecError(f"{what} must be a positive finite number, got {value!r}")
-
-
-def band_limit(texture: Texture, params: CodecParams) -> int:
-    """Number K of leading components that the display can render and the skin can feel.
-
-    Component k is felt at f_k = v k / (2 N dx) (profiles) or k fs / (2N) (time signals).
-    The display renders f <= refresh/2 at the fastest velocity v_max; the skin feels
-    f <= skin limit at the slowest velocity v_min. K counts k = 0..k_max.
-    """
-    n = texture.n
-    if params.skin_limit_hz is None:
-        return n
-    nyquist = params.refresh_hz / 2.0
-    if texture.kind == "profile":
-        v_min, v_max = params.velocities
-        per_hz = 2.0 * n * texture.dx * 1e-3  # k per (Hz / (mm/s))
-        k_lim = min(nyquist * per_hz / v_max, params.skin_limit_hz * per_hz / v_min)
-    else:
-        k_lim = min(nyquist, params.skin_limit_hz) * 2.0 * n / texture.fs
-    k_max = math.floor(k_lim * (1 + 1e-12))
-    return int(min(n, k_max + 1))
-
-
-def _frequencies(texture: Texture, k: NDArray[np.int64], v: float) -> NDArray[np.float64]:
-    if texture.kind == "time":
-        return dctmod.time_signal_frequency_hz(k, texture.n, texture.fs)
-    return dctmod.temporal_frequency_hz(k, texture.n, texture.dx, v)
-
-
-def threshold_db(texture: Texture, k: int, params: CodecParams, curve: ThresholdCurve) -> NDArray:
-    """Detection threshold of components 0..k-1 in the scene of ``params``, in dB re 1 unit
-    of the texture (dB re 1 um for profiles).
-
-    With a velocity range, the lowest threshold over the frequencies the component takes as
-    the velocity sweeps [v_min, v_max] (keep it if it is felt at any speed). A time signal's
-    threshold is the displacement curve moved into its unit (:mod:`experiment.codec.units`);
-    a signal without a physical unit raises :class:`CodecError` naming ``--unit``.
-    """
-    ks = np.arange(k)
-    v_min, v_max = params.velocities
-    if texture.kind == "time":
-        units.check_physical(texture.unit)
-        f = _frequencies(texture, ks, v_min)
-        return units.threshold_in_unit_db(curve.at(f), texture.unit, f)
-    if v_min == v_max:
-        return curve.at(_frequencies(texture, ks, params.velocity_mm_s))
-    return curve.min_over_band(_frequencies(texture, ks, v_min), _frequencies(texture, ks, v_max))
-
-
-def scene_threshold_db(texture: Texture, k: int, params: CodecParams) -> NDArray[np.float64]:
-    """:func:`threshold_db` with the curve of ``params``, remembered per scene (read-only).
-
-    Encoding the same kind of texture in the same scene again (a protocol's levels, the
-    rate control's search) looks the curve up once. A curve file enters the key by path,
-    size and modification time, so an edited file is read again.
-    """
-    spacing = texture.dx_um if texture.kind == "profile" else texture.rate_hz
-    curve_key: tuple = (params.curve,)
-    if params.curve not in CURVE_NAMES:
-        try:
-            st = os.stat(params.curve)
-            curve_key = (params.curve, st.st_size, st.st_mtime_ns)
-        except OSError:
-            pass  # load_curve gives the one-line error
-    key = (
-        texture.kind,
-        texture.unit,
-        texture.n,
-        spacing,
-        k,
-        params.velocity_mm_s,
-        params.velocities,
-        curve_key,
-    )
-    thr = _THRESHOLDS.get(key)
-    if thr is None:
-        thr = threshold_db(texture, k, params, load_curve(params.curve))
-        thr.flags.writeable = False
-        if len(_THRESHOLDS) >= _THRESHOLDS_MAX:
-            _THRESHOLDS.pop(next(iter(_THRESHOLDS)))  # the oldest
-        _THRESHOLDS[key] = thr
-    return thr
-
-
-_THRESHOLDS: dict[tuple, NDArray[np.float64]] = {}
-_THRESHOLDS_MAX = 64
-
-
-def supra_threshold(
-    c: NDArray[np.float64], n: int, thr_db: NDArray[np.float64], shift_db: float = 0.0
-) -> NDArray[np.bool_]:
-    """Mask of components with 20 log10(peak amplitude / 1 um) >= T(f_k) + b0."""
-    return amplitude_db(dctmod.peak_amplitude(c, n)) >= thr_db + shift_db
 
 
 def paper_ratio(params: CodecParams, n: int, m: int) -> float | None:
@@ -477,29 +385,6 @@ def _stored_mask(
     return mask, curve_name, False, log_range
 
 
-def log_range_db(
-    c: NDArray[np.float64],
-    mask: NDArray[np.bool_],
-    n: int,
-    params: CodecParams,
-    shifted_threshold_db: NDArray[np.float64] | None,
-) -> float:
-    """R, the dynamic range of the log quantizer's levels below each sign's maximum (dB).
-
-    ``params.log_range_db`` when given. Otherwise, with a threshold curve (``threshold+log``),
-    from the largest stored peak amplitude down to the lowest shifted threshold T(f_k) + b0
-    of the band (k >= 1), so that no component the truncation kept falls below the floor;
-    without one, :data:`DEFAULT_LOG_RANGE_DB`.
-    """
-    if params.log_range_db is not None:
-        return float(params.log_range_db)
-    if shifted_threshold_db is None or shifted_threshold_db.size < 2 or not mask.any():
-        return DEFAULT_LOG_RANGE_DB
-    top = float(amplitude_db(dctmod.peak_amplitude(c, n)[mask]).max())
-    lowest = float(np.min(shifted_threshold_db[1:]))
-    return max(0.0, top - lowest) if math.isfinite(top - lowest) else DEFAULT_LOG_RANGE_DB
-
-
 @dataclass(frozen=True, eq=False)
 class _Stage:
     """Output of the quantization and lossless stages (steps 4-5).
@@ -589,7 +474,10 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     c = c[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    thr = scene_threshold_db(texture, k, params)
+    # the steps follow only the curve's shape over frequency (T - T_min); a time signal
+    # without a physical unit takes the curve as it stands, as a displacement
+    shaped = texture.kind == "profile" or texture.unit in units.PHYSICAL_UNITS
+    thr = scene_threshold_db(texture if shaped else replace(texture, unit="um"), k, params)
     side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
     sigma = pq.sigma(c, n)
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
