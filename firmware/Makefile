@@ -49,7 +49,7 @@ warnings: | $(BUILD)
 	  if command -v $$cc >/dev/null 2>&1; then found=1; \
 	    for f in $(CORE_SRC) $(HOST_SRC) host/testlib.c bench/bench_refresh.c bench/size_probe.c \
 	             fuzz/fuzz_frame.c; do \
-	      $$cc $(STD) $(WARN) -O2 -Icore -Ihost -c $$f -o $(BUILD)/warn.o; \
+	      $$cc $(STD) $(WARN) -O2 $(DEFS) -Icore -Ihost -c $$f -o $(BUILD)/warn.o; \
 	    done; echo "$$cc: -std=c11 $(WARN): clean"; fi; done; \
 	  rm -f $(BUILD)/warn.o; test $$found = 1
 
@@ -75,7 +75,7 @@ SIZE_DIR     ?= $(BUILD)/size$(if $(CROSS),-$(CROSS:%-=%))
 size: | $(BUILD)
 	@mkdir -p $(SIZE_DIR)
 	@for f in $(CORE_SRC) bench/size_probe.c; do \
-	  $(CROSS)gcc $(STD) $(WARN) $(TARGET_FLAGS) -Os -Icore -fstack-usage -fcallgraph-info=su \
+	  $(CROSS)gcc $(STD) $(WARN) $(TARGET_FLAGS) $(DEFS) -Os -Icore -fstack-usage -fcallgraph-info=su \
 	    -c $$f -o $(SIZE_DIR)/$$(basename $$f .c).o || exit 1; \
 	done
 	$(CROSS)size $(SIZE_DIR)/*.o
