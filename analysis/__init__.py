@@ -11,7 +11,7 @@ statistic they compute:
 - :mod:`analysis.multicomp`    Holm / Bonferroni / Benjamini-Hochberg adjustment
 - :mod:`analysis.equivalence`  TOST equivalence test (paired)
 - :mod:`analysis.anova`        one-way repeated-measures ANOVA (omnibus)
-- :mod:`analysis.acceptable`   the paper rule and the equivalence rule
+- :mod:`analysis.acceptable`   the paper, fixed-sequence and equivalence rules
 - :mod:`analysis.power`        sample size and achieved power (paired t-test)
 - :mod:`analysis.tables`       Markdown / LaTeX / CSV / JSON output
 - :mod:`analysis.plots`        dissimilarity against data size (matplotlib, Agg)
@@ -29,12 +29,25 @@ References
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_ALPHA", "DEFAULT_CORRECTION", "DEFAULT_MARGIN", "DZ_STANDARDISER"]
+__all__ = [
+    "DEFAULT_ALPHA",
+    "DEFAULT_ALTERNATIVE",
+    "DEFAULT_CORRECTION",
+    "DEFAULT_MARGIN",
+    "DEFAULT_RULE",
+    "DZ_STANDARDISER",
+]
 
 #: Significance level used when neither the session metadata nor the CLI sets one.
 DEFAULT_ALPHA = 0.05
 #: Multiple-comparison correction over the levels of one texture x method.
 DEFAULT_CORRECTION = "holm"
+#: The study's question is one-sided: is the compressed texture felt as *more* different
+#: from the reference than the reference pairs are? (``analyze --alternative``).
+DEFAULT_ALTERNATIVE = "greater"
+#: The acceptable-level rule the reports lead with and the figure marks
+#: (:mod:`analysis.acceptable`; every rule is computed and reported).
+DEFAULT_RULE = "paper"
 #: Equivalence margin for TOST in scale points (our assumption, not the paper's; the
 #: protocol's ``analysis.equivalence_margin`` overrides it).
 DEFAULT_MARGIN = 0.5

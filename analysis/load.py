@@ -45,7 +45,14 @@ from typing import Any
 
 import pandas as pd
 
-from analysis import DEFAULT_ALPHA, DEFAULT_CORRECTION, DEFAULT_MARGIN
+from analysis import (
+    DEFAULT_ALPHA,
+    DEFAULT_ALTERNATIVE,
+    DEFAULT_CORRECTION,
+    DEFAULT_MARGIN,
+    DEFAULT_RULE,
+)
+from analysis.acceptable import RULES
 from analysis.checks import (
     case_clashes,
     check_responders,
@@ -74,6 +81,7 @@ __all__ = [
     "load_dataset",
     "resolve_settings",
     "grouped",
+    "condition_catalogue",
 ]
 
 #: Refuse data files larger than this (a session of a few thousand trials is < 2 MB).
@@ -98,7 +106,12 @@ _KEEP = (
     "condition",
     "rating",
     "quantizer",
+    "pair_order",
 )
+#: The settings a session's ``analysis`` metadata and the command line may set.
+SETTING_KEYS = ("alpha", "correction", "equivalence_margin", "alternative", "rule")
+#: The alternatives ``analyze --alternative`` accepts.
+ALTERNATIVES = ("greater", "two-sided")
 
 
 @dataclass(frozen=True)
@@ -144,13 +157,9 @@ class Settings:
     alpha: float = DEFAULT_ALPHA
     correction: str = DEFAULT_CORRECTION
     equivalence_margin: float = DEFAULT_MARGIN
-    source: dict[str, str] = field(
-        default_factory=lambda: {
-            "alpha": "default",
-            "correction": "default",
-            "equivalence_margin": "default",
-        }
-    )
+    alternative: str = DEFAULT_ALTERNATIVE
+    rule: str = DEFAULT_RULE
+    source: dict[str, str] = field(default_factory=lambda: dict.fromkeys(SETTING_KEYS, "default"))
 
 
 @dataclass(frozen=True)
@@ -408,6 +417,14 @@ def _check_setting(key: str, value: Any) -> Any:
         ):
             raise InputError(f"must be a number of scale points in (0, 3], got {value!r}")
         return float(value)
+    if key == "alternative":
+        if value not in ALTERNATIVES:
+            raise InputError(f"must be one of {', '.join(ALTERNATIVES)}, got {value!r}")
+        return value
+    if key == "rule":
+        if value not in RULES:
+            raise InputError(f"must be one of {', '.join(RULES)}, got {value!r}")
+        return value
     return value  # other keys (e.g. planning figures) pass through unchecked
 
 
@@ -423,7 +440,7 @@ def resolve_settings(
     """
     values: dict[str, Any] = {}
     source: dict[str, str] = {}
-    for key in ("alpha", "correction", "equivalence_margin"):
+    for key in SETTING_KEYS:
         seen = Counter(d[key] for _, d in per_session if key in d)
         if seen:
             value, _ = seen.most_common(1)[0]
@@ -532,7 +549,7 @@ def load_dataset(
     root : path
         The dataset directory (holding ``data/``).
     overrides : dict, optional
-        CLI values for ``alpha``, ``correction``, ``equivalence_margin`` (None = not set).
+        CLI values for the keys of :data:`SETTING_KEYS` (None = not set).
     progress : callable, optional
         Called as ``progress(i, n, file_name)`` after each file.
     include_simulated : bool
@@ -631,6 +648,31 @@ def load_dataset(
         raise InputError(f"no usable session data under {root / 'data'}{why}")
     origin, simulated = check_responders(sessions, include_simulated)
     problems.extend(Problem("(dataset)", why, "warning") for why in case_clashes(sessions))
+    conditions, trials = condition_catalogue(frames, problems)
+    settings = resolve_settings(per_session_settings, overrides, problems)
+    return Dataset(
+        str(root),
+        trials,
+        conditions,
+        tuple(sessions),
+        tuple(problems),
+        settings,
+        excl_practice,
+        excl_skipped,
+        origin,
+        simulated,
+        tuple(skip_notes(sessions)),
+    )
+
+
+def condition_catalogue(
+    frames: list[pd.DataFrame], problems: list[Problem]
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The condition catalogue and the rated trials of the sessions' frames.
+
+    Each frame holds :data:`_KEEP`, ``status``, ``rated`` and ``file`` for one session's
+    non-practice trials. A condition whose data size varies across trials is a warning.
+    """
     allrows = pd.concat(frames, ignore_index=True)
     conditions = (
         allrows.groupby("condition", sort=True)
@@ -659,17 +701,4 @@ def load_dataset(
             )
     trials = allrows.loc[allrows["rated"]].drop(columns=["rated", "status"]).reset_index(drop=True)
     trials["rating"] = trials["rating"].astype(float)
-    settings = resolve_settings(per_session_settings, overrides, problems)
-    return Dataset(
-        str(root),
-        trials,
-        conditions,
-        tuple(sessions),
-        tuple(problems),
-        settings,
-        excl_practice,
-        excl_skipped,
-        origin,
-        simulated,
-        tuple(skip_notes(sessions)),
-    )
+    return conditions, trials

@@ -3,7 +3,8 @@
 Registered by :mod:`experiment.commands.protocol` calling :func:`register` with the
 ``protocol`` subparsers. Reads the protocol's ``analysis`` settings (alpha, correction)
 and its conditions, and reports, for each target d_z, the participants needed at the
-per-test alpha and, when a correction is set, at the Bonferroni alpha / m over the largest
+per-test alpha (for the protocol's ``analysis.alternative``: one-sided "greater" unless it says
+"two-sided") and, when a correction is set, at the Bonferroni alpha / m over the largest
 family (m = levels of one texture x method): Holm's first step uses alpha / m too, so
 planning with it keeps the power of the most stringent comparison (a conservative plan).
 """
@@ -17,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from analysis import DZ_STANDARDISER
+from analysis import DEFAULT_ALTERNATIVE, DZ_STANDARDISER
 from experiment.errors import InputError
 
 __all__ = ["register", "plan", "family_sizes"]
@@ -41,8 +42,8 @@ def register(
     p = protocol_sub.add_parser(
         "power",
         help="participants needed to detect a d_z with the protocol's tests",
-        description="Sample size for the paired t-tests of a protocol (statsmodels "
-        "TTestPower, two-sided), at the protocol's alpha and correction.",
+        description="Sample size for the paired t-tests of a protocol (noncentral t, "
+        "analysis.power), at the protocol's alpha, alternative and correction.",
     )
     p.add_argument("file", metavar="FILE", help="protocol YAML")
     p.add_argument(
@@ -56,6 +57,11 @@ def register(
     p.add_argument("--power", dest="target_power", type=float, help=argparse.SUPPRESS)
     p.add_argument(
         "--alpha", type=float, help="significance level (default: the protocol's, else 0.05)"
+    )
+    p.add_argument(
+        "--alternative",
+        choices=("greater", "two-sided"),
+        help="H1 of the tests (default: the protocol's analysis.alternative, else greater)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_power, load_protocol=load_protocol)
@@ -117,28 +123,37 @@ def family_sizes(protocol: dict[str, Any]) -> dict[str, int]:
 
 
 def plan(
-    protocol: dict[str, Any], dzs: list[float], power: float, alpha: float | None = None
+    protocol: dict[str, Any],
+    dzs: list[float],
+    power: float,
+    alpha: float | None = None,
+    alternative: str | None = None,
 ) -> dict[str, Any]:
     """Sample-size plan as a JSON-able dict."""
     from analysis.power import achieved_power, participants_needed
 
     ana: dict[str, Any] = protocol["analysis"] if isinstance(protocol.get("analysis"), dict) else {}
     a = float(alpha if alpha is not None else ana.get("alpha", 0.05))
+    alt = alternative or ana.get("alternative", DEFAULT_ALTERNATIVE)
+    if alt not in ("greater", "two-sided"):
+        raise InputError(f"analysis.alternative must be greater or two-sided, got {alt!r}")
     correction = ana.get("correction", "holm")
     fam = family_sizes(protocol)
     m = max(fam.values(), default=1) or 1
-    a_fw = a / m if correction != "none" and m > 1 else a
+    rule = ana.get("rule", "paper")
+    # The fixed-sequence rule tests every level at the full alpha (no division by m).
+    a_fw = a / m if correction != "none" and m > 1 and rule != "sequence" else a
     rows = []
     for dz in dzs:
-        n = participants_needed(dz, power, a)
-        n_fw = participants_needed(dz, power, a_fw)
+        n = participants_needed(dz, power, a, alt)
+        n_fw = participants_needed(dz, power, a_fw, alt)
         rows.append(
             {
                 "dz": dz,
                 "power": power,
                 "alpha": a,
                 "n": n,
-                "achieved_power": achieved_power(dz, n, a),
+                "achieved_power": achieved_power(dz, n, a, alt),
                 "alpha_family": a_fw,
                 "n_family": n_fw,
             }
@@ -147,12 +162,22 @@ def plan(
     return {
         "study": study.get("name"),
         "alpha": a,
+        "alternative": alt,
         "correction": correction,
+        "rule": rule,
         "family_sizes": fam,
         "largest_family": m,
         "rows": rows,
-        "test": f"two-sided paired t-test (statsmodels TTestPower); d_z = mean / {DZ_STANDARDISER}",
+        "test": f"{_test_words(alt)} (noncentral t); d_z = mean / {DZ_STANDARDISER}",
     }
+
+
+def _test_words(alternative: str) -> str:
+    return (
+        "two-sided paired t-test"
+        if alternative == "two-sided"
+        else "one-sided paired t-test (compressed rated more different)"
+    )
 
 
 def run_power(args: argparse.Namespace) -> int:
@@ -163,13 +188,20 @@ def run_power(args: argparse.Namespace) -> int:
         if not 0 < abs(dz) < 100:
             raise InputError(f"--dz must be a non-zero effect size, got {dz}")
     loader = getattr(args, "load_protocol", None)
-    doc = plan(_load(Path(args.file), loader), list(args.dz), args.target_power, args.alpha)
+    doc = plan(
+        _load(Path(args.file), loader),
+        list(args.dz),
+        args.target_power,
+        args.alpha,
+        args.alternative,
+    )
     if args.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         return 0
-    fw = doc["correction"] != "none" and doc["largest_family"] > 1
+    fw = doc["correction"] != "none" and doc["largest_family"] > 1 and doc["rule"] != "sequence"
     print(
-        f"{args.file}: two-sided paired t-test, alpha = {doc['alpha']:g}, power = {args.target_power:g}"
+        f"{args.file}: {_test_words(doc['alternative'])}, alpha = {doc['alpha']:g}, "
+        f"power = {args.target_power:g}"
     )
     head = f"{'d_z':>6}  {'n':>6}  {'power':>6}"
     if fw:

@@ -8,11 +8,17 @@ texture with those of the uncompressed one by paired t-tests:
    the uncompressed control pairs of that texture.
 2. Per texture x method, an omnibus repeated-measures ANOVA over the reference and the
    levels (:mod:`analysis.anova`); its post-hoc comparisons are
-3. the paired t-tests of every level against the reference (:mod:`analysis.ttest`), with
-   p adjusted over the levels of the texture x method (:mod:`analysis.multicomp`), the
-   Wilcoxon signed-rank test and TOST (:mod:`analysis.equivalence`, adjusted likewise);
-4. the acceptable level by the paper rule and by the equivalence rule
-   (:mod:`analysis.acceptable`).
+3. the paired t-tests of every level against the reference (:mod:`analysis.ttest`), one-
+   sided by default (``alternative="greater"``: rated more different than the reference),
+   with p adjusted over the levels of the texture x method (:mod:`analysis.multicomp`),
+   the Wilcoxon signed-rank test and TOST (:mod:`analysis.equivalence`, adjusted likewise);
+   the two-sided p is kept, and a note names every level whose two-sided test finds it
+   rated significantly *less* different than the reference;
+4. the acceptable level by every rule of :mod:`analysis.acceptable` (paper, sequence,
+   equivalence; ``settings.rule`` names the one the reports lead with);
+5. robustness checks: the pair-order effect (:mod:`analysis.order`) and, on request, the
+   ordinal and mixed models of :mod:`analysis.models` with a note wherever their decision
+   differs from the t-test's.
 """
 
 from __future__ import annotations
@@ -25,11 +31,13 @@ import numpy as np
 import pandas as pd
 
 from analysis import DZ_STANDARDISER
-from analysis.acceptable import Acceptable, LevelEvidence, equivalence_rule, paper_rule
+from analysis.acceptable import RULES, Acceptable, LevelEvidence, apply_rules
 from analysis.anova import RMAnova, rm_anova
 from analysis.equivalence import Tost, tost_paired
 from analysis.load import Dataset, Settings
+from analysis.models import MODELS, ModelEffect, disagreements
 from analysis.multicomp import adjust
+from analysis.order import OrderEffect, order_effects
 from analysis.power import achieved_power, detectable_dz
 from analysis.ttest import PairedTest, paired_ttest
 
@@ -87,6 +95,12 @@ class ConditionResult:
     tost: Tost
     p_tost_adjusted: float
     note: str
+    p_two_sided_adjusted: float = math.nan
+    wilcoxon_p_adjusted: float = math.nan
+    p_noninferiority_adjusted: float = math.nan
+    #: The adjusted p of the equivalence evidence the rules use: the non-inferiority test
+    #: (TOST's upper bound alone) under ``alternative="greater"``, the TOST p otherwise.
+    p_equivalence_adjusted: float = math.nan
 
     def as_row(self) -> dict:
         """The JSON/CSV row (``docs/explanation/statistics.md`` lists the keys)."""
@@ -114,22 +128,33 @@ class ConditionResult:
             "df": t.df,
             "p": t.p,
             "p_adjusted": self.p_adjusted,
+            "alternative": t.alternative,
+            "p_two_sided": t.p_two_sided,
+            "p_two_sided_adjusted": self.p_two_sided_adjusted,
             "dz": t.dz,
             "dz_ci_low": t.dz_ci_low,
             "dz_ci_high": t.dz_ci_high,
             "dz_standardiser": DZ_STANDARDISER,
             "wilcoxon_w": t.wilcoxon_w,
             "wilcoxon_p": t.wilcoxon_p,
+            "wilcoxon_p_adjusted": self.wilcoxon_p_adjusted,
             "tost_margin": self.tost.margin,
             "tost_p": self.tost.p,
             "tost_p_adjusted": self.p_tost_adjusted,
+            "noninferiority_p": self.tost.p_upper,
+            "noninferiority_p_adjusted": self.p_noninferiority_adjusted,
+            "equivalence_p_adjusted": self.p_equivalence_adjusted,
             "note": self.note,
         }
 
 
 @dataclass(frozen=True)
 class MethodResult:
-    """One texture x method: its levels (least compressed first), ANOVA and rules."""
+    """One texture x method: its levels (least compressed first), ANOVA and rules.
+
+    ``models`` holds the second-opinion effects (:mod:`analysis.models`) of its levels,
+    empty unless they were requested.
+    """
 
     texture: str
     method: str
@@ -137,11 +162,30 @@ class MethodResult:
     anova: RMAnova
     paper: Acceptable
     equivalence: Acceptable
+    sequence: Acceptable | None = None
+    models: tuple[ModelEffect, ...] = ()
+
+    def acceptable(self, rule: str) -> Acceptable:
+        """The acceptable level by ``rule`` (one of :data:`analysis.acceptable.RULES`)."""
+        if rule not in RULES:
+            raise ValueError(f"unknown rule {rule!r}")
+        got = getattr(self, rule)
+        if got is None:  # pragma: no cover - summarize always sets it
+            raise ValueError(f"rule {rule!r} was not computed")
+        return got
+
+    def rules(self) -> tuple[Acceptable, ...]:
+        """The acceptable level by every rule, in :data:`RULES` order."""
+        return tuple(self.acceptable(r) for r in RULES)
 
 
 @dataclass(frozen=True)
 class StudyResult:
-    """The whole analysis."""
+    """The whole analysis.
+
+    ``order`` holds the pair-order effects (every compressed condition, then
+    ``"overall"``); ``models`` names the second-opinion models that were fitted.
+    """
 
     settings: Settings
     references: tuple[Reference, ...]
@@ -153,6 +197,8 @@ class StudyResult:
     origin_text: str | None = None
     #: The simulated or mixed sessions (named when mixed with people's).
     simulated_sessions: tuple[str, ...] = ()
+    order: tuple[OrderEffect, ...] = ()
+    models: tuple[str, ...] = ()
 
     def rows(self) -> list[dict]:
         """Every condition's row, in table order."""
@@ -189,7 +235,11 @@ def _none_if_nan(v: Any) -> Any:
 
 
 def summarize(
-    ds: Dataset, settings: Settings | None = None, *, confidence: float = 0.95
+    ds: Dataset,
+    settings: Settings | None = None,
+    *,
+    confidence: float = 0.95,
+    models: tuple[str, ...] = (),
 ) -> StudyResult:
     """Run the analysis of a loaded dataset.
 
@@ -201,7 +251,13 @@ def summarize(
         Defaults to ``ds.settings``.
     confidence : float
         Coverage of the CIs of the mean difference and of d_z (95 % as in the paper).
+    models : tuple of str
+        Second-opinion models to fit per texture x method (names in
+        :data:`analysis.models.MODELS`; they cost seconds on a large study).
     """
+    unknown = [m for m in models if m not in MODELS]
+    if unknown:
+        raise ValueError(f"unknown model(s): {', '.join(unknown)}")
     st = settings or ds.settings
     trials = ds.trials
     notes: list[str] = list(getattr(ds, "notes", ()))
@@ -243,7 +299,7 @@ def summarize(
             paired = pd.concat([cond_means, r], axis=1, join="inner").dropna()
             x = paired.iloc[:, 0].to_numpy(float)
             y = paired.iloc[:, 1].to_numpy(float)
-            test = paired_ttest(x, y, confidence=confidence)
+            test = paired_ttest(x, y, confidence=confidence, alternative=st.alternative)
             tost = tost_paired(x, y, st.equivalence_margin)
             if c.rated == 0:
                 note = f"nobody rated this level ({c.trials} trial(s), all skipped)"
@@ -260,9 +316,14 @@ def summarize(
                 note = f"all ratings identical ({x[0]:g}); {note}".rstrip("; ")
             tests.append((c._asdict(), test, tost, cond_means.to_numpy(float), note))
         p_adj = adjust([t.p for _, t, _, _, _ in tests], st.correction)
+        p2_adj = adjust([t.p_two_sided for _, t, _, _, _ in tests], st.correction)
+        w_adj = adjust([t.wilcoxon_p for _, t, _, _, _ in tests], st.correction)
         tost_adj = adjust([t.p for _, _, t, _, _ in tests], st.correction)
+        ni_adj = adjust([t.p_upper for _, _, t, _, _ in tests], st.correction)
         conds = []
-        for (c, test, tost, scores, note), pa, ta in zip(tests, p_adj, tost_adj, strict=True):
+        for (c, test, tost, scores, note), pa, ta, p2a, wa, na in zip(
+            tests, p_adj, tost_adj, p2_adj, w_adj, ni_adj, strict=True
+        ):
             levels = _none_if_nan(c["levels"])
             shift = _none_if_nan(c["shift_db"])
             conds.append(
@@ -282,6 +343,10 @@ def summarize(
                     tost=tost,
                     p_tost_adjusted=float(ta),
                     note=note,
+                    p_two_sided_adjusted=float(p2a),
+                    wilcoxon_p_adjusted=float(wa),
+                    p_noninferiority_adjusted=float(na),
+                    p_equivalence_adjusted=float(na if st.alternative == "greater" else ta),
                 )
             )
         anova = rm_anova(pd.DataFrame(wide))
@@ -293,21 +358,35 @@ def summarize(
                 c.shift_db,
                 c.data_size_ratio,
                 c.p_adjusted,
-                c.p_tost_adjusted,
+                c.p_equivalence_adjusted,
                 c.test.zero_variance and c.test.mean_diff == 0.0,
+                c.test.p,
             )
             for c in conds
         ]
+        rules = apply_rules(tex, method, evidence, st.alpha)
+        fam_trials = trials[
+            (trials["texture"] == tex)
+            & (trials["is_control"].astype(bool) | (trials["method"] == method))
+        ]
+        fitted = _second_opinions(fam_trials, conds, models, st, confidence)
+        notes += _less_different_notes(conds, st)
+        notes += _disagreement_notes(conds, fitted, st.alpha)
         methods.append(
             MethodResult(
                 tex,
                 method,
                 tuple(conds),
                 anova,
-                paper_rule(tex, method, evidence, st.alpha),
-                equivalence_rule(tex, method, evidence, st.alpha),
+                rules["paper"],
+                rules["equivalence"],
+                rules["sequence"],
+                fitted,
             )
         )
+    comp_ids = [c.condition for m in methods for c in m.conditions]
+    order = order_effects(trials, comp_ids, st.correction)
+    notes += _order_notes(order, st.alpha)
     return StudyResult(
         st,
         tuple(references),
@@ -316,20 +395,96 @@ def summarize(
         ds.origin,
         ds.origin_text(),
         ds.simulated_sessions,
+        order,
+        tuple(m for m in MODELS if m in models),
     )
+
+
+def _second_opinions(
+    fam_trials: pd.DataFrame,
+    conds: list[ConditionResult],
+    models: tuple[str, ...],
+    st: Settings,
+    confidence: float,
+) -> tuple[ModelEffect, ...]:
+    """The requested models of one family, their p adjusted over its levels."""
+    from analysis.models import fit_mixed, fit_ordinal
+
+    ids = [c.condition for c in conds]
+    out: list[ModelEffect] = []
+    for name, fit in (("ordinal", fit_ordinal), ("mixed", fit_mixed)):
+        if name not in models:
+            continue
+        effects = fit(fam_trials, ids, alternative=st.alternative, confidence=confidence)
+        adj = adjust([e.p for e in effects], st.correction)
+        out += [
+            ModelEffect(**{**e.__dict__, "p_adjusted": float(a)})
+            for e, a in zip(effects, adj, strict=True)
+        ]
+    return tuple(out)
+
+
+def _less_different_notes(conds: list[ConditionResult], st: Settings) -> list[str]:
+    """Levels whose two-sided test finds them rated *less* different than the reference."""
+    out = []
+    for c in conds:
+        p2 = c.p_two_sided_adjusted
+        if math.isfinite(p2) and p2 < st.alpha and c.test.mean_diff < 0:
+            how = (
+                "the one-sided test does not count it as a difference"
+                if st.alternative == "greater"
+                else "the two-sided test counts it as a difference"
+            )
+            out.append(
+                f"{c.condition} ({c.label}): rated less different than the reference "
+                f"(difference {c.test.mean_diff:.3g}, two-sided adjusted p = {p2:.3g}); {how}"
+            )
+    return out
+
+
+def _disagreement_notes(
+    conds: list[ConditionResult], fitted: tuple[ModelEffect, ...], alpha: float
+) -> list[str]:
+    t_adj = {c.condition: c.p_adjusted for c in conds}
+    out = []
+    for name in MODELS:
+        effects = [e for e in fitted if e.model == name]
+        for cond, t_diff, m_diff in disagreements(t_adj, effects, alpha):
+            e = next(x for x in effects if x.condition == cond)
+            out.append(
+                f"{cond}: the {name} model {'finds a difference' if m_diff else 'finds no difference'} "
+                f"(adjusted p = {e.p_adjusted:.3g}) where the t-test "
+                f"{'does' if t_diff else 'does not'} (adjusted p = {t_adj[cond]:.3g})"
+            )
+    return out
+
+
+def _order_notes(order: tuple[OrderEffect, ...], alpha: float) -> list[str]:
+    out = []
+    for e in order:
+        if math.isfinite(e.p_adjusted) and e.p_adjusted < alpha:
+            where = "over all conditions" if e.scope == "overall" else f"at {e.scope}"
+            out.append(
+                f"pair-order effect {where}: reference-first minus compressed-first = "
+                f"{e.mean:.3g} points [{e.ci_low:.3g}, {e.ci_high:.3g}], n = {e.n}, "
+                f"{'p' if e.scope == 'overall' else 'adjusted p'} = {e.p_adjusted:.3g}"
+            )
+    return out
 
 
 def power_rows(
     result: StudyResult, *, target_dz: float = 0.5, power: float = 0.8
 ) -> list[PowerRow]:
-    """Achieved power of every level's test at the study's alpha.
+    """Achieved power of every level's test at the study's alpha and alternative.
 
     ``power_observed`` uses the observed d_z ("post hoc power"); it is a monotone
     transform of p and only descriptive. ``power_target`` (the power this n had to detect
     ``target_dz``) and ``detectable_dz`` (the sensitivity at ``power``) are the figures
-    to plan with.
+    to plan with. All three come from :mod:`analysis.power`, which gives 1 (not NaN) for
+    very large effects.
     """
     a = result.settings.alpha
+    alt = result.settings.alternative
     out = []
     for m in result.methods:
         for c in m.conditions:
@@ -341,10 +496,10 @@ def power_rows(
                     c.condition,
                     n,
                     c.test.dz,
-                    achieved_power(c.test.dz, n, a),
+                    achieved_power(c.test.dz, n, a, alt),
                     target_dz,
-                    achieved_power(target_dz, n, a),
-                    detectable_dz(n, power, a),
+                    achieved_power(target_dz, n, a, alt),
+                    detectable_dz(n, power, a, alt),
                     power,
                 )
             )

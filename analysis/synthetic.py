@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "WOOD_DIRECTION",
     "PlantedMethod",
     "planted_records",
     "write_dataset",
@@ -58,6 +59,21 @@ def _condition_id(texture: str, method: str, levels: int | None, shift: float | 
 
 def _stim(*parts: object) -> str:
     return hashlib.sha256("/".join(map(str, parts)).encode()).hexdigest()[:16]
+
+
+#: The wood study of issue 16: L = 20 rated *less* different than the reference pairs
+#: (-0.25), L = 16 the same, L = 14 and L = 12 more different. The one-sided paper rule must
+#: find L = 16; the two-sided one stops at L = 20 ("no acceptable level").
+WOOD_DIRECTION = (
+    PlantedMethod(
+        "wood",
+        "linear",
+        tuple(
+            (L, None, math.log2(L) / 16, e)
+            for L, e in ((20, -0.25), (16, 0.0), (14, 1.0), (12, 1.5))
+        ),
+    ),
+)
 
 
 def paper_like_design(
@@ -101,12 +117,15 @@ def planted_records(
     practice: int = 2,
     seed: int = 0,
     study: str = "planted",
+    order_effect: float = 0.0,
 ) -> dict[str, list[dict[str, Any]]]:
     """Typed trial records per participant (``{"P01": [record, ...], ...}``).
 
     Each participant gets ``repetitions`` trials per level and ``controls`` (default
     ``repetitions``) control pairs per texture, plus ``practice`` practice trials
-    (rating 3, which must be excluded) and one skipped trial.
+    (rating 3, which must be excluded) and one skipped trial. ``order_effect`` (scale
+    points) is added to compressed pairs with the reference first minus those with the
+    compressed texture first (half of it up, half down), a planted pair-order effect.
     """
     rng = np.random.default_rng(seed)
     controls = repetitions if controls is None else controls
@@ -147,8 +166,10 @@ def planted_records(
             )
         for k, idx in enumerate(order):
             tex, meth, lv, sh, ratio, eff, rep = plan[int(idx)]
-            score = int(np.clip(np.rint(base + eff + u + rng.normal(0.0, noise_sd)), 0, 3))
             pair = "reference_first" if (k + rep) % 2 else "compressed_first"
+            tilt = 0.0 if meth == "none" else order_effect / 2.0
+            tilt = tilt if pair == "reference_first" else -tilt
+            score = int(np.clip(np.rint(base + eff + u + tilt + rng.normal(0.0, noise_sd)), 0, 3))
             recs.append(
                 _record(
                     study, subj, len(recs) + 1, 1, tex, meth, lv, sh, ratio, score, rep, False, pair

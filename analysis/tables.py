@@ -3,15 +3,21 @@
 The significance tables follow the layout of Okamoto & Yamada (2013), Tables 2 and 3:
 one table per texture and kind of method (quantization: linear / log; threshold
 truncation; threshold + quantization), rows are compression levels with their data size
-in %, columns are methods, and each cell holds the adjusted p value of the paired t-test
-against the reference with its significance mark. Two rows under each table give the
-omnibus repeated-measures ANOVA and the acceptable level by both rules.
+in %, columns are methods, and each cell holds the p value of the paired t-test against
+the reference that the chosen rule uses (adjusted for ``paper`` and ``equivalence``,
+unadjusted for ``sequence``) with its mark. Rows under each table give the omnibus
+repeated-measures ANOVA and the acceptable level by every rule (the chosen one first).
 
-Marks: ``*`` adjusted p < alpha, ``**`` < 0.01, ``***`` < 0.001 (only those below alpha),
-``†`` shown equivalent by TOST (adjusted p < alpha). ``n/a``: no test (see notes).
+Marks: ``*`` the chosen rule declares the level different (``**`` p < 0.01, ``***``
+< 0.001), ``†`` shown equivalent (adjusted p < alpha; under ``alternative="greater"``
+the one-sided non-inferiority test, TOST's upper bound, else TOST). ``n/a``: no test (see
+notes).
 
 This is the only module that rounds; the JSON and CSV outputs carry every figure at full
-precision (CSV: Python's shortest round-trip repr).
+precision (CSV: Python's shortest round-trip repr). In JSON, NaN is ``null`` (the row's
+``note`` says why) and an infinite value is the string ``"inf"`` or ``"-inf"``
+(:data:`INF_SENTINELS`): ``t`` and ``d_z`` are infinite, with their sign, when every paired
+difference is the same non-zero number.
 """
 
 from __future__ import annotations
@@ -24,11 +30,14 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from analysis import DZ_STANDARDISER
-from analysis.load import Dataset, Problem, grouped
+from analysis.load import Problem, grouped
+from analysis.provenance import brief, provenance
+from analysis.robust_tables import csv_extra, robust_latex, robust_markdown
 from analysis.summary import ConditionResult, MethodResult, PowerRow, StudyResult
 
 __all__ = [
     "FORMATS",
+    "INF_SENTINELS",
     "render",
     "provenance",
     "mark",
@@ -38,6 +47,13 @@ __all__ = [
 ]
 
 FORMATS = ("markdown", "latex", "csv", "json")
+#: How JSON writes +inf and -inf (strict JSON has no infinity; NaN is written as null).
+INF_SENTINELS = ("inf", "-inf")
+_RULE_NAMES = {
+    "paper": "paper rule",
+    "sequence": "sequence rule",
+    "equivalence": "equivalence rule",
+}
 
 _KINDS = (
     ("quantization", ("linear", "log")),
@@ -98,9 +114,21 @@ def _acc_cell(acc: Any) -> str:
     return f"{acc.label} ({_pct(acc.data_size_ratio)} %)"
 
 
-def _cell(c: ConditionResult, alpha: float, with_size: bool) -> str:
-    s = format_p(c.p_adjusted) + mark(c.p_adjusted, alpha)
-    if math.isfinite(c.p_tost_adjusted) and c.p_tost_adjusted < alpha:
+def rule_p(c: ConditionResult, rule: str) -> float:
+    """The p value of ``c`` that ``rule`` decides on (unadjusted for the sequence rule)."""
+    return c.test.p if rule == "sequence" else c.p_adjusted
+
+
+def _stars(p: float) -> str:
+    return "***" if p < 0.001 else "**" if p < 0.01 else "*"
+
+
+def _cell(c: ConditionResult, m: MethodResult, rule: str, alpha: float, with_size: bool) -> str:
+    p = rule_p(c, rule)
+    s = format_p(p)
+    if c.condition in m.acceptable(rule).differs:
+        s += _stars(p) if math.isfinite(p) else "*"
+    if math.isfinite(c.p_equivalence_adjusted) and c.p_equivalence_adjusted < alpha:
         s += " †"
     if with_size:
         s += f" ({_pct(c.data_size_ratio)} %)"
@@ -111,6 +139,9 @@ def _cell(c: ConditionResult, alpha: float, with_size: bool) -> str:
 def significance_tables(result: StudyResult) -> list[dict[str, Any]]:
     """The paper-style tables as plain data (title, header, rows, footer rows)."""
     alpha = result.settings.alpha
+    rule = result.settings.rule
+    rules = [rule] + [r for r in _RULE_NAMES if r != rule]
+    test = _test_name(result)
     out = []
     textures = sorted({m.texture for m in result.methods})
     for tex in textures:
@@ -135,26 +166,32 @@ def significance_tables(result: StudyResult) -> list[dict[str, Any]]:
                 rows.append(
                     [cs[0].label, _pct(cs[0].data_size_ratio) if same else "varies"]
                     + [
-                        _cell(by_m[m.method], alpha, not same) if m.method in by_m else ""
+                        _cell(by_m[m.method], m, rule, alpha, not same) if m.method in by_m else ""
                         for m in ms
                     ]
                 )
-            footer = [
-                ["ANOVA (omnibus)", ""] + [_anova_cell(m) for m in ms],
-                ["acceptable, paper rule", ""] + [_acc_cell(m.paper) for m in ms],
-                ["acceptable, TOST rule", ""] + [_acc_cell(m.equivalence) for m in ms],
+            footer = [["ANOVA (omnibus)", ""] + [_anova_cell(m) for m in ms]] + [
+                [f"acceptable, {_RULE_NAMES[r]}" + (" (chosen)" if r == rule else ""), ""]
+                + [_acc_cell(m.acceptable(r)) for m in ms]
+                for r in rules
             ]
+            which = "unadjusted p" if rule == "sequence" else "adjusted p"
             out.append(
                 {
                     "texture": tex,
                     "kind": kind,
-                    "title": f"{tex}: {kind}, adjusted p of the paired t-test against the reference",
+                    "title": f"{tex}: {kind}, {which} of the {test} against the reference",
                     "header": ["level", "data size (%)"] + [m.method for m in ms],
                     "rows": rows,
                     "footer": footer,
                 }
             )
     return out
+
+
+def _test_name(result: StudyResult) -> str:
+    alt = result.settings.alternative
+    return "paired t-test" if alt == "two-sided" else f"one-sided paired t-test ({alt})"
 
 
 def _detail_header() -> list[str]:
@@ -172,8 +209,9 @@ def _detail_header() -> list[str]:
         "p",
         "p adj",
         "d_z [95 % CI]",
-        "Wilcoxon p",
-        "TOST p adj",
+        "2-sided p adj",
+        "Wilcoxon p adj",
+        "equiv. p adj",
         "note",
     ]
 
@@ -198,8 +236,9 @@ def _detail_rows(result: StudyResult) -> list[list[str]]:
                     format_p(t.p),
                     format_p(c.p_adjusted) + mark(c.p_adjusted, result.settings.alpha),
                     f"{_num(t.dz)} [{_num(t.dz_ci_low)}, {_num(t.dz_ci_high)}]",
-                    format_p(t.wilcoxon_p),
-                    format_p(c.p_tost_adjusted),
+                    format_p(c.p_two_sided_adjusted),
+                    format_p(c.wilcoxon_p_adjusted),
+                    format_p(c.p_equivalence_adjusted),
                     c.note,
                 ]
             )
@@ -237,82 +276,21 @@ def _power_table(rows: Sequence[PowerRow]) -> list[list[str]]:
     ]
 
 
-# -- provenance --------------------------------------------------------------------------
-def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """Where a table came from: tool and library versions, command, input files, settings."""
-    import platform
-    import sys
-    from datetime import UTC, datetime
-    from pathlib import Path
-
-    import numpy
-    import pandas
-    import scipy
-    import statsmodels
-
-    from experiment import __version__
-
-    root = Path(ds.root)
-
-    def rel(p: str) -> str:
-        try:
-            return str(Path(p).relative_to(root))
-        except ValueError:
-            return p
-
-    return {
-        "tool": "vibrotex analyze",
-        "version": __version__,
-        "created_utc": datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),
-        "command": list(sys.argv if argv is None else argv),
-        "dataset": str(root.resolve()),
-        "files": [
-            {
-                "path": rel(s.path),
-                "sha256": s.sha256,
-                "rows": s.rows,
-                "analysed_trials": s.analysed,
-                "responders": list(s.responders),
-            }
-            for s in ds.sessions
-        ],
-        "excluded": {
-            "practice_trials": ds.excluded_practice,
-            "skipped_trials": ds.excluded_skipped,
-            "bad_files": sum(1 for p in ds.problems if p.severity == "error"),
-        },
-        "python": platform.python_version(),
-        "libraries": {
-            "numpy": numpy.__version__,
-            "scipy": scipy.__version__,
-            "statsmodels": statsmodels.__version__,
-            "pandas": pandas.__version__,
-        },
-    }
-
-
-def brief(prov: dict[str, Any]) -> dict[str, Any]:
-    """Provenance for text formats: the file list folded into a count and one digest.
-
-    ``files_sha256`` is the SHA-256 of the sorted ``"<sha256>  <path>"`` lines of the
-    input files (the JSON output lists them one by one).
-    """
-    import hashlib
-
-    files = prov.get("files", [])
-    lines = sorted(f"{f['sha256']}  {f['path']}" for f in files)
-    out = {k: v for k, v in prov.items() if k != "files"}
-    out["files"] = len(files)
-    out["files_sha256"] = hashlib.sha256("\n".join(lines).encode()).hexdigest()
-    return out
-
-
 def _settings_dict(result: StudyResult) -> dict[str, Any]:
     s = result.settings
     return {
         "alpha": s.alpha,
         "correction": s.correction,
         "equivalence_margin": s.equivalence_margin,
+        "alternative": s.alternative,
+        "rule": s.rule,
+        "models": list(result.models),
+        "inf_sentinels": list(INF_SENTINELS),
+        "equivalence_test": (
+            "non-inferiority (upper one-sided test of TOST)"
+            if s.alternative == "greater"
+            else "TOST"
+        ),
         "source": dict(s.source),
         "ci_level": 0.95,
         "dz_standardiser": DZ_STANDARDISER,
@@ -347,9 +325,15 @@ def render_markdown(
     if result.origin_text:
         out += [f"**{result.origin_text}.**", ""]
     out += [
-        f"alpha = {st.alpha:g}, correction = {st.correction} (over the levels of each "
-        f"texture x method), TOST margin = ±{st.equivalence_margin:g} scale points; "
-        f"d_z standardised by the {DZ_STANDARDISER}.",
+        f"alpha = {st.alpha:g}, alternative = {st.alternative} (H1: "
+        + (
+            "compressed rated more different than the reference pairs"
+            if st.alternative == "greater"
+            else "any difference"
+        )
+        + f"), correction = {st.correction} (over the levels of each "
+        f"texture x method), rule = {st.rule}, TOST margin = ±{st.equivalence_margin:g} "
+        f"scale points; d_z standardised by the {DZ_STANDARDISER}.",
         "",
     ]
     tables = significance_tables(result)
@@ -357,7 +341,7 @@ def render_markdown(
         out += ["No compressed condition in the data: nothing to compare with the reference.", ""]
     for t in tables:
         out += [f"## {t['title']}", "", _md_table(t["header"], t["rows"] + t["footer"]), ""]
-    out += ["Marks: * adjusted p < alpha, ** < 0.01, *** < 0.001; † equivalent by TOST.", ""]
+    out += [_marks_line(st.rule, st.alternative), ""]
     out += [
         "## Reference scores (uncompressed control pairs)",
         "",
@@ -370,7 +354,7 @@ def render_markdown(
     out += ["## All tests", "", _md_table(_detail_header(), _detail_rows(result)), ""]
     if power is not None:
         out += [
-            f"## Achieved power (alpha = {st.alpha:g}, two-sided paired t-test)",
+            f"## Achieved power (alpha = {st.alpha:g}, {_test_name(result)})",
             "",
             _md_table(_power_header(), _power_table(power)),
             "",
@@ -379,6 +363,7 @@ def render_markdown(
             f"{power[0].power if power else 0.8:g} power.",
             "",
         ]
+    out += robust_markdown(result)
     notes = list(result.notes) + grouped(problems)
     if notes:
         out += ["## Problems and notes", ""] + [f"- {n}" for n in notes] + [""]
@@ -447,8 +432,12 @@ def render_latex(
         out += [
             r"\bottomrule",
             r"\end{tabular}",
-            r"\par\smallskip{\footnotesize $^{*}$ adjusted $p < \alpha$, $^{**}$ $< 0.01$, "
-            r"$^{***}$ $< 0.001$; $^{\dagger}$ equivalent by TOST (margin $\pm"
+            r"\par\smallskip{\footnotesize $^{*}$ differs by the "
+            + latex_escape(_RULE_NAMES[st.rule])
+            + r" ($p < \alpha$), $^{**}$ $p < 0.01$, "
+            r"$^{***}$ $p < 0.001$; $^{\dagger}$ "
+            + latex_escape(_equiv_name(st.alternative))
+            + r" (margin $\pm"
             f"{st.equivalence_margin:g}$ points).}}",
             r"\end{table}",
             "",
@@ -465,15 +454,32 @@ def render_latex(
         ]
         out += [" & ".join(latex_escape(c) for c in r) + r" \\" for r in _power_table(power)]
         out += [r"\bottomrule", r"\end{tabular}", r"\end{table}", ""]
+    out += robust_latex(result, latex_escape)
     for p in problems:
         out.append("% " + str(p).replace("\n", " "))
     return "\n".join(out) + "\n"
 
 
+def _equiv_name(alternative: str) -> str:
+    if alternative == "greater":
+        return "equivalent: not more different than the margin (non-inferiority, one-sided)"
+    return "equivalent by TOST"
+
+
+def _marks_line(rule: str, alternative: str) -> str:
+    return (
+        f"Marks: * differs by the {_RULE_NAMES[rule]} (p < alpha), ** p < 0.01, "
+        f"*** p < 0.001; † {_equiv_name(alternative)}."
+    )
+
+
 def _clean(v: Any) -> Any:
-    """JSON-safe value: NaN and infinities become null (the row's note says why)."""
+    """JSON-safe value: NaN becomes null (the row's note says why), +/-inf the strings
+    of :data:`INF_SENTINELS`."""
     if isinstance(v, float) and not math.isfinite(v):
-        return None
+        if math.isnan(v):
+            return None
+        return INF_SENTINELS[0] if v > 0 else INF_SENTINELS[1]
     if isinstance(v, dict):
         return {k: _clean(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
@@ -507,7 +513,7 @@ def json_document(
     problems: Sequence[Problem],
     power: Sequence[PowerRow] | None = None,
 ) -> dict[str, Any]:
-    """The JSON output as a dict (full precision; NaN/inf as null)."""
+    """The JSON output as a dict (full precision; NaN as null, +/-inf as ``"inf"``/``"-inf"``)."""
     doc: dict[str, Any] = {
         "data": data_origin(result),
         "provenance": prov,
@@ -515,7 +521,13 @@ def json_document(
         "references": [r.__dict__ for r in result.references],
         "rows": result.rows(),
         "anova": [_anova_dict(m) for m in result.methods],
-        "acceptable": [a.as_dict() for m in result.methods for a in (m.paper, m.equivalence)],
+        "acceptable": [a.as_dict() for m in result.methods for a in m.rules()],
+        "order_effects": [e.as_dict() for e in result.order],
+        "models": [
+            {"texture": m.texture, "method": m.method, **e.as_dict()}
+            for m in result.methods
+            for e in m.models
+        ],
         "problems": [p.__dict__ for p in problems],
         "notes": list(result.notes),
     }
@@ -567,30 +579,37 @@ def render_csv(
     """One row per condition, every figure at full precision.
 
     Leading ``#`` lines hold the provenance (read with ``pandas.read_csv(f, comment="#")``).
-    Columns: the JSON row keys, then ``mark``, ``equivalent``, the method's ANOVA and
-    whether the level is the acceptable one by each rule (and the power columns with
+    Columns: the JSON row keys, then ``mark`` (by the chosen rule), ``equivalent``, the
+    method's ANOVA, whether the level is the acceptable one by each rule, its pair-order
+    effect, the second-opinion models' estimates when fitted (and the power columns with
     ``--power``).
     """
     alpha = result.settings.alpha
+    rule = result.settings.rule
     anova = {(m.texture, m.method): m for m in result.methods}
+    conds = {c.condition: c for m in result.methods for c in m.conditions}
+    order = {e.scope: e for e in result.order}
     pw = {r.condition: r for r in power} if power is not None else None
     buf = io.StringIO()
     buf.write("# provenance: " + json.dumps(brief(prov), sort_keys=True) + "\n")
     buf.write("# data: " + json.dumps(data_origin(result), sort_keys=True) + "\n")
     buf.write("# settings: " + json.dumps(_settings_dict(result), sort_keys=True) + "\n")
-    writer = None
+    out_rows: list[dict[str, Any]] = []
     for row in result.rows():
         m = anova[(row["texture"], row["method"])]
         row = dict(row)
-        row["mark"] = mark(row["p_adjusted"], alpha)
+        p_rule = rule_p(conds[row["condition"]], rule)
+        differs = row["condition"] in m.acceptable(rule).differs
+        row["mark"] = (_stars(p_rule) if math.isfinite(p_rule) else "*") if differs else ""
         row["equivalent"] = bool(
-            row["tost_p_adjusted"] is not None
-            and math.isfinite(row["tost_p_adjusted"])
-            and row["tost_p_adjusted"] < alpha
+            row["equivalence_p_adjusted"] is not None
+            and math.isfinite(row["equivalence_p_adjusted"])
+            and row["equivalence_p_adjusted"] < alpha
         )
         row["anova_F"], row["anova_p"] = m.anova.f, m.anova.p
-        row["acceptable_paper"] = m.paper.condition == row["condition"]
-        row["acceptable_equivalence"] = m.equivalence.condition == row["condition"]
+        for r in _RULE_NAMES:
+            row[f"acceptable_{r}"] = m.acceptable(r).condition == row["condition"]
+        row.update(csv_extra(row["condition"], m, order))
         if pw is not None:
             r = pw[row["condition"]]
             row.update(
@@ -599,10 +618,13 @@ def render_csv(
                 power_target=r.power_target,
                 detectable_dz=r.detectable_dz,
             )
-        if writer is None:
-            writer = csv.DictWriter(buf, fieldnames=list(row), lineterminator="\n")
-            writer.writeheader()
-        writer.writerow({k: _csv_value(v) for k, v in row.items()})
+        out_rows.append(row)
+    if out_rows:
+        names = list(dict.fromkeys(k for r in out_rows for k in r))
+        writer = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
+        writer.writeheader()
+        for row in out_rows:
+            writer.writerow({k: _csv_value(v) for k, v in row.items()})
     return buf.getvalue()
 
 

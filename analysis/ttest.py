@@ -16,6 +16,14 @@ uncompressed control pairs), with differences ``d = x - y``:
   up to 60 non-zero differences (:func:`signed_rank_exact_p`), else the tie-corrected
   normal approximation (:func:`scipy.stats.wilcoxon`).
 
+**Direction.** The study's question is one-sided: is the compressed texture felt as *more*
+different from the reference than the reference is from itself? ``alternative="greater"``
+tests ``H0: mean(d) <= 0`` against ``H1: mean(d) > 0`` (t: ``p = P(T >= t)``; Wilcoxon:
+``p = P(W+ >= w+)``), ``"less"`` the mirror image and ``"two-sided"`` the paper's
+two-sided tests. Both p values are kept (``p`` for the chosen alternative and
+``p_two_sided``), so that a level rated significantly *less* different than the reference
+can be named. The CIs stay two-sided at ``confidence`` whatever the alternative.
+
 Degenerate inputs (``n < 2``, zero variance of the differences) give a result whose
 ``note`` says why, with NaN where a figure is undefined; nothing raises.
 
@@ -39,19 +47,34 @@ import numpy as np
 from scipy import optimize, stats
 
 __all__ = [
+    "ALTERNATIVES",
     "PairedTest",
     "paired_ttest",
     "dz_confidence_interval",
     "signed_rank_exact_p",
     "wilcoxon_paired",
+    "check_alternative",
 ]
+
+
+#: Accepted alternatives (scipy's names); ``analyze --alternative`` offers the first two.
+ALTERNATIVES = ("greater", "two-sided", "less")
+
+
+def check_alternative(alternative: str) -> str:
+    """Return ``alternative`` if it is one of :data:`ALTERNATIVES`, else raise ValueError."""
+    if alternative not in ALTERNATIVES:
+        raise ValueError(f"alternative must be one of {', '.join(ALTERNATIVES)}")
+    return alternative
 
 
 @dataclass(frozen=True)
 class PairedTest:
     """Result of :func:`paired_ttest`; every figure at full precision.
 
-    ``note`` is empty for a regular test, else it names the degenerate case.
+    ``note`` is empty for a regular test, else it names the degenerate case. ``p`` and
+    ``wilcoxon_p`` are for ``alternative``; ``p_two_sided`` and ``wilcoxon_p_two_sided``
+    are the two-sided p values of the same tests.
     """
 
     n: int
@@ -73,6 +96,9 @@ class PairedTest:
     wilcoxon_p: float
     confidence: float
     note: str = ""
+    alternative: str = "two-sided"
+    p_two_sided: float = math.nan
+    wilcoxon_p_two_sided: float = math.nan
 
     @property
     def zero_variance(self) -> bool:
@@ -147,13 +173,16 @@ def dz_confidence_interval(dz: float, n: int, confidence: float = 0.95) -> tuple
 WILCOXON_EXACT_MAX_N = 60
 
 
-def signed_rank_exact_p(nz: np.ndarray) -> float:
-    """Exact two-sided p of Wilcoxon's signed-rank test given the observed (mid)ranks.
+def signed_rank_exact_p(nz: np.ndarray, alternative: str = "two-sided") -> float:
+    """Exact p of Wilcoxon's signed-rank test given the observed (mid)ranks.
 
     Parameters
     ----------
     nz : array_like
         The non-zero paired differences.
+    alternative : {"two-sided", "greater", "less"}
+        ``"greater"``: ``p = P(W+ >= w+)`` (differences tend to be positive);
+        ``"less"``: ``p = P(W+ <= w+)``.
 
     Notes
     -----
@@ -162,13 +191,14 @@ def signed_rank_exact_p(nz: np.ndarray) -> float:
     probability 1/2 each, ``r_i`` the midranks of ``|d_i|`` (ties keep their midranks: the
     permutation distribution conditional on the ties, Lehmann 1975, ch. 3). Its distribution
     is built by convolution over the doubled midranks, which are integers:
-    ``O(n * sum(r))``. ``p = min(1, 2 P(W <= min(W+, W-)))``; the distribution is
-    symmetric about ``sum(r) / 2``. Without ties this is Wilcoxon's exact test.
+    ``O(n * sum(r))``. Two-sided, ``p = min(1, 2 P(W <= min(W+, W-)))``; the distribution
+    is symmetric about ``sum(r) / 2``. Without ties this is Wilcoxon's exact test.
 
     References
     ----------
     .. [1] E. L. Lehmann, Nonparametrics: Statistical Methods Based on Ranks, 1975.
     """
+    check_alternative(alternative)
     a = np.asarray(nz, float)
     r2 = np.rint(2.0 * stats.rankdata(np.abs(a))).astype(np.int64)
     total = int(r2.sum())
@@ -181,22 +211,30 @@ def signed_rank_exact_p(nz: np.ndarray) -> float:
         nxt[r : top + r + 1] += 0.5 * dist[: top + 1]
         dist, top = nxt, top + r
     w_plus = int(r2[a > 0].sum())
+    if alternative == "greater":
+        return float(min(1.0, dist[w_plus:].sum()))
+    if alternative == "less":
+        return float(min(1.0, dist[: w_plus + 1].sum()))
     w = min(w_plus, total - w_plus)
     return float(min(1.0, 2.0 * dist[: w + 1].sum()))
 
 
-def wilcoxon_paired(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Wilcoxon signed-rank test of ``x - y`` (two-sided); NaN when undefined.
+def wilcoxon_paired(
+    x: np.ndarray, y: np.ndarray, alternative: str = "two-sided"
+) -> tuple[float, float]:
+    """Wilcoxon signed-rank test of ``x - y``; NaN when undefined.
 
     Zero differences are dropped (Wilcoxon's method, scipy's default); with no non-zero
     difference the test is undefined and ``(nan, nan)`` is returned. The statistic is
-    ``min(W+, W-)`` over the midranks. The p value is exact for up to
+    ``min(W+, W-)`` over the midranks for the two-sided test and ``W+`` for a one-sided one
+    (scipy's convention). The p value is exact for up to
     :data:`WILCOXON_EXACT_MAX_N` non-zero differences, ties included
     (:func:`signed_rank_exact_p`; participant means on a 4-point scale often tie, and the
     normal approximation at n = 6 gives p values below the smallest attainable one), else
     from the normal approximation with the tie correction (:func:`scipy.stats.wilcoxon`).
     Deterministic: never a random permutation.
     """
+    check_alternative(alternative)
     d = np.asarray(x, float) - np.asarray(y, float)
     if np.count_nonzero(d) == 0:
         return (math.nan, math.nan)
@@ -204,14 +242,30 @@ def wilcoxon_paired(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     if nz.size <= WILCOXON_EXACT_MAX_N:
         ranks = stats.rankdata(np.abs(nz))
         w_plus = float(ranks[nz > 0].sum())
-        return (min(w_plus, float(ranks.sum()) - w_plus), signed_rank_exact_p(nz))
+        w = w_plus if alternative != "two-sided" else min(w_plus, float(ranks.sum()) - w_plus)
+        return (w, signed_rank_exact_p(nz, alternative))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = stats.wilcoxon(nz, method="approx")
+        res = stats.wilcoxon(nz, method="approx", alternative=alternative)
     return (float(res.statistic), float(res.pvalue))
 
 
-def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> PairedTest:
+def _t_p(t: float, df: int, alternative: str) -> float:
+    """p of Student's t statistic ``t`` on ``df`` for ``alternative`` (+/-inf allowed)."""
+    if alternative == "greater":
+        return float(stats.t.sf(t, df))
+    if alternative == "less":
+        return float(stats.t.cdf(t, df))
+    return float(min(1.0, 2.0 * stats.t.sf(abs(t), df)))
+
+
+def paired_ttest(
+    x: np.ndarray,
+    y: np.ndarray,
+    *,
+    confidence: float = 0.95,
+    alternative: str = "two-sided",
+) -> PairedTest:
     """Paired Student t-test of ``x`` against ``y`` with CI, d_z and Wilcoxon test.
 
     Parameters
@@ -219,14 +273,18 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
     x, y : array_like
         Paired scores (same length; pair ``i`` is one participant).
     confidence : float
-        Coverage of the CIs of the mean difference and of d_z.
+        Coverage of the (two-sided) CIs of the mean difference and of d_z.
+    alternative : {"two-sided", "greater", "less"}
+        H1 of the t and Wilcoxon tests: ``"greater"`` is ``mean(x - y) > 0``.
 
     Returns
     -------
     PairedTest
-        ``t``, ``df``, ``p`` (two-sided) and the rest at full precision. With ``n < 2``
-        every test figure is NaN; with zero variance of the differences ``t`` is NaN
-        when they are all 0 and +/-inf (``p = 0``) otherwise, and ``d_z`` likewise.
+        ``t``, ``df``, ``p`` (for ``alternative``), ``p_two_sided`` and the rest at full
+        precision. With ``n < 2`` every test figure is NaN; with zero variance of the
+        differences ``t`` is NaN when they are all 0 and +/-inf otherwise (``p`` is then
+        the limit as the SD goes to 0: 0 when the sign agrees with ``alternative``, 1 when
+        it does not), and ``d_z`` likewise.
 
     Examples
     --------
@@ -237,7 +295,10 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
     >>> r = paired_ttest(g2, g1)
     >>> round(r.t, 4), r.df, round(r.p, 6), round(r.dz, 4)
     (4.0621, 9, 0.002833, 1.2846)
+    >>> round(paired_ttest(g2, g1, alternative="greater").p, 6)  # R: 0.001416
+    0.001416
     """
+    check_alternative(alternative)
     xa = np.asarray(x, dtype=float)
     ya = np.asarray(y, dtype=float)
     if xa.shape != ya.shape or xa.ndim != 1:
@@ -259,6 +320,7 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
         sd_diff=sd_d,
         df=max(n - 1, 0),
         confidence=confidence,
+        alternative=alternative,
     )
     if n < 2:
         return PairedTest(
@@ -274,17 +336,18 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
             wilcoxon_p=nan,
             note=f"n = {n} < 2: no test",
         )
-    w, wp = wilcoxon_paired(xa, ya)
+    w, wp = wilcoxon_paired(xa, ya, alternative)
+    wp2 = wp if alternative == "two-sided" else wilcoxon_paired(xa, ya)[1]
     # Exact zero variance (ratings on a 4-point scale often tie exactly). Round-off
     # guard: differences equal to within 1e-12 of their scale are treated as equal.
     scale = max(1.0, float(np.max(np.abs(d))))
     if float(np.ptp(d)) <= 1e-12 * scale:
         if abs(mean_d) <= 1e-12 * scale:
-            t, p, dz, note = nan, nan, nan, "zero variance of the differences (all 0)"
+            t, p, p2, dz, note = nan, nan, nan, nan, "zero variance of the differences (all 0)"
             ci = (0.0, 0.0)
         else:
             t = math.copysign(math.inf, mean_d)
-            p, dz = 0.0, t
+            p, p2, dz = _t_p(t, n - 1, alternative), 0.0, t
             note = "zero variance of the differences (all equal, non-zero)"
             ci = (mean_d, mean_d)
         return PairedTest(
@@ -299,8 +362,15 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
             wilcoxon_w=w,
             wilcoxon_p=wp,
             note=note,
+            p_two_sided=p2,
+            wilcoxon_p_two_sided=wp2,
         )
-    res = stats.ttest_rel(xa, ya)
+    res = stats.ttest_rel(xa, ya, alternative=alternative)
+    p2 = (
+        float(res.pvalue)
+        if alternative == "two-sided"
+        else _t_p(float(res.statistic), n - 1, "two-sided")
+    )
     half = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sd_d / math.sqrt(n)
     dz = mean_d / sd_d
     dz_lo, dz_hi = dz_confidence_interval(dz, n, confidence)
@@ -315,4 +385,6 @@ def paired_ttest(x: np.ndarray, y: np.ndarray, *, confidence: float = 0.95) -> P
         dz_ci_high=dz_hi,
         wilcoxon_w=w,
         wilcoxon_p=wp,
+        p_two_sided=p2,
+        wilcoxon_p_two_sided=wp2,
     )

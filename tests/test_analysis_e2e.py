@@ -37,16 +37,22 @@ DESIGN = [
         "threshold",
         ((None, 0.0, 0.6, 0), (None, 2.0, 0.5, 0), (None, 4.0, 0.4, 1.3), (None, 6.0, 0.3, 1.5)),
     ),
-    # sandpaper linear: an effect at L = 14 only -> paper rule L = 16, TOST rule L = 12
+    # sandpaper linear: an effect at L = 14 and from L = 10 on -> paper and equivalence rules
+    # L = 16 (never beyond L = 14, which differs); the fixed sequence from the most compressed
+    # level stops at L = 12 (and says the effect is not monotone)
     _q("sandpaper", "linear", [0, 1.3, 0, 1.2, 1.5]),
     # sandpaper log: every level differs -> no acceptable level
     _q("sandpaper", "log", [1.2, 1.3, 1.4, 1.5, 1.6]),
 ]
-PLANTED = {  # (texture, method) -> (paper rule condition, equivalence rule condition)
-    ("wood", "linear"): ("wood/linear/L12", "wood/linear/L12"),
-    ("wood", "threshold"): ("wood/threshold/b2", "wood/threshold/b2"),
-    ("sandpaper", "linear"): ("sandpaper/linear/L16", "sandpaper/linear/L12"),
-    ("sandpaper", "log"): (None, None),
+PLANTED = {  # (texture, method) -> the condition by the paper, sequence and equivalence rules
+    ("wood", "linear"): ("wood/linear/L12",) * 3,
+    ("wood", "threshold"): ("wood/threshold/b2",) * 3,
+    ("sandpaper", "linear"): (
+        "sandpaper/linear/L16",
+        "sandpaper/linear/L12",
+        "sandpaper/linear/L16",
+    ),
+    ("sandpaper", "log"): (None, None, None),
 }
 
 
@@ -71,9 +77,15 @@ def test_recovers_planted_acceptable_levels(planted_json):
     got = {}
     for a in planted_json["acceptable"]:
         got.setdefault((a["texture"], a["method"]), {})[a["rule"]] = a["condition"]
-    for key, (paper, equiv) in PLANTED.items():
+    for key, (paper, seq, equiv) in PLANTED.items():
         assert got[key]["paper"] == paper, key
+        assert got[key]["sequence"] == seq, key
         assert got[key]["equivalence"] == equiv, key
+    reasons = {
+        (a["texture"], a["method"], a["rule"]): a["reason"] for a in planted_json["acceptable"]
+    }
+    assert "not monotone" in reasons[("sandpaper", "linear", "sequence")]
+    assert "L = 14" in reasons[("sandpaper", "linear", "equivalence")]
     # the acceptable results carry the data size they imply
     acc = {(a["texture"], a["method"], a["rule"]): a for a in planted_json["acceptable"]}
     assert acc[("wood", "linear", "paper")]["data_size_ratio"] == pytest.approx(math.log2(12) / 16)
@@ -138,7 +150,9 @@ def test_text_formats(planted, tmp_path, fmt, capsys):
         assert "acceptable, paper rule" in text and "L = 12 (22.4 %)" in text
         assert "*" in text and "ANOVA (omnibus)" in text and "provenance" in text
     elif fmt == "latex":
-        assert text.count(r"\begin{tabular}") == 3 and r"\toprule" in text
+        # 3 significance tables and the pair-order table
+        assert text.count(r"\begin{tabular}") == 4 and r"\toprule" in text
+        assert text.count("Pair-order effect") == 1
         assert r"\bottomrule" in text and "$^{***}$" in text and r"22.4" in text
     else:
         df = pd.read_csv(io.StringIO(text), comment="#")
@@ -201,9 +215,20 @@ def test_protocol_power_cli(capsys):
     proto = Path(__file__).resolve().parents[1] / "protocols" / "okamoto2013-wood.yaml"
     if not proto.exists():
         pytest.skip("shipped protocol not present")
-    assert main(["protocol", "power", str(proto), "--dz", "0.5", "0.8", "--json"]) == 0
+    args = ["protocol", "power", str(proto), "--dz", "0.5", "0.8", "--json"]
+    assert main([*args, "--alternative", "two-sided"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert [r["n"] for r in doc["rows"]] == [34, 15]  # G*Power 3, paired, alpha .05, power .8
+    assert main(args) == 0  # the protocol's alternative: one-sided "greater" by default
+    one = json.loads(capsys.readouterr().out)
+    assert one["alternative"] == "greater" and "one-sided" in one["test"]
+    from statsmodels.stats.power import TTestPower
+
+    for r in one["rows"]:  # the smallest n reaching the power, by statsmodels' one-sided power
+        tp = TTestPower()
+        assert tp.power(r["dz"], r["n"], 0.05, alternative="larger") >= 0.8
+        assert tp.power(r["dz"], r["n"] - 1, 0.05, alternative="larger") < 0.8
+    assert [r["n"] for r in one["rows"]] == [27, 12]
     m = doc["largest_family"]
     assert m >= 2 and doc["rows"][0]["alpha_family"] == pytest.approx(0.05 / m)
     assert doc["rows"][0]["n_family"] > doc["rows"][0]["n"]

@@ -336,7 +336,8 @@ def test_paper_rule_requires_every_milder_level():
     acc = paper_rule("w", "linear", ev, 0.05)
     assert acc.levels == 14 and "L = 12" in acc.reason
     eq = equivalence_rule("w", "linear", ev, 0.05)
-    assert eq.levels == 10  # the most compressed equivalent level, by TOST
+    # L = 10 is shown equivalent, but the equivalence rule never passes L = 12, which differs
+    assert eq.levels == 14 and "L = 12" in eq.reason and eq.equivalent == ("w/linear/L14",)
     # order of the input does not matter, only data size
     assert paper_rule("w", "linear", ev[::-1], 0.05).levels == 14
 
@@ -412,8 +413,13 @@ def test_rules_match_brute_force_definitions(levels):
     cands = [e for e in ev if all(ok(o) for o in ev if o.data_size_ratio >= e.data_size_ratio)]
     want = min(cands, key=lambda e: e.data_size_ratio).condition if cands else None
     assert paper_rule("t", "m", ev, 0.05).condition == want
-    eq = [e for e in ev if e.p_tost_adjusted < 0.05]
-    want_eq = min(eq, key=lambda e: e.data_size_ratio).condition if eq else None
+
+    def eq_ok(e):
+        return e.p_tost_adjusted < 0.05 and not e.p_adjusted < 0.05
+
+    # equivalence rule by definition: every level at least as large is equivalent and none differs
+    cands = [e for e in ev if all(eq_ok(o) for o in ev if o.data_size_ratio >= e.data_size_ratio)]
+    want_eq = min(cands, key=lambda e: e.data_size_ratio).condition if cands else None
     assert equivalence_rule("t", "m", ev, 0.05).condition == want_eq
 
 

@@ -107,7 +107,13 @@ def test_defaults_applied_from_schema():
     )
     assert proto.design["repetitions"] == 4
     assert proto.key_map == {"1": 0, "2": 1, "3": 2, "4": 3}
-    assert proto.analysis == {"alpha": 0.05, "correction": "holm", "equivalence_margin": 0.5}
+    assert proto.analysis == {
+        "alpha": 0.05,
+        "correction": "holm",
+        "equivalence_margin": 0.5,
+        "alternative": "greater",
+        "rule": "paper",
+    }
     assert [c.id for c in proto.conditions] == ["wood/none", "wood/linear/L4", "wood/linear/L14"]
 
 

@@ -21,10 +21,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="analyse a Psych-DS dataset: paired t-tests, acceptable levels, tables, plots",
         description="Analyse every session under a Psych-DS dataset directory: per texture x "
         "method a repeated-measures ANOVA, paired t-tests of each level against the "
-        "uncompressed reference (adjusted over the levels), Wilcoxon and TOST, and the "
-        "acceptable compression level by the paper rule and the equivalence rule.",
+        "uncompressed reference (one-sided by default, adjusted over the levels), Wilcoxon "
+        "and TOST, the acceptable compression level by the paper, sequence and equivalence "
+        "rules, the pair-order effect and, on request, ordinal and mixed models.",
     )
-    p.add_argument("data_dir", metavar="DATA_DIR", help="Psych-DS dataset directory (holds data/)")
+    p.add_argument(
+        "data_dir",
+        metavar="DATA_DIR",
+        help="Psych-DS dataset directory (holds data/); with --columns, an exported CSV "
+        "file or a folder of them",
+    )
     p.add_argument(
         "--format",
         choices=("markdown", "latex", "csv", "json"),
@@ -39,6 +45,32 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default: the protocol's setting, else holm)",
     )
     p.add_argument("--alpha", type=float, help="significance level (default: protocol, else 0.05)")
+    p.add_argument(
+        "--alternative",
+        choices=("greater", "two-sided"),
+        help="H1 of the t and Wilcoxon tests: greater = compressed rated more different than "
+        "the reference pairs (default: the protocol's, else greater)",
+    )
+    p.add_argument(
+        "--rule",
+        choices=("paper", "sequence", "equivalence"),
+        help="acceptable-level rule the tables lead with and the figure marks; every rule is "
+        "reported (default: the protocol's, else paper)",
+    )
+    p.add_argument(
+        "--models",
+        metavar="LIST",
+        default="none",
+        help="second opinions fitted to the trial-level ratings: ordinal, mixed, "
+        "ordinal,mixed, all or none (default: none; they take seconds on a large study)",
+    )
+    p.add_argument(
+        "--columns",
+        metavar="SPEC",
+        help="read exported ratings (PsychoPy, jsPsych, ...): field=column pairs such as "
+        "subject=participant,rating=response, or a YAML column map (.yaml) "
+        "(default: DATA_DIR is a vibrotex Psych-DS dataset)",
+    )
     p.add_argument(
         "--margin",
         type=float,
@@ -111,12 +143,27 @@ def output_format(fmt: str | None, out: str | None) -> str:
     return inferred
 
 
+def _models(text: str) -> tuple[str, ...]:
+    """``--models`` value -> model names (``all``, ``none`` or a comma list)."""
+    names = ("ordinal", "mixed")
+    parts = [t.strip() for t in text.split(",") if t.strip()]
+    if parts == ["all"]:
+        return names
+    if parts in ([], ["none"]):
+        return ()
+    bad = [t for t in parts if t not in names]
+    if bad:
+        raise InputError(f"--models: unknown model {bad[0]!r}; choose ordinal, mixed, all or none")
+    return tuple(n for n in names if n in parts)
+
+
 def _atomic_write(path: Path, text: str) -> None:
     atomic_write(path, text)
 
 
 def run_analyze(args: argparse.Namespace) -> int:
     """Handler of ``vibrotex analyze``."""
+    from analysis.columns import column_map, load_export
     from analysis.load import grouped, load_dataset
     from analysis.plots import PLOT_FORMATS, plot_study
     from analysis.summary import power_rows, summarize
@@ -137,6 +184,8 @@ def run_analyze(args: argparse.Namespace) -> int:
         raise InputError(f"--dz must be a positive effect size, got {args.dz}")
     if not 0 < args.target_power < 1:
         raise InputError(f"--target-power must be between 0 and 1, got {args.target_power}")
+    models = _models(args.models)
+    cmap = column_map(args.columns) if args.columns else None
     tty = sys.stderr.isatty() and not args.quiet
 
     def progress(i: int, n: int, name: str) -> None:
@@ -152,20 +201,25 @@ def run_analyze(args: argparse.Namespace) -> int:
         "alpha": args.alpha,
         "correction": args.correction,
         "equivalence_margin": args.equivalence_margin,
+        "alternative": args.alternative,
+        "rule": args.rule,
     }
-    ds = load_dataset(
-        args.data_dir,
-        overrides=overrides,
-        progress=progress,
-        include_simulated=args.include_simulated,
-    )
+    if cmap is not None:
+        ds = load_export(args.data_dir, cmap, overrides=overrides, progress=progress)
+    else:
+        ds = load_dataset(
+            args.data_dir,
+            overrides=overrides,
+            progress=progress,
+            include_simulated=args.include_simulated,
+        )
     bad = [p for p in ds.problems if p.severity == "error"]
     if not args.quiet:
         for line in grouped(ds.problems):
             print(f"vibrotex: {line}", file=sys.stderr)
     if bad and args.strict:
         raise InputError(f"{len(bad)} bad data file(s) (--strict); first: {bad[0]}")
-    result = summarize(ds)
+    result = summarize(ds, models=models)
     pw = power_rows(result, target_dz=args.dz, power=args.target_power) if args.power else None
     prov = provenance(ds)
     text = render(fmt, result, prov, ds.problems, pw)

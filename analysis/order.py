@@ -1,0 +1,136 @@
+"""Pair-order effect: does it matter whether the reference or the compressed texture came first?
+
+Every compressed pair is presented in one of two orders (``pair_order``:
+``reference_first`` or ``compressed_first``). A rating that depends on the order (a
+time-order error, e.g. the second stimulus of a pair felt as rougher) adds noise to the
+comparison with the reference and, when a participant met one order more often, bias.
+
+For each compressed condition, a participant's order effect is
+``mean rating (reference first) - mean rating (compressed first)`` over their trials of
+that condition; participants who met only one order are left out. The effect is tested
+against 0 by a two-sided one-sample t-test across participants (:func:`analysis.ttest.paired_ttest`
+of the two means), with its 95 % CI. **Overall**, each participant's effects are averaged
+over the conditions where they met both orders and tested the same way. The per-condition
+p values are adjusted over all conditions with the analysis's correction.
+
+Control pairs are left out: both of their stimuli are the reference.
+
+References
+----------
+.. [1] Å. Hellström, "The time-order error and its relatives: mirrors of cognitive
+   processes in comparing," Psychol. Bull. 97(1):35-61, 1985.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from analysis.multicomp import adjust
+from analysis.ttest import paired_ttest
+
+__all__ = ["OrderEffect", "order_effects"]
+
+_FIRST = ("reference_first", "compressed_first")
+
+
+@dataclass(frozen=True)
+class OrderEffect:
+    """The order effect of one condition (``scope`` a condition id) or ``"overall"``.
+
+    ``mean`` is reference-first minus compressed-first, in scale points, over ``n``
+    participants who met both orders.
+    """
+
+    scope: str
+    texture: str | None
+    method: str | None
+    n: int
+    mean: float
+    ci_low: float
+    ci_high: float
+    t: float
+    p: float
+    p_adjusted: float
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        """JSON-able dict."""
+        return dict(self.__dict__)
+
+
+def _per_participant(rows: pd.DataFrame) -> pd.DataFrame:
+    """subject x pair_order table of mean ratings, only participants with both orders."""
+    wide = rows.pivot_table(index="subject", columns="pair_order", values="rating", aggfunc="mean")
+    if not all(c in wide.columns for c in _FIRST):
+        return wide.iloc[0:0]
+    return wide[list(_FIRST)].dropna()
+
+
+def _effect(scope: str, tex: str | None, meth: str | None, wide: pd.DataFrame) -> OrderEffect:
+    n = int(wide.shape[0])
+    if n == 0:
+        nan = math.nan
+        return OrderEffect(
+            scope, tex, meth, 0, nan, nan, nan, nan, nan, nan, "no participant met both orders"
+        )
+    r = paired_ttest(wide[_FIRST[0]].to_numpy(float), wide[_FIRST[1]].to_numpy(float))
+    return OrderEffect(
+        scope, tex, meth, n, r.mean_diff, r.ci_low, r.ci_high, r.t, r.p, math.nan, r.note
+    )
+
+
+def order_effects(
+    trials: pd.DataFrame, conditions: Sequence[str], correction: str = "holm"
+) -> tuple[OrderEffect, ...]:
+    """Order effect per compressed condition (in ``conditions`` order) and ``"overall"`` last.
+
+    Parameters
+    ----------
+    trials : pandas.DataFrame
+        Rated trials with ``subject``, ``condition``, ``texture``, ``method``,
+        ``pair_order``, ``rating`` and ``is_control``.
+    conditions : sequence of str
+        The compressed conditions to report.
+    correction : str
+        Adjustment of the per-condition p values (:func:`analysis.multicomp.adjust`).
+
+    Returns
+    -------
+    tuple of OrderEffect
+        Empty when the trials carry no ``pair_order`` (e.g. an import without it).
+    """
+    if "pair_order" not in trials.columns or trials["pair_order"].isna().all():
+        return ()
+    comp = trials[~trials["is_control"].astype(bool) & trials["pair_order"].isin(_FIRST)]
+    out: list[OrderEffect] = []
+    per_subject: list[pd.Series] = []
+    by_cond = dict(tuple(comp.groupby("condition", sort=False)))
+    for cond in conditions:
+        rows = by_cond.get(cond)
+        if rows is None:
+            nan = math.nan
+            out.append(OrderEffect(cond, None, None, 0, nan, nan, nan, nan, nan, nan, "no ratings"))
+            continue
+        wide = _per_participant(rows)
+        out.append(_effect(cond, str(rows["texture"].iloc[0]), str(rows["method"].iloc[0]), wide))
+        if wide.shape[0]:
+            per_subject.append((wide[_FIRST[0]] - wide[_FIRST[1]]).rename(cond))
+    p_adj = adjust([e.p for e in out], correction)
+    out = [
+        OrderEffect(**{**e.__dict__, "p_adjusted": float(pa)})
+        for e, pa in zip(out, p_adj, strict=True)
+    ]
+    if per_subject:
+        table = pd.concat(per_subject, axis=1)
+        overall = table.mean(axis=1, skipna=True).dropna()
+        wide = pd.DataFrame({_FIRST[0]: overall.to_numpy(float), _FIRST[1]: np.zeros(overall.size)})
+        e = _effect("overall", None, None, wide)
+        out.append(OrderEffect(**{**e.__dict__, "p_adjusted": e.p}))
+    else:
+        out.append(_effect("overall", None, None, pd.DataFrame(columns=list(_FIRST))))
+    return tuple(out)
