@@ -74,6 +74,7 @@ nav:
       - Resume a session: how-to/resume.md
       - Detection thresholds: how-to/thresholds.md
       - Measure your own thresholds: how-to/measure-thresholds.md
+      - Import ratings from other software: how-to/import-ratings.md
   - Reference:
       - Command line: reference/cli.md
       - Protocol format: reference/protocol.md

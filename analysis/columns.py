@@ -31,7 +31,7 @@ The mapping is applied row by row *before* validation: each mapped row is typed 
 checked against the trial schema's rules for its fields (so a rating of 7 is refused as
 it is in a vibrotex session). A value-map lookup tries the text as written, then without
 a trailing ``.0`` (PsychoPy writes slider values as ``2.0``). Rows with neither a texture
-nor a rating (instructions, breaks) are not trials and are skipped; their number is
+nor a method (instructions, breaks) are not trials and are skipped; their number is
 reported. One file may hold many participants (jsPsych) or one (PsychoPy); each
 participant and session becomes one session of the dataset.
 """
@@ -344,7 +344,7 @@ def map_rows(
         for f in present:
             text = cmap.constants[f] if f in cmap.constants else (row.get(source[f]) or "")
             raw[f] = _lookup(cmap.values.get(f), text.strip())
-        if raw.get("texture", "") == "" and raw.get("rating", "") == "":
+        if raw.get("texture", "") == "" and raw.get("method", "") == "":
             skipped += 1
             continue
         rec: dict[str, Any] = {}
