@@ -10,7 +10,10 @@ Phases timed (median and minimum over repeats of the whole phase):
 - ``load``: :func:`analysis.load.load_dataset` (every row parsed and validated against
   ``data_schema/trial.schema.json``, file checks, duplicates);
 - ``summarize``: participant means, 60 paired t-tests + Wilcoxon + TOST + d_z CIs,
-  9 repeated-measures ANOVAs, adjustments and both acceptable-level rules;
+  9 repeated-measures ANOVAs, adjustments, the three acceptable-level rules and the
+  pair-order effects;
+- ``models``: the same with the second opinions of ``analyze --models all`` (an ordinal
+  and a mixed model per texture x method, 9 of each), and each model alone;
 - ``render``: all four table formats; ``plot``: the PNG figure.
 
 Baselines, timed in the same run: ``pandas.read_csv`` of the same files without any
@@ -112,6 +115,9 @@ def run(quick: bool) -> dict[str, Any]:
         t_csv, t_csv_min, _ = _time(lambda: [pd.read_csv(f) for f in files], repeats)
         t_load, t_load_min, ds = _time(lambda: load_dataset(root), repeats)
         t_sum, t_sum_min, res = _time(lambda: summarize(ds), repeats)
+        t_mod, t_mod_min, res_m = _time(lambda: summarize(ds, models=("ordinal", "mixed")), repeats)
+        t_ord, t_ord_min, _ = _time(lambda: summarize(ds, models=("ordinal",)), repeats)
+        t_mix, t_mix_min, _ = _time(lambda: summarize(ds, models=("mixed",)), repeats)
         means = ds.trials.groupby(["condition", "subject"])["rating"].mean()
         ref = ds.trials[ds.trials["is_control"]].groupby(["texture", "subject"])["rating"].mean()
         pairs = [
@@ -128,11 +134,16 @@ def run(quick: bool) -> dict[str, Any]:
         )
         t_plot, t_plot_min, _ = _time(lambda: plot_study(res, Path(tmp) / "fig.png"), repeats)
     conds = sum(len(m.conditions) for m in res.methods)
-    recovered = sum(
-        1
-        for m in res.methods
-        if m.paper.condition is not None and m.paper.condition == m.conditions[2].condition
-    )
+    recovered = {
+        rule: sum(
+            1
+            for m in res.methods
+            if m.acceptable(rule).condition is not None
+            and m.acceptable(rule).condition == m.conditions[2].condition
+        )
+        for rule in ("paper", "sequence", "equivalence")
+    }
+    disagree = sum(1 for n in res_m.notes if " model " in n and "t-test" in n)
     return {
         "benchmark": "analysis",
         "provenance": provenance("analysis"),
@@ -151,6 +162,9 @@ def run(quick: bool) -> dict[str, Any]:
             "load": t_load,
             "bare_ttests": t_bare,
             "summarize": t_sum,
+            "summarize_models": t_mod,
+            "summarize_ordinal": t_ord,
+            "summarize_mixed": t_mix,
             "render_all_formats": t_render,
             "plot_png": t_plot,
         },
@@ -159,15 +173,26 @@ def run(quick: bool) -> dict[str, Any]:
             "load": t_load_min,
             "bare_ttests": t_bare_min,
             "summarize": t_sum_min,
+            "summarize_models": t_mod_min,
+            "summarize_ordinal": t_ord_min,
+            "summarize_mixed": t_mix_min,
             "render_all_formats": t_render_min,
             "plot_png": t_plot_min,
         },
         "ratios": {
             "load_vs_read_csv": t_load / t_csv,
             "summarize_vs_bare_ttests": t_sum / t_bare,
+            "models_vs_summarize": t_mod / t_sum,
             "us_per_row_load": 1e6 * t_load / rows,
         },
-        "check": {"paper_rule_recovers_planted_level": f"{recovered}/{len(res.methods)}"},
+        "check": {
+            "paper_rule_recovers_planted_level": f"{recovered['paper']}/{len(res.methods)}",
+            "sequence_rule_recovers_planted_level": f"{recovered['sequence']}/{len(res.methods)}",
+            "equivalence_rule_recovers_planted_level": (
+                f"{recovered['equivalence']}/{len(res.methods)}"
+            ),
+            "model_disagreements": disagree,
+        },
         "repeats": repeats,
     }
 
@@ -197,6 +222,19 @@ def report_markdown(r: dict[str, Any]) -> str:
             fmt(m["summarize"]),
             f"{q['summarize_vs_bare_ttests']:.0f} x bare t-tests",
         ],
+    ]
+    if "summarize_models" in s:  # results written before the models were benchmarked lack it
+        rows += [
+            [
+                "summarize + ordinal + mixed models",
+                fmt(s["summarize_models"]),
+                fmt(m["summarize_models"]),
+                f"{q['models_vs_summarize']:.1f} x summarize",
+            ],
+            ["summarize + ordinal", fmt(s["summarize_ordinal"]), fmt(m["summarize_ordinal"]), ""],
+            ["summarize + mixed", fmt(s["summarize_mixed"]), fmt(m["summarize_mixed"]), ""],
+        ]
+    rows += [
         ["render 4 formats", fmt(s["render_all_formats"]), fmt(m["render_all_formats"]), ""],
         ["plot PNG", fmt(s["plot_png"]), fmt(m["plot_png"]), ""],
     ]
@@ -204,10 +242,18 @@ def report_markdown(r: dict[str, Any]) -> str:
         head
         + "\n"
         + markdown_table(["phase", "median s", "min s", "ratio"], rows)
-        + f"\n\nload: {q['us_per_row_load']:.0f} us per trial row; paper rule recovers "
-        f"the planted level in {r['check']['paper_rule_recovers_planted_level']} "
-        "texture x method families.\n"
+        + f"\n\nload: {q['us_per_row_load']:.0f} us per trial row; the planted level is "
+        f"recovered in {_recovered(r['check'])} texture x method families.\n"
     )
+
+
+def _recovered(check: dict[str, Any]) -> str:
+    out = [f"{check['paper_rule_recovers_planted_level']} (paper rule)"]
+    for rule in ("sequence", "equivalence"):
+        key = f"{rule}_rule_recovers_planted_level"
+        if key in check:
+            out.append(f"{check[key]} ({rule} rule)")
+    return ", ".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -158,6 +158,26 @@ def test_issue_equivalence_case():
     assert eq.levels == 16 and "L = 14" in eq.reason and "differs" in eq.reason
 
 
+def _holm_rows(p: np.ndarray) -> np.ndarray:
+    """Holm's adjusted p for every row of ``p`` (vectorised; statsmodels' own is checked
+    in test_analysis_stats and is slow to call thousands of times)."""
+    m = p.shape[1]
+    order = np.argsort(p, axis=1)
+    ranked = np.take_along_axis(p, order, axis=1) * (m - np.arange(m))[None, :]
+    ranked = np.minimum(1.0, np.maximum.accumulate(ranked, axis=1))
+    out = np.empty_like(p)
+    np.put_along_axis(out, order, ranked, axis=1)
+    return out
+
+
+def test_vectorised_holm_matches_statsmodels():
+    from statsmodels.stats.multitest import multipletests
+
+    p = np.random.default_rng(0).random((20, 5)) ** 3
+    want = np.array([multipletests(r, method="holm")[1] for r in p])
+    assert _holm_rows(p) == pytest.approx(want, rel=1e-12)
+
+
 def _simulate_fwer(effects, n=8, sims=4000, alpha=0.05, seed=0):
     """Rate of a false "differs" claim by each rule, paired t-tests on a shared reference."""
     rng = np.random.default_rng(seed)
@@ -168,12 +188,11 @@ def _simulate_fwer(effects, n=8, sims=4000, alpha=0.05, seed=0):
     d = lv - ref[:, None, :]
     t = d.mean(2) / (d.std(2, ddof=1) / math.sqrt(n))
     p = stats.t.sf(t, n - 1)
-    from statsmodels.stats.multitest import multipletests
-
+    holm = _holm_rows(p)
     null = [i for i, e in enumerate(effects) if e == 0]
     false = {"paper": 0, "sequence": 0, "mildest-first": 0}
     for k in range(sims):
-        pa = multipletests(p[k], method="holm")[1]
+        pa = holm[k]
         ev = [
             LevelEvidence(f"c{i}", f"c{i}", None, None, sizes[i], pa[i], 1.0, p=p[k, i])
             for i in range(m)
@@ -354,4 +373,5 @@ def test_analyze_power_has_no_na_for_huge_effects(tmp_path, capsys):
     assert main(["analyze", str(tmp_path / "ds"), "-q", "--power"]) == 0
     text = capsys.readouterr().out
     power_section = text.split("## Achieved power", 1)[1].split("##", 1)[0]
-    assert "n/a" not in power_section
+    row = next(line for line in power_section.splitlines() if "wood/linear/L8" in line)
+    assert "n/a" not in row and "| 1.00 |" in row  # d_z in the tens: power 1, not n/a
