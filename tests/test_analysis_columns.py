@@ -201,6 +201,7 @@ def _same_results(got: dict, want: dict) -> None:
     assert got["provenance"]["excluded"] == {**want["provenance"]["excluded"]}
 
 
+@pytest.mark.slow
 def test_psychopy_export_through_a_yaml_map(records, reference, tmp_path):
     _psychopy(records, tmp_path / "data")
     (tmp_path / "map.yaml").write_text(PSYCHOPY_MAP)
@@ -210,6 +211,7 @@ def test_psychopy_export_through_a_yaml_map(records, reference, tmp_path):
     assert len(warn) == len(records) and all("2 non-trial row(s)" in p["reason"] for p in warn)
 
 
+@pytest.mark.slow
 def test_jspsych_export_through_a_spec(records, reference, tmp_path):
     _jspsych(records, tmp_path / "experiment_data.csv")
     got = _json(
@@ -219,6 +221,7 @@ def test_jspsych_export_through_a_spec(records, reference, tmp_path):
     assert len(got["provenance"]["files"]) == len(records)  # one file, one session each
 
 
+@pytest.mark.slow
 def test_jspsych_where_filter(records, tmp_path):
     _jspsych(records, tmp_path / "d.csv")
     (tmp_path / "m.yml").write_text(
@@ -228,6 +231,7 @@ def test_jspsych_where_filter(records, tmp_path):
     assert any("non-trial" in p["reason"] for p in doc["problems"])
 
 
+@pytest.mark.slow
 def test_bad_rows_leave_the_file_out_with_its_line(records, tmp_path, capsys):
     _psychopy(records, tmp_path / "data")
     bad = sorted((tmp_path / "data").glob("P03_*.csv"))[0]

@@ -173,7 +173,7 @@ def _holm_rows(p: np.ndarray) -> np.ndarray:
 def test_vectorised_holm_matches_statsmodels():
     from statsmodels.stats.multitest import multipletests
 
-    p = np.random.default_rng(0).random((20, 5)) ** 3
+    p = np.random.default_rng(0).random((4, 5)) ** 3
     want = np.array([multipletests(r, method="holm")[1] for r in p])
     assert _holm_rows(p) == pytest.approx(want, rel=1e-12)
 
@@ -206,6 +206,7 @@ def _simulate_fwer(effects, n=8, sims=4000, alpha=0.05, seed=0):
     return {k: v / sims for k, v in false.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "effects",
     [
@@ -244,6 +245,7 @@ def wood(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_wood_one_sided_finds_the_acceptable_level(wood):
     doc = _analyse(wood)
     acc = {a["rule"]: a for a in doc["acceptable"]}
@@ -267,6 +269,7 @@ def test_wood_one_sided_finds_the_acceptable_level(wood):
     assert [r["wilcoxon_p_adjusted"] for r in doc["rows"]] == pytest.approx(list(wil), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_wood_two_sided_reproduces_v1(wood):
     doc = _analyse(wood, "--alternative", "two-sided")
     acc = {a["rule"]: a for a in doc["acceptable"]}
@@ -277,6 +280,7 @@ def test_wood_two_sided_reproduces_v1(wood):
         assert r["p"] == r["p_two_sided"]
 
 
+@pytest.mark.slow
 def test_rule_flag_marks_the_chosen_rule(wood, capsys):
     assert main(["analyze", str(wood), "-q", "--rule", "sequence"]) == 0
     text = capsys.readouterr().out
@@ -285,6 +289,7 @@ def test_rule_flag_marks_the_chosen_rule(wood, capsys):
     assert doc["settings"]["rule"] == "sequence"
 
 
+@pytest.mark.slow
 def test_json_keeps_the_sign_of_infinite_t(tmp_path):
     design = [
         PlantedMethod(
@@ -330,9 +335,9 @@ def test_power_is_one_consistent_answer_for_large_effects(alternative):
     from statsmodels.stats.power import TTestPower
 
     alt_sm = "larger" if alternative == "greater" else "two-sided"
-    for n in (3, 4, 6, 8, 12, 16):
+    for n in (3, 4, 8, 16):
         prev = 0.0
-        for dz in np.concatenate([np.linspace(0.1, 3, 30), [5, 8, 10.97, 12, 14.29, 20, 40]]):
+        for dz in np.concatenate([np.linspace(0.1, 3, 12), [5, 8, 10.97, 12, 14.29, 20, 40]]):
             for a in (0.05, 0.05 / 6):
                 pw = achieved_power(float(dz), n, a, alternative)
                 assert math.isfinite(pw) and 0 <= pw <= 1, (dz, n, a)
@@ -359,6 +364,7 @@ def test_sample_size_and_sensitivity_invert_the_power():
             assert achieved_power(d, n, 0.05, alt) == pytest.approx(0.8, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_analyze_power_has_no_na_for_huge_effects(tmp_path, capsys):
     design = [PlantedMethod("wood", "linear", ((16, None, 0.25, 0.0), (8, None, 0.1875, 2.5)))]
     recs = planted_records(

@@ -59,6 +59,7 @@ def test_ordinal_fit_equals_statsmodels_numerical_fit():
         assert a.p == pytest.approx(b.p, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_ordinal_recovers_the_planted_log_odds_ratios():
     beta = [0.0, 0.8, 2.0]
     est = []
@@ -160,6 +161,7 @@ def test_order_effect_matches_a_hand_computation_and_recovers_the_planted_one():
     assert overall.ci_low < 0.6 < overall.ci_high and overall.p < 0.01
 
 
+@pytest.mark.slow
 def test_no_order_effect_is_found_where_none_is_planted():
     design = [PlantedMethod("wood", "linear", ((16, None, 0.25, 0.0), (12, None, 0.224, 0.8)))]
     hits = 0

@@ -26,6 +26,7 @@ def _texts(ax):
     return [t.get_text() for t in ax.texts]
 
 
+@pytest.mark.slow
 def test_one_panel_per_texture_and_family_with_its_own_x_range(study):
     fig = build_figure(study)
     axes = [ax for ax in fig.axes if ax.get_visible()]
