@@ -191,7 +191,9 @@ def significance_tables(result: StudyResult) -> list[dict[str, Any]]:
 
 def _test_name(result: StudyResult) -> str:
     alt = result.settings.alternative
-    return "paired t-test" if alt == "two-sided" else f"one-sided paired t-test ({alt})"
+    # "paired t-test" first, so that the title reads the same in both cases up to the
+    # parenthesis ("adjusted p of the paired t-test ...").
+    return "paired t-test" if alt == "two-sided" else f"paired t-test (one-sided, {alt})"
 
 
 def _detail_header() -> list[str]:
