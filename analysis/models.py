@@ -56,6 +56,7 @@ __all__ = [
     "fit_ordinal",
     "fit_mixed",
     "disagreements",
+    "untested",
 ]
 
 #: The second-opinion models (``analyze --models``).
@@ -425,3 +426,18 @@ def disagreements(
         if a != b:
             out.append((e.condition, a, b))
     return out
+
+
+def untested(t_adjusted: dict[str, float], effects: Sequence[ModelEffect]) -> list[str]:
+    """Conditions the t-test decides on (finite adjusted p) but the model cannot.
+
+    A separated level (every rating in the top or bottom category, or the reference's
+    ratings all in one) has no finite estimate in the ordinal model, hence no test: there
+    the model gives no second opinion, which is neither agreement nor disagreement and is
+    reported apart from :func:`disagreements`.
+    """
+    return [
+        e.condition
+        for e in effects
+        if math.isfinite(t_adjusted.get(e.condition, math.nan)) and not math.isfinite(e.p_adjusted)
+    ]

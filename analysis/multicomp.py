@@ -39,7 +39,7 @@ def adjust(p: Sequence[float], method: str = "holm") -> np.ndarray:
     Parameters
     ----------
     p : sequence of float
-        Raw two-sided p values of one family.
+        Raw p values of one family (one- or two-sided, as the tests are).
     method : {"holm", "bonferroni", "fdr_bh", "none"}
 
     Examples

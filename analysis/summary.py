@@ -35,7 +35,7 @@ from analysis.acceptable import RULES, Acceptable, LevelEvidence, apply_rules
 from analysis.anova import RMAnova, rm_anova
 from analysis.equivalence import Tost, tost_paired
 from analysis.load import Dataset, Settings
-from analysis.models import MODELS, ModelEffect, disagreements
+from analysis.models import MODELS, ModelEffect, disagreements, untested
 from analysis.multicomp import adjust
 from analysis.order import OrderEffect, order_effects
 from analysis.power import achieved_power, detectable_dz
@@ -455,6 +455,12 @@ def _disagreement_notes(
                 f"{cond}: the {name} model {'finds a difference' if m_diff else 'finds no difference'} "
                 f"(adjusted p = {e.p_adjusted:.3g}) where the t-test "
                 f"{'does' if t_diff else 'does not'} (adjusted p = {t_adj[cond]:.3g})"
+            )
+        missing = untested(t_adj, effects)
+        if missing:
+            out.append(
+                f"the {name} model gives no test at {', '.join(missing)} (not estimable, "
+                "see the second-opinion table): no second opinion there"
             )
     return out
 

@@ -14,7 +14,13 @@ import pandas as pd
 import pytest
 from scipy.special import expit
 
-from analysis.models import _ordered_model_class, disagreements, fit_mixed, fit_ordinal
+from analysis.models import (
+    _ordered_model_class,
+    disagreements,
+    fit_mixed,
+    fit_ordinal,
+    untested,
+)
 from analysis.order import order_effects
 from analysis.synthetic import PlantedMethod, planted_records
 
@@ -128,6 +134,9 @@ def test_disagreements_name_the_differing_decisions():
     ]
     got = disagreements({LEVELS[0]: 0.01, LEVELS[1]: 0.01, LEVELS[2]: 0.01}, fx, 0.05)
     assert got == [(LEVELS[0], True, False)]
+    # the level the model cannot test is no disagreement, but it is named apart
+    assert untested({LEVELS[0]: 0.01, LEVELS[1]: 0.01, LEVELS[2]: 0.01}, fx) == [LEVELS[2]]
+    assert untested({LEVELS[0]: 0.01, LEVELS[1]: 0.01, LEVELS[2]: math.nan}, fx) == []
 
 
 # -- pair order -----------------------------------------------------------------------------
