@@ -175,16 +175,22 @@ def load_map(path: str | Path) -> ColumnMap:
     values_doc = doc.get("values") or {}
     if not isinstance(values_doc, dict):
         raise InputError("--columns: values: expected a mapping", path=p)
-    values = {
-        _check_field(str(k), "values"): _str_map(v, f"values.{k}", False)
-        for k, v in values_doc.items()
-    }
-    return ColumnMap(
-        columns=_str_map(doc.get("columns"), "columns", True),
-        values=values,
-        constants=_str_map(doc.get("constants"), "constants", True),
-        where=_str_map(doc.get("where"), "where", False),
-    )
+    try:
+        values = {
+            _check_field(str(k), "values"): _str_map(v, f"values.{k}", False)
+            for k, v in values_doc.items()
+        }
+        return ColumnMap(
+            columns=_str_map(doc.get("columns"), "columns", True),
+            values=values,
+            constants=_str_map(doc.get("constants"), "constants", True),
+            where=_str_map(doc.get("where"), "where", False),
+        )
+    except InputError as exc:
+        if exc.path is not None:
+            raise
+        msg = exc.message if exc.message.startswith("--columns") else f"--columns: {exc.message}"
+        raise InputError(msg, path=p) from None
 
 
 def column_map(arg: str) -> ColumnMap:

@@ -290,8 +290,9 @@ def test_missing_columns_and_bad_maps(tmp_path, capsys):
     with pytest.raises(InputError, match="unknown key"):
         column_map(str(tmp_path / "m.yaml"))
     (tmp_path / "m2.yaml").write_text("columns: [1, 2]\n")
-    with pytest.raises(InputError, match="expected a mapping"):
+    with pytest.raises(InputError, match="expected a mapping") as exc:
         column_map(str(tmp_path / "m2.yaml"))
+    assert exc.value.path == str(tmp_path / "m2.yaml")  # the error names the map file
     (tmp_path / "m3.yaml").write_text("columns: {subject: !!python/object:os.system ls}\n")
     with pytest.raises(InputError, match="not valid YAML"):  # safe loading only
         column_map(str(tmp_path / "m3.yaml"))
