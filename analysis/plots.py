@@ -10,7 +10,9 @@ range, because the families live at very different data sizes (wood's linear lev
   (0 same .. 3 different);
 - error bars are 95 % confidence intervals across participants,
   ``mean +/- t_{0.975, n-1} SD / sqrt(n)`` (none at n = 1);
-- each point carries its level (``L = 14``, ``b0 = 4``);
+- each point carries its level (``L = 14``, ``b0 = 4``); methods of one panel that share
+  data sizes (linear and log at the same L) are drawn a few points apart (a dodge of the
+  display; the plotted data are exact);
 - the reference (the uncompressed control pairs) is a dashed line with its 95 % CI band,
   and the y axis always holds the whole band (never clipped);
 - the legend gives each method's n (participants), and the reference's;
@@ -47,6 +49,8 @@ _MARKERS = {
     "threshold+linear": "D",
     "threshold+log": "v",
 }
+#: Horizontal distance, in points, between the methods of one panel at the same data size.
+_DODGE_PT = 5.0
 _RULE_NAMES = {
     "paper": "paper rule",
     "sequence": "sequence rule",
@@ -95,6 +99,7 @@ def _n_text(ns: list[int]) -> str:
 def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float, float]:
     """Draw one texture x family panel; return the y extent it needs."""
     from matplotlib.ticker import FuncFormatter
+    from matplotlib.transforms import ScaledTranslation
 
     y_lo, y_hi = 0.0, 3.0
     if ref is not None and math.isfinite(ref.mean):
@@ -106,11 +111,20 @@ def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float,
         ax.axhspan(ref.mean - h, ref.mean + h, color="0.85", zorder=0)
         y_lo, y_hi = min(y_lo, ref.mean - h), max(y_hi, ref.mean + h)
     sizes = []
-    for m in ms:
+    for k, m in enumerate(ms):
         pts = [c for c in m.conditions if c.raters > 0 and math.isfinite(c.mean)]
         if not pts:
             continue
         acc = m.acceptable(rule)
+        # Methods of one family share data sizes (linear and log at the same L): each is
+        # drawn a few points to the side of the true x (a dodge of the display only; the
+        # data coordinates stay exact), and its level labels go below (even k) or above.
+        dodge = ScaledTranslation(
+            _DODGE_PT * (k - (len(ms) - 1) / 2) / 72.0, 0.0, ax.figure.dpi_scale_trans
+        )
+        trans = ax.transData + dodge
+        label_dy = -9 if k % 2 == 0 else 4
+        left = len(ms) > 1 and k < (len(ms) - 1) / 2  # labels away from the other methods
         x = [100 * c.data_size_ratio for c in pts]
         y = [c.mean for c in pts]
         half = [ci_half_width(c.sd, c.raters) for c in pts]
@@ -118,7 +132,15 @@ def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float,
         no_ci = any(not math.isfinite(h) for h in half)
         label = f"{m.method} ({_n_text([c.raters for c in pts])}{', no CI' if no_ci else ''})"
         line = ax.errorbar(
-            x, y, yerr=err, marker=_MARKERS.get(m.method, "o"), ms=4, capsize=2, lw=1.2, label=label
+            x,
+            y,
+            yerr=err,
+            marker=_MARKERS.get(m.method, "o"),
+            ms=4,
+            capsize=2,
+            lw=1.2,
+            label=label,
+            transform=trans,
         )
         color = line[0].get_color()
         sizes += [v for v in x if v > 0]
@@ -126,8 +148,10 @@ def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float,
             ax.annotate(
                 _short_label(c),
                 (xi, yi),
-                xytext=(4, -9),
+                xycoords=trans,
+                xytext=(-4 if left else 4, label_dy),
                 textcoords="offset points",
+                ha="right" if left else "left",
                 fontsize=6,
                 color=color,
             )
@@ -140,6 +164,7 @@ def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float,
                 ax.annotate(
                     marks,
                     (xi, yi + ei),
+                    xycoords=trans,
                     xytext=(0, 1),
                     textcoords="offset points",
                     ha="center",
@@ -148,7 +173,17 @@ def _panel(ax: Any, ms: list[MethodResult], ref: Any, rule: str) -> tuple[float,
                     fontsize=11,
                 )
             if acc.condition == c.condition:
-                ax.plot([xi], [yi], marker="o", ms=11, mfc="none", mec=color, mew=1.4, ls="none")
+                ax.plot(
+                    [xi],
+                    [yi],
+                    marker="o",
+                    ms=11,
+                    mfc="none",
+                    mec=color,
+                    mew=1.4,
+                    ls="none",
+                    transform=trans,
+                )
             y_lo, y_hi = min(y_lo, yi - ei), max(y_hi, yi + ei)
     if sizes and max(sizes) / min(sizes) > 20:
         ax.set_xscale("log")

@@ -124,3 +124,19 @@ def test_one_participant_has_no_ci_and_says_so(tmp_path):
     assert "SD" not in fig.get_suptitle()
     out = plot_study(res, tmp_path / "fig.svg")
     assert out.read_text().startswith("<?xml")
+
+
+def test_methods_at_the_same_size_are_drawn_apart_at_exact_data(study):
+    """linear and log share data sizes (log2(L)/16): a display dodge keeps them apart while
+    the plotted data stay the exact sizes."""
+    fig = build_figure(study)
+    fig.canvas.draw()
+    ax = next(a for a in fig.axes if a.get_title() == "wood: quantization")
+    data_lines = [
+        ln for ln in ax.lines if ln.get_marker() in ("o", "s") and ln.get_markersize() == 4
+    ]
+    assert len(data_lines) == 2  # linear and log
+    xs = [ln.get_xdata() for ln in data_lines]
+    assert list(xs[0]) == pytest.approx(list(xs[1]), rel=1e-12)  # same data x
+    px = [ln.get_transform().transform([[xs[0][0], 0.0]])[0][0] for ln in data_lines]
+    assert abs(px[0] - px[1]) > 3  # ... drawn apart, in pixels
