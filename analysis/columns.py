@@ -331,12 +331,9 @@ def map_rows(
             f"{where}: line 1: no column for {', '.join(missing)} (map it with --columns)"
         )
     present = [f for f in FIELDS if f in cmap.constants or source.get(f) is not None]
-    sub = {
-        "type": "object",
-        "properties": {f: props[f] for f in (*FIELDS, "quantizer")},
-        "required": list(REQUIRED),
-    }
-    sub["properties"]["pair_order"] = {"enum": [*props["pair_order"]["enum"], None]}
+    properties: dict[str, Any] = {f: props[f] for f in (*FIELDS, "quantizer")}
+    properties["pair_order"] = {"enum": [*props["pair_order"]["enum"], None]}
+    sub = {"type": "object", "properties": properties, "required": list(REQUIRED)}
     check = Draft202012Validator(sub)
     out: list[dict[str, Any]] = []
     skipped = 0

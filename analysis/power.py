@@ -25,6 +25,7 @@ References
 from __future__ import annotations
 
 import math
+from types import TracebackType
 
 from experiment.errors import InputError
 
@@ -90,11 +91,16 @@ class _quiet_numpy:
         warnings.simplefilter("ignore", RuntimeWarning)
         self._e = np.seterr(all="ignore")
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         import numpy as np
 
         np.seterr(**self._e)
-        self._w.__exit__(*exc)
+        self._w.__exit__(exc_type, exc, tb)
 
 
 def _power(dz: float, n: int, alpha: float, alternative: str) -> float:

@@ -613,12 +613,12 @@ def render_csv(
             row[f"acceptable_{r}"] = m.acceptable(r).condition == row["condition"]
         row.update(csv_extra(row["condition"], m, order))
         if pw is not None:
-            r = pw[row["condition"]]
+            prow = pw[row["condition"]]
             row.update(
-                power_observed=r.power_observed,
-                target_dz=r.target_dz,
-                power_target=r.power_target,
-                detectable_dz=r.detectable_dz,
+                power_observed=prow.power_observed,
+                target_dz=prow.target_dz,
+                power_target=prow.power_target,
+                detectable_dz=prow.detectable_dz,
             )
         out_rows.append(row)
     if out_rows:
