@@ -55,6 +55,43 @@ def test_rans_round_trip(case):
     np.testing.assert_array_equal(rans.read_rans_block(memoryview(block), alphabet, s.size), s)
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(65, 3000).flatmap(
+        lambda a: st.tuples(
+            st.just(a),
+            st.lists(st.integers(0, a - 1), min_size=1, max_size=4000),
+            st.floats(0.05, 1.0),
+        )
+    )
+)
+def test_rans_round_trip_over_large_alphabets(case):
+    """Large alphabets take the vectorised paths (estimate, symbol list and table reads)."""
+    alphabet, symbols, power = case
+    u = np.array(symbols, dtype=np.float64) / alphabet  # skewed towards 0 by the power
+    s = np.minimum((alphabet * u ** (1 / power)).astype(np.int64), alphabet - 1)
+    block = rans.rans_block(s)
+    np.testing.assert_array_equal(rans.read_rans_block(memoryview(block), alphabet, s.size), s)
+    counts = np.bincount(s, minlength=alphabet)
+    loop = rans._ESTIMATE_VECTOR_MIN
+    try:
+        rans._ESTIMATE_VECTOR_MIN = 1 << 62  # the one-symbol-at-a-time loop: the reference
+        reference = rans.estimate_size(counts)
+    finally:
+        rans._ESTIMATE_VECTOR_MIN = loop
+    assert rans.estimate_size(counts) == reference  # exactly: the choice depends on it
+    assert rans.estimate_size(counts.tolist()) == reference
+
+
+def test_corrupt_large_alphabet_rans_blocks_are_refused():
+    s = np.random.default_rng(4).choice(400, 3000)
+    block = rans.rans_block(s)
+    assert rans.read_varints(memoryview(block), 0, 1)[0][0] > 32  # the long symbol list
+    for cut in range(0, len(block) - 1, max(1, len(block) // 40)):
+        with pytest.raises(CodecError):
+            rans.read_rans_block(memoryview(block[:cut]), 400, 3000)
+
+
 @pytest.mark.parametrize("mode,bands", [(rans.STATIC, 1), (rans.STATIC, 8), (rans.ADAPTIVE, 32)])
 def test_rans_modes_round_trip(mode, bands):
     rng = np.random.default_rng(mode + bands)

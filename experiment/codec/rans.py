@@ -343,6 +343,8 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     model: the symbol list, the table, and the zeroth-order bound in 32-bit words plus one
     for the coder's final state (the banded models :func:`choose_model` may pick can only
     be smaller by their estimate)."""
+    if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_VECTOR_MIN:
+        return _estimate_size_np(counts)
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
     log2 = math.log2
     used = n = xlx = table = 0
@@ -365,6 +367,49 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     head += _varint_len(used) + gaps
     if used == 1:
         return float(head + 3)
+    words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
+    return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+
+
+#: Histograms longer than this are sized by :func:`_estimate_size_np` (a loop over a large
+#: alphabet, most of it unused, costs more in Python than the array operations).
+_ESTIMATE_VECTOR_MIN = 64
+
+
+def _varint_lens(v: NDArray[np.int64]) -> NDArray[np.int64]:
+    """LEB128 length of each non-negative value (< 2**63), as :func:`_varint_len`."""
+    out = np.ones(v.size, np.int64)
+    for shift in range(7, 63, 7):
+        above = v >= (1 << shift)
+        if not above.any():
+            break
+        out += above
+    return out
+
+
+def _estimate_size_np(counts: NDArray[np.integer]) -> float:
+    """:func:`estimate_size` by array operations: the same integer byte counts, and the same
+    sum c log2 c, added in the same order (``np.add.accumulate`` adds left to right, as the
+    loop does) from terms computed by ``math.log2`` as in the loop (exact: the tests compare)."""
+    c = np.asarray(counts, dtype=np.int64).ravel()
+    used_at = np.flatnonzero(c > 0)
+    used = int(used_at.size)
+    if used == 0:
+        return 0.0
+    v = c[used_at]
+    head = _varint_len(int(used_at[0])) + _varint_len(used)
+    if used == 1:
+        return float(head + 3)
+    head += int(_varint_lens(np.diff(used_at) - 1).sum())
+    table = int(_varint_lens(v).sum())
+    n = int(v.sum())
+    log2 = math.log2
+    # the terms of the distinct counts only (a histogram repeats its small counts)
+    distinct = np.flatnonzero(np.bincount(v))
+    lut = np.zeros(int(distinct[-1]) + 1)
+    lut[distinct] = [x * log2(x) for x in distinct.tolist()]
+    terms = lut[v]
+    xlx = float(np.add.accumulate(terms)[-1])
     words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
     return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
 
@@ -521,6 +566,9 @@ class _Reader:
                 raise CodecError("implausible varint (over 9 bytes)")
 
     def varints(self, count: int) -> list[int]:
+        if count > 32:  # a long run (a large alphabet's symbol list or table): vectorised
+            values, self.off = read_varints(self.buf, self.off, count)
+            return values.tolist()
         return [self.varint() for _ in range(count)]
 
     def byte(self) -> int:
