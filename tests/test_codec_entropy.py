@@ -57,7 +57,7 @@ def test_rans_round_trip(case):
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.integers(65, 3000).flatmap(
+    st.integers(1025, 5000).flatmap(
         lambda a: st.tuples(
             st.just(a),
             st.lists(st.integers(0, a - 1), min_size=1, max_size=4000),

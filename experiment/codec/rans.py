@@ -371,9 +371,9 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
 
 
-#: Histograms longer than this are sized by :func:`_estimate_size_np` (a loop over a large
-#: alphabet, most of it unused, costs more in Python than the array operations).
-_ESTIMATE_VECTOR_MIN = 64
+#: Histograms longer than this are sized by :func:`_estimate_size_np` (measured: a loop over a
+#: larger alphabet costs more in Python than the array operations; below, the loop wins).
+_ESTIMATE_VECTOR_MIN = 1024
 
 
 def _varint_lens(v: NDArray[np.int64]) -> NDArray[np.int64]:
