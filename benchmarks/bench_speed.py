@@ -65,7 +65,8 @@ GOALS = {
 
 #: The plain analysis the issue compares ``vibrotex analyze`` with (run as ``python -c``, the
 #: dataset folder as its argument): pandas reads the same CSVs, participant means per
-#: condition and per texture's control pairs, :func:`scipy.stats.ttest_rel` per condition.
+#: condition and per texture's control pairs, :func:`scipy.stats.ttest_rel` per condition,
+#: one-sided (compressed rated more different), as ``vibrotex analyze`` tests by default.
 PLAIN_SCRIPT = """\
 import glob, json, sys
 import pandas as pd
@@ -79,7 +80,7 @@ out = {}
 for c, t in df.loc[~df["is_control"].astype(bool), ["condition", "texture"]].drop_duplicates(
 ).itertuples(index=False):
     x, y = means[c].align(ref[t], join="inner")
-    r = stats.ttest_rel(x, y)
+    r = stats.ttest_rel(x, y, alternative="greater")
     out[c] = [float(r.statistic), float(r.pvalue)]
 json.dump(out, sys.stdout)
 """

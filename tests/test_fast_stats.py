@@ -105,7 +105,9 @@ def test_tost_matches_ttost_paired(n, shift, margin, seed):
 # -- d_z confidence intervals --------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(
-    st.floats(-6.0, 6.0, allow_nan=False),
+    # scipy.stats.nct.cdf, the reference's function, returns NaN for a t of about 1e-142 on
+    # 1 df (both cdf and sf), so the reference cannot be evaluated at such tiny d_z
+    st.floats(-6.0, 6.0, allow_nan=False).filter(lambda v: v == 0.0 or abs(v) >= 1e-12),
     st.integers(2, 400),
     st.sampled_from([0.8, 0.9, 0.95, 0.99]),
 )
