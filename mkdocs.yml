@@ -75,6 +75,7 @@ nav:
       - Detection thresholds: how-to/thresholds.md
       - Measure your own thresholds: how-to/measure-thresholds.md
       - Fuzz vibrotex: how-to/fuzzing.md
+      - Import ratings from other software: how-to/import-ratings.md
   - Reference:
       - Command line: reference/cli.md
       - Protocol format: reference/protocol.md

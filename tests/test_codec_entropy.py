@@ -22,6 +22,7 @@ from experiment.codec.textures import Texture, load, synthetic
 from experiment.errors import CodecError
 
 V1 = Path(__file__).parent / "data" / "vtc_v1"
+V2 = Path(__file__).parent / "data" / "vtc_v2"
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data"
 REAL_FILE = REAL / "G1EpoxyRasterPlate_Movement_X_test1.txt"
 
@@ -53,6 +54,43 @@ def test_rans_round_trip(case):
     s = np.array(symbols, dtype=np.int64)
     block = rans.rans_block(s)
     np.testing.assert_array_equal(rans.read_rans_block(memoryview(block), alphabet, s.size), s)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1025, 5000).flatmap(
+        lambda a: st.tuples(
+            st.just(a),
+            st.lists(st.integers(0, a - 1), min_size=1, max_size=4000),
+            st.floats(0.05, 1.0),
+        )
+    )
+)
+def test_rans_round_trip_over_large_alphabets(case):
+    """Large alphabets take the vectorised paths (estimate, symbol list and table reads)."""
+    alphabet, symbols, power = case
+    u = np.array(symbols, dtype=np.float64) / alphabet  # skewed towards 0 by the power
+    s = np.minimum((alphabet * u ** (1 / power)).astype(np.int64), alphabet - 1)
+    block = rans.rans_block(s)
+    np.testing.assert_array_equal(rans.read_rans_block(memoryview(block), alphabet, s.size), s)
+    counts = np.bincount(s, minlength=alphabet)
+    loop = rans._ESTIMATE_VECTOR_MIN
+    try:
+        rans._ESTIMATE_VECTOR_MIN = 1 << 62  # the one-symbol-at-a-time loop: the reference
+        reference = rans.estimate_size(counts)
+    finally:
+        rans._ESTIMATE_VECTOR_MIN = loop
+    assert rans.estimate_size(counts) == reference  # exactly: the choice depends on it
+    assert rans.estimate_size(counts.tolist()) == reference
+
+
+def test_corrupt_large_alphabet_rans_blocks_are_refused():
+    s = np.random.default_rng(4).choice(400, 3000)
+    block = rans.rans_block(s)
+    assert rans.read_varints(memoryview(block), 0, 1)[0][0] > 32  # the long symbol list
+    for cut in range(0, len(block) - 1, max(1, len(block) // 40)):
+        with pytest.raises(CodecError):
+            rans.read_rans_block(memoryview(block[:cut]), 400, 3000)
 
 
 @pytest.mark.parametrize("mode,bands", [(rans.STATIC, 1), (rans.STATIC, 8), (rans.ADAPTIVE, 32)])
@@ -198,9 +236,30 @@ def test_version_1_files_with_version_2_fields_are_refused():
         decode(bytes(data) + struct.pack("<I", zlib.crc32(bytes(data))))
 
 
-def test_new_files_are_version_2():
+@pytest.mark.parametrize("name", sorted(p.stem for p in V2.glob("*.vtc")))
+def test_version_2_files_still_decode(name):
+    """Files written by the version 2 codec (tests/data/vtc_v2, CODEC_VERSION 3, before the
+    trend field of version 3) decode to the spectra that codec decoded them to, with
+    nothing removed."""
+    data = (V2 / f"{name}.vtc").read_bytes()
+    assert data[4] == 2
+    dec = decode(data)
+    meta = json.loads((V2 / "manifest.json").read_text())[name]
+    assert dec.header.version == 2 and dec.header.detrend == "none"
+    assert dec.header.entropy == meta["entropy"] and dec.header.fill2 == meta["fill2"]
+    np.testing.assert_array_equal(dec.spectrum, np.load(V2 / "spectra.npz")[name])
+    assert (dec.texture.n, dec.header.k, len(data)) == (meta["n"], meta["k"], meta["bytes"])
+    # nothing to add back: the samples are the synthesis of the spectrum alone
+    from experiment.codec.decoder import synthesize
+
+    np.testing.assert_array_equal(
+        dec.texture.values, synthesize(dec.spectrum, dec.header.n, dec.side)
+    )
+
+
+def test_new_files_are_version_3():
     data = encode(synthetic("wood"), CodecParams("linear", 14)).data
-    assert data[4] == bitstream.VERSION == 2
+    assert data[4] == bitstream.VERSION == 3
 
 
 def _real() -> Texture:
@@ -222,22 +281,28 @@ def test_real_recording_at_paper_L14_full_band_within_7_35_percent():
     [
         CodecParams("linear", 14, skin_limit_hz=None),
         CodecParams("linear", 14),
-        CodecParams("log", 14, skin_limit_hz=None),
-        CodecParams("log", 8),
+        # the log quantizer without its floor (400 dB): every component is in its stream
+        CodecParams("log", 14, skin_limit_hz=None, log_range_db=400.0),
+        CodecParams("log", 8, log_range_db=400.0),
         CodecParams("linear", 14, quantizer="midtread"),
     ],
     ids=lambda p: f"{p.quantizer_kind}-L{p.levels}-{p.skin_limit_hz}",
 )
 def test_real_recording_streams_within_2_percent_of_the_bound(params):
     """Issue 13 goal: on every index stream with H0 >= 0.5 bit, zero map + symbol section
-    within 2 % of K H0 (K H0 from a Counter of the quantizer's own output)."""
+    within 2 % of K H0 (K H0 from a Counter of the quantizer's own output, on the signal
+    less the mean the codec removes first)."""
     from experiment.codec.dct import dct
     from experiment.codec.pipeline import band_limit
     from experiment.codec.quantize import quantize
 
     tex = _real()
     k = band_limit(tex, params)
-    idx, _ = quantize(dct(tex.values)[:k], params.levels, params.quantizer_kind)
+    ac = tex.values - math.fsum(tex.values.tolist()) / tex.n  # params.detrend == "mean"
+    c = dct(ac)[:k]
+    if params.quantizer_kind == "log":  # no log level for round-off (the removed mean's C_0)
+        c = c[np.abs(c) > 16 * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))]
+    idx, _ = quantize(c, params.levels, params.quantizer_kind)
     bound = h0_bits(idx) / 8
     if bound / k < 0.5 / 8:
         pytest.skip("H0 below 0.5 bit a symbol")

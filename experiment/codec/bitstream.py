@@ -4,7 +4,8 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
 
     offset size  field
     0      4     magic b"VTC\\x1a"
-    4      1     format version (2; version 1 files, without the fields marked v2, still decode)
+    4      1     format version (3; versions 1 and 2, without the fields marked v2 or v3,
+                 still decode)
     5      1     kind: 0 profile, 1 time signal
     6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log,
                  6 perceptual (v2)
@@ -29,6 +30,11 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
                  or level fill2 - 1, as the selector at the start of the symbol section says
     122    1+n   length n and UTF-8 name of the threshold curve (informative) [v1: at 120]
     ...    1+u   length u and UTF-8 unit of the samples ("um" for height profiles)
+    ...    1+8t  (v3) u8: bits 0-1 detrend (0 none, 1 mean, 2 linear), bit 2 set when a
+                 log range follows; then the removed part's offset (float64, unless none)
+                 and slope per sample (float64, linear only), exact: the decoder adds
+                 (i - (N-1)/2) slope + offset to sample i; then the log range R in dB of the
+                 log quantizer's floor (float64, informative)
     ...    4+Q   quantizer side section (v2): u32 length Q, then Q bytes (the perceptual
                  quantizer's step table and envelope; empty for the other quantizers)
     ...    4+Z   zero-map section: u32 length Z, then Z bytes
@@ -58,7 +64,9 @@ import struct
 import zlib
 from dataclasses import dataclass, fields
 
+from experiment.codec.detrend import DETRENDS
 from experiment.codec.huffman import need
+from experiment.codec.textures.model import UNIT_RE
 from experiment.errors import CodecError
 
 __all__ = [
@@ -79,9 +87,10 @@ __all__ = [
 ]
 
 MAGIC = b"VTC\x1a"
-VERSION = 2
-#: Versions this decoder reads.
-READABLE_VERSIONS = (1, 2)
+VERSION = 3
+#: Versions this decoder reads (1: before fill2, the side section and the methods, quantizers
+#: and coders marked v2; 2: before the removed-trend field).
+READABLE_VERSIONS = (1, 2, 3)
 METHODS = (
     "none",
     "linear",
@@ -162,18 +171,22 @@ class Header:
     fill: int = 0
     version: int = VERSION
     fill2: int = 0
+    detrend: str = "none"
+    offset: float = 0.0
+    slope: float = 0.0
+    log_range_db: float = math.nan
 
     def as_dict(self) -> dict:
-        """JSON-able dict (NaN shift becomes None)."""
+        """JSON-able dict (NaN shift and log range become None)."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
-        for key in ("shift_db",):
+        for key in ("shift_db", "log_range_db"):
             if isinstance(d[key], float) and math.isnan(d[key]):
                 d[key] = None
         return d
 
 
 def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> bytes:
-    """Serialise a header and its sections (version 2) and append the CRC-32."""
+    """Serialise a header and its sections (version 3) and append the CRC-32."""
     fixed = _FIXED.pack(
         MAGIC,
         VERSION,
@@ -210,6 +223,7 @@ def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> b
             name,
             struct.pack("<B", len(unit)),
             unit,
+            _pack_trend(header),
             struct.pack("<I", len(side)),
             side,
             struct.pack("<I", len(zeromap)),
@@ -219,6 +233,40 @@ def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> b
         ]
     )
     return body + struct.pack("<I", zlib.crc32(body))
+
+
+def _pack_trend(header: Header) -> bytes:
+    """Version 3's trend field: flags, then offset, slope and log range as they apply."""
+    code = DETRENDS.index(header.detrend)
+    has_range = not math.isnan(header.log_range_db)
+    values = [header.offset] if code >= 1 else []
+    if code == 2:
+        values.append(header.slope)
+    if has_range:
+        values.append(header.log_range_db)
+    return struct.pack(f"<B{len(values)}d", code | (4 if has_range else 0), *values)
+
+
+def _unpack_trend(buf: memoryview, off: int) -> tuple[dict, int]:
+    """Read what :func:`_pack_trend` wrote at ``off``; return its fields and the new offset."""
+    need(buf, off, 1)
+    (flags,) = struct.unpack_from("<B", buf, off)
+    off += 1
+    if flags & ~0b111:
+        raise CodecError(f"unknown trend flags {flags:#x}")
+    code, has_range = flags & 3, bool(flags & 4)
+    kind = _enum(DETRENDS, code, "detrend")
+    count = min(code, 2) + has_range
+    need(buf, off, 8 * count)
+    values = list(struct.unpack_from(f"<{count}d", buf, off))
+    off += 8 * count
+    out = {
+        "detrend": kind,
+        "offset": values.pop(0) if code >= 1 else 0.0,
+        "slope": values.pop(0) if code == 2 else 0.0,
+        "log_range_db": values.pop(0) if has_range else math.nan,
+    }
+    return out, off
 
 
 def _enum(table: tuple[str, ...], value: int, what: str) -> str:
@@ -284,6 +332,9 @@ def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]
             raise CodecError(f"{what} is not UTF-8") from None
         off += length
     curve, unit = strings
+    trend: dict = {}
+    if version >= 3:
+        trend, off = _unpack_trend(buf, off)
     h = Header(
         kind,
         method,
@@ -301,6 +352,7 @@ def unpack_all(data: bytes) -> tuple[Header, memoryview, memoryview, memoryview]
         fill=fill,
         version=version,
         fill2=fill2,
+        **trend,
     )
     _check(h)
     names = ("quantizer side", "zero map", "symbol") if version >= 2 else ("zero map", "symbol")
@@ -368,6 +420,19 @@ def _check(h: Header) -> None:
             raise CodecError(f"quantizer parameter {name} is not finite")
     if h.step < 0 or h.step2 < 0:
         raise CodecError("negative quantizer step")
+    if not UNIT_RE.match(h.unit) or (h.kind == "profile" and h.unit != "um"):
+        raise CodecError(f"implausible unit {h.unit!r} for a {h.kind}")
+    _check_trend(h)
+
+
+def _check_trend(h: Header) -> None:
+    """The removed part must be finite and match its kind; the log range NaN or >= 0."""
+    if not (math.isfinite(h.offset) and math.isfinite(h.slope)):
+        raise CodecError("the removed trend is not finite")
+    if (h.detrend == "none" and (h.offset or h.slope)) or (h.detrend == "mean" and h.slope):
+        raise CodecError(f"removed trend does not match detrend {h.detrend}")
+    if not (math.isnan(h.log_range_db) or h.log_range_db >= 0):
+        raise CodecError(f"implausible log range {h.log_range_db!r} dB")
 
 
 def _check_method(h: Header) -> None:

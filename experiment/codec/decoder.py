@@ -23,6 +23,7 @@ from scipy import fft as _sfft
 from experiment.codec import dct as dctmod
 from experiment.codec import perceptual as pq
 from experiment.codec.bitstream import MAX_EXPANSION, Header, check_expansion, unpack_all
+from experiment.codec.detrend import Trend, restore_trend
 from experiment.codec.entropy import read_indices
 from experiment.codec.streams import (
     check_section_sizes,
@@ -39,6 +40,7 @@ __all__ = [
     "decode",
     "decode_parts",
     "decode_spectrum",
+    "header_trend",
     "render",
     "render_at",
     "spectrum_of",
@@ -139,10 +141,16 @@ def synthesize(
     return values
 
 
+def header_trend(header: Header) -> Trend:
+    """The removed part a header records (none for version 1 and 2 files)."""
+    return Trend(header.detrend, header.offset, header.slope)
+
+
 def decode(
     data: bytes, *, source: str | None = None, max_expansion: float | None = MAX_EXPANSION
 ) -> Decoded:
-    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N).
+    """Decode a ``.vtc`` file to the texture it represents (inverse DCT, zero-padded to N,
+    plus the removed mean or trend of the header, :mod:`experiment.codec.detrend`).
 
     Parameters
     ----------
@@ -163,7 +171,7 @@ def decode(
     """
     header, spectrum, side = decode_parts(data, max_expansion=max_expansion)
     with np.errstate(over="ignore", invalid="ignore"):
-        values = synthesize(spectrum, header.n, side)
+        values = restore_trend(synthesize(spectrum, header.n, side), header_trend(header))
     if not (np.isfinite(values.min()) and np.isfinite(values.max())):
         raise CodecError("the decoded signal overflows float64 (implausible spectrum)")
     profile = header.kind == "profile"
@@ -197,14 +205,22 @@ def render_at(
     truncation in the DCT domain). The perceptual envelope g is evaluated at t_m and
     multiplied in after resampling; g varies over tens of milliseconds, so the spectrum it
     adds above the new limit (which exact resampling of g u would drop) is negligible.
+    The header's removed trend (:mod:`experiment.codec.detrend`) is added back at t_m:
+    (t_m - (N-1)/2) slope + offset, the line itself (not its band-limited resampling).
     """
     n = header.n
+    trend = header_trend(header)
     if n_out == n:
-        return synthesize(spectrum, n, side)
+        return restore_trend(synthesize(spectrum, n, side), trend)
     values = dctmod.resample(spectrum, n, n_out)
+    t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
     if side is not None and side.has_envelope:
-        t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
         values *= pq.gain_at(side.gains, side.block, t)
+    if trend.kind != "none":
+        with np.errstate(over="ignore", invalid="ignore"):
+            values = values + ((t - (n - 1) / 2.0) * trend.slope + trend.offset)
+        if not np.all(np.isfinite(values)):
+            raise CodecError("the signal with its removed trend overflows float64")
     return values
 
 

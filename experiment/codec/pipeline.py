@@ -2,7 +2,10 @@
 
 Pipeline (``encode``):
 
-1. Spectrum: orthonormal DCT-II C_k of the N-sample signal (:mod:`experiment.codec.dct`).
+0. DC and trend (:mod:`experiment.codec.detrend`): the mean (``detrend="mean"``, the
+   default) or a least-squares line (``"linear"``) is removed and stored exactly in the
+   header; the decoder adds it back. ``"none"`` keeps the paper's pipeline, C_0 included.
+1. Spectrum: orthonormal DCT-II C_k of the N-sample AC part (:mod:`experiment.codec.dct`).
 2. Band limit: keep k < K, the components that the display can render (temporal frequency
    at most refresh/2 at the fastest velocity of the scene) and the skin can feel (at most
    the skin limit, 1 kHz by default, at the slowest velocity). ``skin_limit_hz=None`` keeps
@@ -10,9 +13,12 @@ Pipeline (``encode``):
 3. Threshold truncation (``threshold*`` methods): zero every component whose peak amplitude
    20 log10(|C_k| sqrt(2/N) / 1 um) lies below T(f_k) + b0 (Sec. 3.4). With a velocity range,
    a component is kept if it is above the shifted threshold at any velocity of the range.
-   The mean (k = 0) is not a vibration and is always kept.
+   The mean (k = 0) is not a vibration and is always kept. A time signal's amplitudes are
+   converted to displacement first (velocity / (2 pi f), acceleration / (2 pi f)^2;
+   :mod:`experiment.codec.units`); a signal of unknown unit (``arb``) is refused.
 4. Quantization of what survives (:mod:`experiment.codec.quantize`): linear between min and max in
-   L steps (the paper's definition), its mid-tread variant, or log quantization.
+   L steps (the paper's definition), its mid-tread variant, or log quantization, whose levels
+   span at most ``log_range_db`` below each sign's maximum (smaller values go to the zero map).
 5. Lossless stage (:mod:`experiment.codec.streams`): canonical Huffman coding of the indices
    (or fixed length), and a zero map of the stored positions (bitmap, Huffman-coded run
    lengths, or a short position list, whichever is smallest). A dominant level (the mid-tread zero, or over the full band the
@@ -20,14 +26,14 @@ Pipeline (``encode``):
    symbol, and the positions the map leaves out take it (the header's ``fill``).
 6. The ``.vtc`` container (:mod:`experiment.codec.bitstream`) with a CRC-32.
 
-``decode`` inverts steps 6-4 bit for bit and returns the inverse DCT, zero-padded to N.
+``decode`` inverts steps 6-4 bit for bit and returns the inverse DCT, zero-padded to N, plus
+the removed trend. :func:`evaluate` measures errors and SNR on the AC part, what is felt.
 """
 
 from __future__ import annotations
 
 import math
-import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -37,17 +43,23 @@ from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
 from experiment.codec import perceptual as pq
+from experiment.codec import units
 from experiment.codec.bitstream import METHODS, Header, pack
 from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
+from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
 from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
-from experiment.codec.quantize import QuantParams, dequantize, quantize
+from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
+from experiment.codec.scene import (
+    band_limit,
+    log_range_db,
+    scene_threshold_db,
+    supra_threshold,
+    threshold_db,
+)
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
 from experiment.codec.threshold import (
-    CURVE_NAMES,
     DEFAULT_CURVE,
-    ThresholdCurve,
-    amplitude_db,
     load_curve,
 )
 from experiment.errors import CodecError
@@ -100,6 +112,12 @@ class CodecParams:
         :mod:`experiment.codec.perceptual`).
     curve : str
         Threshold curve name (see :data:`experiment.codec.threshold.CURVE_NAMES`) or CSV path.
+    detrend : {"mean", "linear", "none"}
+        What is removed before the DCT and stored exactly (:mod:`experiment.codec.detrend`).
+    log_range_db : float or None
+        Log quantizer: levels span at most this many dB below each sign's maximum; smaller
+        values go to the zero map. None: for ``threshold+log`` down to the lowest shifted
+        threshold of the band, else :data:`experiment.codec.scene.DEFAULT_LOG_RANGE_DB` (60 dB).
     """
 
     method: str = "none"
@@ -113,6 +131,8 @@ class CodecParams:
     entropy: str = "auto"
     curve: str = DEFAULT_CURVE
     step: float | None = None
+    detrend: str = "mean"
+    log_range_db: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -140,6 +160,7 @@ class CodecParams:
                 raise CodecError("method perceptual has no fixed-length code (auto, huffman, rans)")
         elif self.step is not None:
             raise CodecError(f"method {self.method} takes no step (got step={self.step})")
+        _check_dc_and_range(self.method, self.detrend, self.log_range_db)
         _positive("velocity", self.velocity_mm_s)
         _positive("refresh rate", self.refresh_hz)
         if self.skin_limit_hz is not None:
@@ -174,88 +195,20 @@ class CodecParams:
         return d
 
 
+def _check_dc_and_range(method: str, detrend: str, log_range_db: float | None) -> None:
+    """``detrend`` is one of :data:`DETRENDS`; a log range only for log methods, > 0 dB."""
+    if detrend not in DETRENDS:
+        raise CodecError(f"unknown detrend {detrend!r} (choose from {', '.join(DETRENDS)})")
+    if log_range_db is None:
+        return
+    if not method.endswith("log"):
+        raise CodecError(f"method {method} takes no --log-range (only the log quantizer)")
+    _positive("log range", log_range_db)
+
+
 def _positive(what: str, value: float) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise CodecError(f"{what} must be a positive finite number, got {value!r}")
-
-
-def band_limit(texture: Texture, params: CodecParams) -> int:
-    """Number K of leading components that the display can render and the skin can feel.
-
-    Component k is felt at f_k = v k / (2 N dx) (profiles) or k fs / (2N) (time signals).
-    The display renders f <= refresh/2 at the fastest velocity v_max; the skin feels
-    f <= skin limit at the slowest velocity v_min. K counts k = 0..k_max.
-    """
-    n = texture.n
-    if params.skin_limit_hz is None:
-        return n
-    nyquist = params.refresh_hz / 2.0
-    if texture.kind == "profile":
-        v_min, v_max = params.velocities
-        per_hz = 2.0 * n * texture.dx * 1e-3  # k per (Hz / (mm/s))
-        k_lim = min(nyquist * per_hz / v_max, params.skin_limit_hz * per_hz / v_min)
-    else:
-        k_lim = min(nyquist, params.skin_limit_hz) * 2.0 * n / texture.fs
-    k_max = math.floor(k_lim * (1 + 1e-12))
-    return int(min(n, k_max + 1))
-
-
-def _frequencies(texture: Texture, k: NDArray[np.int64], v: float) -> NDArray[np.float64]:
-    if texture.kind == "time":
-        return dctmod.time_signal_frequency_hz(k, texture.n, texture.fs)
-    return dctmod.temporal_frequency_hz(k, texture.n, texture.dx, v)
-
-
-def threshold_db(texture: Texture, k: int, params: CodecParams, curve: ThresholdCurve) -> NDArray:
-    """Detection threshold (dB re 1 um) of components 0..k-1 in the scene of ``params``.
-
-    With a velocity range, the lowest threshold over the frequencies the component takes as
-    the velocity sweeps [v_min, v_max] (keep it if it is felt at any speed).
-    """
-    ks = np.arange(k)
-    v_min, v_max = params.velocities
-    if texture.kind == "time" or v_min == v_max:
-        return curve.at(
-            _frequencies(texture, ks, params.velocity_mm_s if v_min == v_max else v_min)
-        )
-    return curve.min_over_band(_frequencies(texture, ks, v_min), _frequencies(texture, ks, v_max))
-
-
-def scene_threshold_db(texture: Texture, k: int, params: CodecParams) -> NDArray[np.float64]:
-    """:func:`threshold_db` with the curve of ``params``, remembered per scene (read-only).
-
-    Encoding the same kind of texture in the same scene again (a protocol's levels, the
-    rate control's search) looks the curve up once. A curve file enters the key by path,
-    size and modification time, so an edited file is read again.
-    """
-    spacing = texture.dx_um if texture.kind == "profile" else texture.rate_hz
-    curve_key: tuple = (params.curve,)
-    if params.curve not in CURVE_NAMES:
-        try:
-            st = os.stat(params.curve)
-            curve_key = (params.curve, st.st_size, st.st_mtime_ns)
-        except OSError:
-            pass  # load_curve gives the one-line error
-    key = (texture.kind, texture.n, spacing, k, params.velocity_mm_s, params.velocities, curve_key)
-    thr = _THRESHOLDS.get(key)
-    if thr is None:
-        thr = threshold_db(texture, k, params, load_curve(params.curve))
-        thr.flags.writeable = False
-        if len(_THRESHOLDS) >= _THRESHOLDS_MAX:
-            _THRESHOLDS.pop(next(iter(_THRESHOLDS)))  # the oldest
-        _THRESHOLDS[key] = thr
-    return thr
-
-
-_THRESHOLDS: dict[tuple, NDArray[np.float64]] = {}
-_THRESHOLDS_MAX = 64
-
-
-def supra_threshold(
-    c: NDArray[np.float64], n: int, thr_db: NDArray[np.float64], shift_db: float = 0.0
-) -> NDArray[np.bool_]:
-    """Mask of components with 20 log10(peak amplitude / 1 um) >= T(f_k) + b0."""
-    return amplitude_db(dctmod.peak_amplitude(c, n)) >= thr_db + shift_db
 
 
 def paper_ratio(params: CodecParams, n: int, m: int) -> float | None:
@@ -303,14 +256,19 @@ class CompressionStats:
 
 @dataclass(frozen=True)
 class ErrorStats:
-    """Reconstruction error of a decoded texture against the original."""
+    """Reconstruction error of a decoded texture against the original (see :func:`evaluate`).
+
+    ``error_basis`` is ``"ac"`` when the SNRs' signal is the AC part (the removed mean or
+    trend travels exactly, so it has no error) and ``"signal"`` with ``detrend="none"``.
+    """
 
     snr_db: float | None
     snr_in_band_db: float | None
     max_abs_error: float
     rms_error: float
-    perceptual_error_components: int
-    perceptual_error_energy: float
+    perceptual_error_components: int | None
+    perceptual_error_energy: float | None
+    error_basis: str = "ac"  # "ac": on the signal less its removed trend; "signal": all of it
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -334,6 +292,7 @@ class Encoded:
     params: CodecParams
     side: pq.Side | None = None  # the perceptual quantizer's envelope and step table
     stage: Any = field(default=None, repr=False)  # what the stats are computed from
+    trend: Trend = field(default_factory=Trend)  # the removed part, stored exactly
 
     @cached_property
     def spectrum(self) -> NDArray[np.float64]:
@@ -359,49 +318,71 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
         :func:`decode` reproduces bit for bit; ``.stats`` the honest sizes.
     """
     k = band_limit(texture, params)
+    trend = fit_trend(texture.values, params.detrend)
+    ac = remove_trend(texture.values, trend)
+    log_range: float | None = None
     if params.method == "perceptual":
-        stage, curve_name = _perceptual_stage(texture, params, k), params.curve
+        ac_texture = replace(texture, values=ac)
+        stage, curve_name = _perceptual_stage(ac_texture, params, k), params.curve
     else:
-        c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 already (Texture)
+        c = _sfft.dct(ac, type=2, norm="ortho")[:k]  # float64 already (Texture)
         if not np.isfinite(c).all():
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
-        mask, curve_name, every = _stored_mask(texture, c, params)
+        mask, curve_name, every, log_range = _stored_mask(texture, c, params)
         stage = _entropy_stage(c if every else c[mask], mask, params)
-    header = _header(texture, params, k, stage, curve_name)
+    header = _with_trend(_header(texture, params, k, stage, curve_name), trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
-    return Encoded(data=data, header=header, params=params, side=stage.side, stage=stage)
+    return Encoded(
+        data=data, header=header, params=params, side=stage.side, stage=stage, trend=trend
+    )
+
+
+def _with_trend(header: Header, trend: Trend, log_range_db: float | None) -> Header:
+    """The header with the removed trend (step 0) and the log quantizer's range (step 4)."""
+    return replace(
+        header,
+        detrend=trend.kind,
+        offset=trend.offset,
+        slope=trend.slope,
+        log_range_db=math.nan if log_range_db is None else float(log_range_db),
+    )
 
 
 def _stored_mask(
     texture: Texture, c: NDArray[np.float64], params: CodecParams
-) -> tuple[NDArray[np.bool_], str, bool]:
-    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name, and
-    whether every component is (so that the caller need not gather them).
+) -> tuple[NDArray[np.bool_], str, bool, float | None]:
+    """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name,
+    whether every component is (so that the caller need not gather them), and the log
+    quantizer's range R in dB (None without the log quantizer).
 
     Threshold methods keep the supra-threshold components (and always the mean); log
-    quantization also drops exact zeros and the round-off floor, which have no log level.
+    quantization also drops exact zeros, the round-off floor, which have no log level, and
+    every value more than R dB below its sign's maximum (:func:`log_floor`).
     """
     k = c.size
     curve_name = ""
+    thr = None
     if params.method.startswith("threshold"):
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
-        mask = supra_threshold(
-            c, texture.n, scene_threshold_db(texture, k, params), params.shift_db
-        )
+        thr = scene_threshold_db(texture, k, params) + params.shift_db
+        mask = supra_threshold(c, texture.n, thr)
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
         if params.quantizer_kind != "log":
-            return mask, curve_name, True
-    if params.quantizer_kind == "log":
-        # Exact zeros travel in the zero map (log 0 has no level), and so do components at
-        # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
-        # are noise, and on a log scale they would stretch the level range by decades.
-        floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
-        mask &= np.abs(c) > floor
-    return mask, curve_name, False
+            return mask, curve_name, True, None
+    if params.quantizer_kind != "log":
+        return mask, curve_name, False, None
+    # Exact zeros travel in the zero map (log 0 has no level), and so do components at
+    # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
+    # are noise, and on a log scale they would stretch the level range by decades.
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
+    mask &= np.abs(c) > floor
+    log_range = log_range_db(c, mask, texture.n, params, thr)
+    mask[mask] = within_log_range(c[mask], log_range)
+    return mask, curve_name, False, log_range
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,7 +474,10 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     c = c[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
-    thr = scene_threshold_db(texture, k, params)
+    # the steps follow only the curve's shape over frequency (T - T_min); a time signal
+    # without a physical unit takes the curve as it stands, as a displacement
+    shaped = texture.kind == "profile" or texture.unit in units.PHYSICAL_UNITS
+    thr = scene_threshold_db(texture if shaped else replace(texture, unit="um"), k, params)
     side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
     sigma = pq.sigma(c, n)
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
@@ -610,43 +594,59 @@ def _stats(
 
 
 def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None) -> ErrorStats:
-    """Error of the decoded texture against the original.
+    """Error of the decoded texture against the original, on what is felt: the AC part.
 
-    SNR = 10 log10(sum x^2 / sum (x - x')^2) over the whole signal (band limit included) and,
-    ``snr_in_band_db``, over the kept band only (the lossy stage alone, by Parseval in the
-    DCT domain). The perceptual error counts the error components E_k = C_k - C'_k whose
-    amplitude lies above the detection threshold (b0 = 0) in the scene, and their energy
-    sum E_k^2 / N (mean square, in unit^2). For the perceptual method, whose spectrum is
-    that of the envelope-normalised signal, C'_k is the DCT of the decoded signal.
+    With ``x`` the original, ``t`` the removed trend (step 0; stored exactly and added back,
+    so it carries no error) and ``r = x - t`` the AC part: SNR = 10 log10(sum r^2 /
+    sum (x - x')^2) over the whole signal (band limit included) and, ``snr_in_band_db``,
+    over the kept band only (the lossy stage alone, by Parseval in the DCT domain of r).
+    With ``detrend="none"`` r = x, the offset counting as signal (``error_basis`` says which).
+    The perceptual error counts the error components E_k = C_k - C'_k whose amplitude lies
+    above the detection threshold (b0 = 0) in the scene, and their energy sum E_k^2 / N
+    (mean square, in unit^2); None for a signal without a physical unit. For the perceptual
+    method, whose spectrum is that of the envelope-normalised signal, C'_k is the DCT of the
+    decoded AC part.
     """
     params = encoded.params
+    trend = encoded.trend
     x = original.values
     if decoded is not None:
         xr = decoded.values
     else:
-        xr = synthesize(encoded.spectrum, original.n, encoded.side)
+        xr = restore_trend(synthesize(encoded.spectrum, original.n, encoded.side), trend)
     err = x - xr
-    c = dctmod.dct(x)
+    ac = remove_trend(x, trend)
+    c = dctmod.dct(ac)
     k = encoded.header.k
-    c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(xr)[:k]
+    c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(remove_trend(xr, trend))[:k]
     e_band = c[:k] - c_dec
     # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
-    sig = float(np.sum(x * x))
+    sig = float(np.sum(ac * ac))
     noise = float(np.sum(err * err))
     sig_band = float(np.sum(c[:k] * c[:k]))
     noise_band = float(np.sum(e_band * e_band))
-    curve = load_curve(params.curve)
-    thr = threshold_db(original, k, params, curve)
-    above = supra_threshold(e_band, original.n, thr)
-    above[0] = False
+    components, energy = _perceptual_error(original, e_band, params)
     return ErrorStats(
         snr_db=_snr(sig, noise),
         snr_in_band_db=_snr(sig_band, noise_band),
         max_abs_error=float(np.max(np.abs(err))),
         rms_error=math.sqrt(noise / original.n),
-        perceptual_error_components=int(above.sum()),
-        perceptual_error_energy=float(np.sum(e_band[above] ** 2) / original.n),
+        perceptual_error_components=components,
+        perceptual_error_energy=energy,
+        error_basis="signal" if trend.kind == "none" else "ac",
     )
+
+
+def _perceptual_error(
+    original: Texture, e_band: NDArray[np.float64], params: CodecParams
+) -> tuple[int | None, float | None]:
+    """Error components above the detection threshold, and their mean-square energy."""
+    if original.kind == "time" and original.unit not in units.PHYSICAL_UNITS:
+        return None, None  # no threshold in an unknown unit
+    thr = threshold_db(original, e_band.size, params, load_curve(params.curve))
+    above = supra_threshold(e_band, original.n, thr)
+    above[0] = False
+    return int(above.sum()), float(np.sum(e_band[above] ** 2) / original.n)
 
 
 def _snr(signal: float, noise: float) -> float | None:
@@ -671,7 +671,9 @@ class Report:
         s = self.encoded.stats.as_dict()
         e = self.errors.as_dict()
         q = self.quality.as_dict() if self.quality is not None else {}
-        return {**s, **e, **q, "params": self.encoded.params.as_dict(), **self.extra}
+        removed = self.encoded.trend.as_dict()
+        params = self.encoded.params.as_dict()
+        return {**s, **e, **q, "removed": removed, "params": params, **self.extra}
 
 
 def compress(texture: Texture, params: CodecParams, *, quality: bool = False) -> Report:
