@@ -85,7 +85,14 @@ _FIELD_TYPES: dict[str, set[str]] = {c: _types(c) for c in TRIAL_COLUMNS}
 
 
 def _parse_value(name: str, text: str) -> Any:
-    kinds = _FIELD_TYPES[name]
+    return parse_cell(_FIELD_TYPES[name], text)
+
+
+def parse_cell(kinds: set[str], text: str) -> Any:
+    """One CSV cell as the JSON type its schema property allows (``kinds``: its type names).
+
+    A bad cell raises ValueError quoting at most its first characters (untrusted input).
+    """
     if text == "":
         return None if "null" in kinds else ""
     if "boolean" in kinds:

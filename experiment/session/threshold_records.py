@@ -20,6 +20,7 @@ from typing import Any
 
 from experiment import schemas
 from experiment.errors import InputError, StorageError
+from experiment.session.records import parse_cell
 
 __all__ = [
     "THRESHOLD_COLUMNS",
@@ -54,27 +55,7 @@ _FIELD_TYPES: dict[str, set[str]] = {c: _types(c) for c in THRESHOLD_COLUMNS}
 
 
 def _parse_value(name: str, text: str) -> Any:
-    kinds = _FIELD_TYPES[name]
-    if text == "":
-        return None if "null" in kinds else ""
-    if "boolean" in kinds:
-        if text in ("true", "false"):
-            return text == "true"
-        raise ValueError(f"expected true or false, got {text!r}")
-    if "integer" in kinds:
-        try:
-            return int(text)
-        except ValueError:
-            raise ValueError(f"expected an integer, got {text!r}") from None
-    if "number" in kinds:
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"expected a number, got {text!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"expected a finite number, got {text!r}")
-        return value
-    return text
+    return parse_cell(_FIELD_TYPES[name], text)
 
 
 def _format_value(value: Any) -> str:
