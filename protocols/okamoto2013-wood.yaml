@@ -19,6 +19,7 @@ display:
   velocity_mm_s: 50.0            # paper: spectra computed for 50 mm/s
   velocity_range_mm_s: null      # paper: constant speed assumed (velocity dependence left open)
   max_missed_fraction: 0.01      # preflight: at most 1 % of refreshes may miss their deadline
+  max_latency_ms: 40             # preflight: p99 hand-to-output latency under 40 ms
 
 textures:
   - id: wood

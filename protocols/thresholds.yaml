@@ -21,6 +21,7 @@ display:
   contactor_diameter_mm: 11.6    # paper: round contactor, 11.6 mm (1.06 cm^2)
   max_amplitude_um: 50.0         # our choice: the largest peak displacement commanded
   max_missed_fraction: 0.01      # preflight: at most 1 % of refreshes may miss their deadline
+  max_latency_ms: 40             # preflight: p99 hand-to-output latency under 40 ms
   calibration:                   # our choice: none measured yet; measure the display's response
     source: "none: a flat response is assumed (no calibration measured)"
     gain_db: []                  # e.g. [{frequency_hz: 20, gain_db: -1.5}, ...]

@@ -327,8 +327,75 @@ def test_missed_deadline_verdict():
     assert verdict(report, 0.5) == (True, [])
     passed, reasons = verdict(report)  # the default, 1 %
     assert not passed and len(reasons) == 1 and "290 of 1029" in reasons[0]
-    passed, reasons = verdict({**report, "position_to_output_ms": {"p99": 41.0, "n": 1000}}, 1)
-    assert not passed and "not under 40 ms" in reasons[0]
+    late = {**report, "position_to_output_ms": {"p99": 41.0, "n": 1000}}
+    passed, reasons = verdict(late, 1)
+    assert not passed and reasons == [
+        "p99 position-to-output latency 41.0 ms is not under display.max_latency_ms 40 ms"
+    ]
+    assert verdict(late, 1, max_latency_ms=41.5) == (True, [])
+    assert not verdict(late, 1, max_latency_ms=41.0)[0]  # "under": the limit itself fails
+
+
+@pytest.mark.slow
+def test_the_latency_limit_is_the_protocols_and_the_checks(tmp_path):
+    """An emulator whose DAC buffer delays the output by 60 ms: the default limit (40 ms, what
+    people notice) fails the preflight and the check, naming display.max_latency_ms; the
+    demo's relaxed limit (1 s) and --max-latency-ms 1000 pass it."""
+    strict = tmp_path / "strict.yaml"
+    strict.write_text(DEMO.read_text().replace("  max_latency_ms: 1000\n", ""))
+    assert strict.read_text() != DEMO.read_text()
+    proc, url = start_emulator(("--deadline-us", "60000"))
+
+    def run(proto: Path, who: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [*CLI, "run", str(proto), "--participant", who, "--device", url]
+            + ["--responses", "simulated", "--data", str(tmp_path / who)]
+            + ["--cache-dir", str(tmp_path / "cache"), "--time-scale", "0.02", "-q"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+
+    def check(*extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [*CLI, "device", "check", "--device", url, "--quiet", "--json", *extra],
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+
+    try:
+        refused, strict_check = run(strict, "L01"), check("--max-missed-fraction", "1")
+        relaxed = check("--max-missed-fraction", "1", "--max-latency-ms", "1000")
+        ran = run(DEMO, "L02")
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert refused.returncode == 2, refused.stderr
+    (err,) = refused.stderr.strip().splitlines()
+    assert err.startswith("vibrotex: error: preflight failed: device check")
+    assert "is not under display.max_latency_ms 40 ms" in err
+    assert not list((tmp_path / "L01").rglob("*_data.csv"))  # no session file
+    rep = json.loads(strict_check.stdout)
+    assert strict_check.returncode == 1 and rep["position_to_output_ms"]["p99"] >= 40.0
+    assert rep["max_latency_ms"] == 40.0 and rep["requirement_p99_ms"] == 40.0
+    assert any("display.max_latency_ms 40 ms" in why for why in rep["failed_because"])
+    rep = json.loads(relaxed.stdout)
+    assert relaxed.returncode == 0 and rep["passed"] and rep["max_latency_ms"] == 1000.0
+    assert ran.returncode == 0, ran.stderr
+    (meta,) = (tmp_path / "L02").rglob("*_session.json")
+    assert '"max_latency_ms": 1000' in meta.read_text()
+
+
+def test_the_latency_limit_is_bounded(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(DEMO.read_text().replace("max_latency_ms: 1000", "max_latency_ms: 0"))
+    assert main(["protocol", "validate", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "max_latency_ms" in err and "bad.yaml:" in err
+    assert main(["device", "check", "--device", "loop://", "--max-latency-ms", "1e9"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "--max-latency-ms must be in (0, 1000]" in line
 
 
 @pytest.mark.slow

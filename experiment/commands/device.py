@@ -73,6 +73,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="largest fraction of refreshes that may miss their deadline, as a protocol's "
         "display.max_missed_fraction (default 0.01)",
     )
+    c.add_argument(
+        "--max-latency-ms",
+        type=float,
+        default=40.0,
+        metavar="MS",
+        help="the p99 position-to-output latency must be under this, as a protocol's "
+        "display.max_latency_ms (default 40)",
+    )
     c.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=run_check_cmd)
 
@@ -210,7 +218,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_check_cmd(args: argparse.Namespace) -> int:
     """Handler of ``vibrotex device check``."""
-    from experiment.display.device_check import run_check
+    from experiment.display.device_check import MAX_LATENCY_LIMIT_MS, run_check
 
     if not MIN_SAMPLES <= args.samples <= 1_000_000:
         raise InputError(
@@ -226,6 +234,10 @@ def run_check_cmd(args: argparse.Namespace) -> int:
         raise InputError(
             f"--max-missed-fraction must be between 0 and 1, got {args.max_missed_fraction}"
         )
+    if not 0 < args.max_latency_ms <= MAX_LATENCY_LIMIT_MS:
+        raise InputError(
+            f"--max-latency-ms must be in (0, {MAX_LATENCY_LIMIT_MS:g}], got {args.max_latency_ms}"
+        )
     result = run_check(
         args.device,
         samples=args.samples,
@@ -233,6 +245,7 @@ def run_check_cmd(args: argparse.Namespace) -> int:
         timeout=args.timeout,
         retries=args.retries,
         max_missed_fraction=args.max_missed_fraction,
+        max_latency_ms=args.max_latency_ms,
     )
     r = result.as_dict()
     if args.json:
@@ -325,7 +338,8 @@ def _render(r: dict) -> str:
         f"missed deadlines: {r['missed_deadlines']} of {r['refreshes']} refreshes; "
         f"retries: {r['retries']}; telemetry lost: {r['telemetry_lost']}",
         f"p99 position-to-output {_fmt(r['position_to_output_ms']['p99'])} ms "
-        f"(requirement < {r['requirement_p99_ms']:g} ms); "
+        f"(limit < {r['max_latency_ms']:g} ms; people notice about "
+        f"{r['requirement_p99_ms']:g} ms); "
         + missed_verdict(r["missed_deadlines"], r["refreshes"], r["max_missed_fraction"])[1],
     ]
     if r["passed"]:

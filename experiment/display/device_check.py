@@ -12,7 +12,8 @@
 
 Each latency figure has ``p50``, ``p99``, ``max`` and ``n`` with n >= ``samples`` (1,000 by
 default, enough for a p99). The check passes when the upload verified, the position to
-output p99 is under 40 ms (Okamoto, Konyo, Saga & Tadokoro, IEEE ToH 2(2), 2009, found that
+output p99 is under ``max_latency_ms`` (40 ms by default, the protocol's
+``display.max_latency_ms``: Okamoto, Konyo, Saga & Tadokoro, IEEE ToH 2(2), 2009, found that
 people notice a change of a vibrotactile texture from about 40 ms of delay; the design goal is
 1 ms, three refresh periods at 3 kHz), and at most ``max_missed_fraction`` of the refreshes
 measured missed their deadline (:func:`missed_verdict`; 1 % by default, the protocol's
@@ -42,11 +43,14 @@ __all__ = [
     "verdict",
     "REQUIREMENT_MS",
     "MAX_MISSED_FRACTION",
+    "MAX_LATENCY_LIMIT_MS",
     "MISSED_DEADLINE_HELP",
 ]
 
 #: p99 position-to-output latency that people notice (Okamoto et al. 2009).
 REQUIREMENT_MS = 40.0
+#: Largest p99 limit a protocol may set (``display.max_latency_ms``; the schema's maximum).
+MAX_LATENCY_LIMIT_MS = 1000.0
 #: Design goal: three refresh periods at 3 kHz.
 DESIGN_GOAL_MS = 1.0
 #: Default largest fraction of refreshes that may miss their deadline (protocol
@@ -77,17 +81,23 @@ def missed_verdict(missed: int, refreshes: int, max_fraction: float) -> tuple[bo
     return False, f"{what}, more than {limit}): {MISSED_DEADLINE_HELP}"
 
 
-def verdict(report: dict, max_fraction: float = MAX_MISSED_FRACTION) -> tuple[bool, list[str]]:
+def verdict(
+    report: dict,
+    max_fraction: float = MAX_MISSED_FRACTION,
+    max_latency_ms: float = REQUIREMENT_MS,
+) -> tuple[bool, list[str]]:
     """The check's verdict from its report: passed, and one reason per failed criterion
-    (latency, missed deadlines, too few samples)."""
+    (latency over ``max_latency_ms``, missed deadlines over ``max_fraction``, too few
+    samples)."""
     reasons = []
     pos, rtt = report["position_to_output_ms"], report["command_rtt_ms"]
     samples = int(report.get("samples", 0))
     if pos["n"] < samples or rtt["n"] < samples:
         reasons.append(f"too few samples ({pos['n']} and {rtt['n']} of {samples})")
-    if pos["p99"] is None or not pos["p99"] < REQUIREMENT_MS:
+    if pos["p99"] is None or not pos["p99"] < max_latency_ms:
         reasons.append(
-            f"p99 position-to-output latency {pos['p99']} ms is not under {REQUIREMENT_MS:g} ms"
+            f"p99 position-to-output latency {pos['p99']} ms is not under "
+            f"display.max_latency_ms {max_latency_ms:g} ms"
         )
     ok, why = missed_verdict(
         int(report["missed_deadlines"]), int(report["refreshes"]), float(max_fraction)
@@ -146,6 +156,7 @@ def run_check(
     samples: int = 1000,
     progress: Callable[[str], None] | None = None,
     max_missed_fraction: float = MAX_MISSED_FRACTION,
+    max_latency_ms: float = REQUIREMENT_MS,
     **options: Any,
 ) -> CheckResult:
     """Run the device check on the display at ``url``.
@@ -160,6 +171,9 @@ def run_check(
         Called with one-line progress messages.
     max_missed_fraction : float
         Largest fraction of refreshes that may miss their deadline (:func:`missed_verdict`).
+    max_latency_ms : float
+        The p99 position-to-output latency must be under this (default
+        :data:`REQUIREMENT_MS`, 40 ms: what people notice, Okamoto et al. 2009).
     **options
         Passed to :class:`experiment.display.serial_link.SerialDisplay`.
     """
@@ -177,7 +191,7 @@ def run_check(
             f"device check: only {rec.size} of {samples} telemetry records arrived; "
             "does the device stream telemetry?"
         )
-    return CheckResult(_report(url, t_start, samples, raw, max_missed_fraction))
+    return CheckResult(_report(url, t_start, samples, raw, max_missed_fraction, max_latency_ms))
 
 
 def _measure(disp: Any, samples: int, say: Callable[[str], None]) -> dict:
@@ -219,7 +233,12 @@ def _measure(disp: Any, samples: int, say: Callable[[str], None]) -> dict:
 
 
 def _report(
-    url: str, t_start: float, samples: int, raw: dict, max_missed: float = MAX_MISSED_FRACTION
+    url: str,
+    t_start: float,
+    samples: int,
+    raw: dict,
+    max_missed: float = MAX_MISSED_FRACTION,
+    max_latency_ms: float = REQUIREMENT_MS,
 ) -> dict:
     """The check's JSON report from the raw measurements of :func:`_measure`."""
     rec, st0, st1 = raw["telemetry"], raw["status_before"], raw["status_after"]
@@ -250,8 +269,9 @@ def _report(
         "bad_frames_received": int(raw["bad_rx"]),
         "device_bad_frames": int(st1["bad_frames"]),
         "requirement_p99_ms": REQUIREMENT_MS,
+        "max_latency_ms": float(max_latency_ms),
         "design_goal_ms": DESIGN_GOAL_MS,
     }
-    passed, reasons = verdict(report, max_missed)
+    passed, reasons = verdict(report, max_missed, max_latency_ms)
     report.update(passed=passed, failed_because=reasons)
     return report

@@ -37,7 +37,12 @@ from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, __version__, schemas
 from experiment.display.base import open_display
-from experiment.display.device_check import MAX_MISSED_FRACTION, missed_verdict, run_check
+from experiment.display.device_check import (
+    MAX_MISSED_FRACTION,
+    REQUIREMENT_MS,
+    missed_verdict,
+    run_check,
+)
 from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
@@ -217,8 +222,13 @@ def _json_safe(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
 
-def _device_check(url: str, max_missed_fraction: float = MAX_MISSED_FRACTION) -> Check:
-    """The latency and deadline check of ``vibrotex device check``, with its verdict."""
+def _device_check(
+    url: str,
+    max_missed_fraction: float = MAX_MISSED_FRACTION,
+    max_latency_ms: float = REQUIREMENT_MS,
+) -> Check:
+    """The latency and deadline check of ``vibrotex device check``, with its verdict and the
+    protocol's limits (``display.max_missed_fraction``, ``display.max_latency_ms``)."""
     if url.strip().lower().startswith("wav://"):
         # A WAV sink renders offline: it has no link, telemetry or deadline to measure.
         return Check(
@@ -227,7 +237,9 @@ def _device_check(url: str, max_missed_fraction: float = MAX_MISSED_FRACTION) ->
             f"{url}: skipped, a WAV sink renders offline (no link or timing to check)",
         )
     try:
-        rep = run_check(url, max_missed_fraction=max_missed_fraction).as_dict()
+        rep = run_check(
+            url, max_missed_fraction=max_missed_fraction, max_latency_ms=max_latency_ms
+        ).as_dict()
     except (DeviceError, OSError) as exc:
         return Check("device check", False, f"{url}: {type(exc).__name__}: {exc}")
     return Check("device check", bool(rep.get("passed")), _device_found(url, rep))
@@ -457,8 +469,12 @@ def _stimuli_check(prepared: Mapping[str, st.Stimulus], cache: str | None) -> Ch
 
 def _require_device_check(ready: _Ready, out: TextIO) -> None:
     """Run the device check; on failure print the preflight so far and refuse to go on."""
-    limit = float(ready.protocol.display.get("max_missed_fraction", MAX_MISSED_FRACTION))
-    chk = _device_check(ready.url, limit)
+    display = ready.protocol.display
+    chk = _device_check(
+        ready.url,
+        float(display.get("max_missed_fraction", MAX_MISSED_FRACTION)),
+        float(display.get("max_latency_ms", REQUIREMENT_MS)),
+    )
     ready.checks.append(chk)
     if not chk.ok:
         for c in ready.checks:

@@ -246,7 +246,11 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
     checks.append(Check("plan", True, f"up to {len(trials)} trials (seed {proto.seed})"))
     url = opts.device or protocol_url(proto, opts.data_dir)  # confined, as a rating study's
     if opts.device_check:
-        chk = _device_check(url, float(proto.display["max_missed_fraction"]))
+        chk = _device_check(
+            url,
+            float(proto.display["max_missed_fraction"]),
+            float(proto.display["max_latency_ms"]),
+        )
         checks.append(chk)
         if not chk.ok:
             for c in checks:

@@ -15,10 +15,12 @@ display:
   contactor_diameter_mm: 11.6    # paper: 11.6 mm
   velocity_mm_s: 50.0            # paper: 50 mm/s
   velocity_range_mm_s: null
-  # The demo runs on the emulator, a process on a shared computer: its refresh deadlines
-  # depend on the host's load, not on a device, so the demo tolerates any number of missed
-  # deadlines (the preflight still reports them). A study on a display keeps the default, 0.01.
+  # The demo runs on the emulator, a process on a shared computer: its refresh deadlines and
+  # its latency depend on the host's load, not on a device, so the demo tolerates any number
+  # of missed deadlines and a p99 latency up to 1 s (the preflight still reports both). A study
+  # on a display keeps the defaults, 0.01 and 40 ms (what people notice).
   max_missed_fraction: 1.0
+  max_latency_ms: 1000
 
 textures:
   - id: wood
