@@ -7,6 +7,12 @@ trial). :class:`FaultStorm` counts the faults since the last completed trial wit
 window; more than :data:`FAULT_STORM` of them within :data:`FAULT_STORM_WINDOW_S` seconds is a
 storm: the runner pauses for the experimenter, who is told why, and then the session is
 aborted (:class:`SessionAborted`: saved and resumable, :mod:`experiment.session.runner`).
+
+:class:`DeviceSteps` is what both session runners (ratings, :mod:`experiment.session.runner`;
+thresholds, :mod:`experiment.session.threshold_task`) do with the display: every device call
+turns a :class:`~experiment.display.framing.DeviceError` into a :class:`DeviceFault` that the
+runner handles (output safe, journal, reconnect), heartbeats, a stop that never fails, and the
+journalled end of an aborted or interrupted session.
 """
 
 from __future__ import annotations
@@ -16,9 +22,17 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from experiment.display.framing import DeviceError
 from experiment.session.responses import Prompt
 
-__all__ = ["FAULT_STORM", "FAULT_STORM_WINDOW_S", "FaultStorm", "SessionAborted"]
+__all__ = [
+    "FAULT_STORM",
+    "FAULT_STORM_WINDOW_S",
+    "DeviceFault",
+    "DeviceSteps",
+    "FaultStorm",
+    "SessionAborted",
+]
 
 #: More faults than this within :data:`FAULT_STORM_WINDOW_S`, without a completed trial
 #: between them, is a fault storm.
@@ -29,6 +43,86 @@ FAULT_STORM_WINDOW_S = 60.0
 class SessionAborted(Exception):
     """Ends a session, saved and resumable: the experimenter's ``Q``, failed reconnects, a
     fault storm. ``args[0]``, when given, is the reason the journal records."""
+
+
+class DeviceFault(Exception):
+    """A device error during a session step, with the row of the trial in progress (if any)."""
+
+    def __init__(self, exc: BaseException, row: dict[str, Any] | None = None) -> None:
+        self.exc, self.row = exc, row
+        super().__init__(str(exc))
+
+
+class DeviceSteps:
+    """Display calls of a session runner (a mixin; see the module docstring).
+
+    The runner provides ``display``, ``heartbeat_s``, ``writer``, ``result`` (with
+    ``completed``, ``faults`` and ``status``), ``_last_hb``, ``say`` and ``_handle_fault``.
+    """
+
+    display: Any
+    heartbeat_s: float
+    writer: Any
+    result: Any
+    _last_hb: float
+
+    def say(self, text: str, *, important: bool = False) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _handle_fault(self, fault: DeviceFault, trial: Any) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _finish(self) -> Any:  # pragma: no cover
+        raise NotImplementedError
+
+    def _device(self, op: str, *args: Any) -> Any:
+        """``display.op(*args)``; a device error becomes a :class:`DeviceFault`."""
+        try:
+            return getattr(self.display, op)(*args)
+        except DeviceError as exc:
+            raise DeviceFault(exc) from exc
+
+    def _heartbeat(self) -> None:
+        """A heartbeat when ``heartbeat_s`` has passed since the last (the device's watchdog
+        zeroes the output without one)."""
+        now = time.monotonic()
+        if now - self._last_hb >= self.heartbeat_s:
+            self._device("heartbeat")
+            self._last_hb = now
+
+    def _safe_stop(self) -> None:
+        """Stop the output; never fails (the device watchdog zeroes it if the link is gone)."""
+        try:
+            self.display.stop()
+        except Exception:  # noqa: BLE001 - output is made safe by the device watchdog
+            pass
+
+    def _guarded(self, step: Callable[[], Any]) -> None:
+        """Run a step between trials; a device fault there pauses and reconnects, then moves on."""
+        try:
+            step()
+        except DeviceFault as fault:
+            self._handle_fault(fault, None)
+
+    def _stopped(self, exc: BaseException, *, remaining: int, saved: str) -> Any:
+        """Aborted (``Q``, failed reconnects, a fault storm: :class:`SessionAborted`) or
+        interrupted (Ctrl-C): output stopped, the abort journalled with its reason, and the
+        experimenter told that ``saved`` trials are saved and the session resumable."""
+        self._safe_stop()
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        self.result.status = "interrupted" if interrupted else "aborted"
+        self.writer.journal(
+            "abort",
+            completed=self.result.completed,
+            remaining=remaining,
+            reason="interrupt" if interrupted else (exc.args[0] if exc.args else "experimenter"),
+        )
+        self.say(
+            f"{'INTERRUPTED' if interrupted else 'ABORTED'}: {saved} trials are saved; resume "
+            "this session later with --resume",
+            important=True,
+        )
+        return self._finish()
 
 
 class FaultStorm:

@@ -8,7 +8,7 @@ named steps:
    cache) the stimuli, and build the :class:`~experiment.session.plan.SessionPlan`;
 2. :func:`_require_device_check`: the latency check of ``vibrotex device check`` (unless
    ``--no-device-check``);
-3. :func:`_open_display`: open the display and record its handshake;
+3. :func:`~experiment.session.preflight.open_checked`: open the display and record its handshake;
 4. :func:`_run_on_display`: choose who answers, upload the stimuli (the end of the preflight),
    open the session files (new, or resumed after checking the rows on disk), run the
    :class:`~experiment.session.runner.SessionRunner` and record the end.
@@ -37,13 +37,6 @@ from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, __version__, schemas
 from experiment.display.base import open_display
-from experiment.display.device_check import (
-    MAX_MISSED_FRACTION,
-    REQUIREMENT_MS,
-    missed_verdict,
-    run_check,
-)
-from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
@@ -57,6 +50,7 @@ from experiment.session.plan import (
     SessionPlan,
     SessionResult,
 )
+from experiment.session.preflight import device_check, handshake_check, open_checked
 from experiment.session.provenance import (
     changed_provenance,
     condition_catalogue,
@@ -222,49 +216,6 @@ def _json_safe(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
 
-def _device_check(
-    url: str,
-    max_missed_fraction: float = MAX_MISSED_FRACTION,
-    max_latency_ms: float = REQUIREMENT_MS,
-) -> Check:
-    """The latency and deadline check of ``vibrotex device check``, with its verdict and the
-    protocol's limits (``display.max_missed_fraction``, ``display.max_latency_ms``)."""
-    if url.strip().lower().startswith("wav://"):
-        # A WAV sink renders offline: it has no link, telemetry or deadline to measure.
-        return Check(
-            "device check",
-            True,
-            f"{url}: skipped, a WAV sink renders offline (no link or timing to check)",
-        )
-    try:
-        rep = run_check(
-            url, max_missed_fraction=max_missed_fraction, max_latency_ms=max_latency_ms
-        ).as_dict()
-    except (DeviceError, OSError) as exc:
-        return Check("device check", False, f"{url}: {type(exc).__name__}: {exc}")
-    return Check("device check", bool(rep.get("passed")), _device_found(url, rep))
-
-
-def _device_found(url: str, rep: Mapping[str, Any]) -> str:
-    """What the device check found, and why it failed if it did."""
-    pos = rep.get("position_to_output_ms", {})
-    rtt = rep.get("command_rtt_ms", {})
-    found = (
-        f"{url}: command RTT p99 {rtt.get('p99', float('nan')):.2f} ms, position-to-output "
-        f"p99 {pos.get('p99', float('nan')):.2f} ms over {pos.get('n', 0)} samples, "
-        f"{rep.get('retries', 0)} retries"
-    )
-    reasons = list(rep.get("failed_because") or [])
-    if reasons:
-        return f"{found}; {'; '.join(reasons)}"
-    _, missed = missed_verdict(
-        int(rep.get("missed_deadlines", 0)),
-        int(rep.get("refreshes", 0)),
-        float(rep.get("max_missed_fraction", MAX_MISSED_FRACTION)),
-    )
-    return f"{found}; {missed}"
-
-
 def _check_resume_rows(
     rows: Sequence[Mapping[str, str]], plan: SessionPlan, next_session: int | None = None
 ) -> None:
@@ -353,8 +304,8 @@ def run_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResul
     ready = _prepare(opts)
     if opts.device_check:
         _require_device_check(ready, out)
-    display, caps = _open_display(ready.url)
-    ready.checks.append(_handshake_check(caps))
+    display, caps = open_checked(ready.url)
+    ready.checks.append(handshake_check(caps))
     held = _Held(display)
     try:
         return _run_on_display(opts, ready, held, caps, out)
@@ -469,37 +420,12 @@ def _stimuli_check(prepared: Mapping[str, st.Stimulus], cache: str | None) -> Ch
 
 def _require_device_check(ready: _Ready, out: TextIO) -> None:
     """Run the device check; on failure print the preflight so far and refuse to go on."""
-    display = ready.protocol.display
-    chk = _device_check(
-        ready.url,
-        float(display.get("max_missed_fraction", MAX_MISSED_FRACTION)),
-        float(display.get("max_latency_ms", REQUIREMENT_MS)),
-    )
+    chk = device_check(ready.url, ready.protocol.display)
     ready.checks.append(chk)
     if not chk.ok:
         for c in ready.checks:
             _say(out, c.line())
         raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}")
-
-
-def _open_display(url: str) -> tuple[Any, dict[str, Any]]:
-    """Open the display; returns it and its capabilities (the handshake)."""
-    try:
-        display = open_display(url)
-        caps = display.open()
-    except (DeviceError, OSError) as exc:
-        raise VibrotexError(f"cannot open the display {url}: {exc}") from None
-    return display, caps
-
-
-def _handshake_check(caps: Mapping[str, Any]) -> Check:
-    return Check(
-        "handshake",
-        True,
-        f"{caps.get('name', '?')} protocol "
-        f"{caps.get('protocol', '?')}, {caps.get('refresh_hz', '?')} Hz, "
-        f"{caps.get('slots', '?')} table slots",
-    )
 
 
 def _run_on_display(

@@ -47,10 +47,9 @@ from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, TextIO
 
-from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.session.console import Console, status_text
-from experiment.session.faults import FaultStorm, SessionAborted
+from experiment.session.faults import DeviceFault, DeviceSteps, FaultStorm, SessionAborted
 from experiment.session.plan import (
     CONFIRM_KEYS,
     CONTINUE_KEYS,
@@ -71,6 +70,7 @@ from experiment.session.storage import SessionWriter, utc_now
 
 __all__ = ["SessionRunner", "Stimulus"]
 _Abort = SessionAborted
+_Fault = DeviceFault
 
 
 class Stimulus(Protocol):
@@ -83,13 +83,7 @@ class Stimulus(Protocol):
     def texture(self) -> Any: ...
 
 
-class _Fault(Exception):
-    def __init__(self, exc: BaseException) -> None:
-        self.exc = exc
-        super().__init__(str(exc))
-
-
-class SessionRunner:
+class SessionRunner(DeviceSteps):
     """Runs one session.
 
     Parameters
@@ -211,18 +205,6 @@ class SessionRunner:
         self.console.rewrite(f"[{line} | {what}]")
 
     # ------------------------------------------------------------------ device
-    def _device(self, op: str, *args: Any) -> Any:
-        try:
-            return getattr(self.display, op)(*args)
-        except DeviceError as exc:
-            raise _Fault(exc) from exc
-
-    def _heartbeat(self) -> None:
-        now = time.monotonic()
-        if now - self._last_hb >= self.heartbeat_s:
-            self._device("heartbeat")
-            self._last_hb = now
-
     def _slot_for(self, stim_id: str) -> int:
         table = self.stimuli[stim_id].table
         return self.slots.slot_for(stim_id, lambda slot: self._device("upload", slot, table))
@@ -516,13 +498,6 @@ class SessionRunner:
             return
 
     # ------------------------------------------------------------------ session
-    def _guarded(self, step: Callable[[], Any]) -> None:
-        """Run a step between trials; a device fault there pauses and reconnects, then moves on."""
-        try:
-            step()
-        except _Fault as fault:
-            self._handle_fault(fault, None)
-
     def _between(self, phase: str, seconds: float | None, text: str | None = None) -> None:
         """The instructions, a break or the inter-trial interval (``phase``): Space continues
         (not in the interval), ``Q`` aborts after confirming, else it ends after ``seconds``."""
@@ -561,7 +536,8 @@ class SessionRunner:
             self._trial_loop(queue, by_no, completed_nos, last_block)
         except (_Abort, KeyboardInterrupt) as exc:
             self._record_unfinished("aborted")
-            return self._stopped(exc, remaining=len(queue))
+            saved = f"{self.result.completed} of {len(self.plan.trials)}"
+            return self._stopped(exc, remaining=len(queue), saved=saved)
         self._safe_stop()
         self.result.status = "completed"
         self.say(f"Session complete: {self.result.completed} trials. Thank you!")
@@ -657,30 +633,6 @@ class SessionRunner:
             raise _Abort()
         self.say("no answer to any remaining trial: pausing", important=True)
         self._guarded(lambda: self._pause(None))
-
-    def _stopped(self, exc: BaseException, *, remaining: int) -> SessionResult:
-        """Aborted by the experimenter (``Q``, failed reconnects) or interrupted (Ctrl-C)."""
-        self._safe_stop()
-        interrupted = isinstance(exc, KeyboardInterrupt)
-        self.result.status = "interrupted" if interrupted else "aborted"
-        self.writer.journal(
-            "abort",
-            completed=self.result.completed,
-            remaining=remaining,
-            reason="interrupt" if interrupted else (exc.args[0] if exc.args else "experimenter"),
-        )
-        self.say(
-            f"{'INTERRUPTED' if interrupted else 'ABORTED'}: {self.result.completed} of "
-            f"{len(self.plan.trials)} trials are saved; resume this session later with --resume",
-            important=True,
-        )
-        return self._finish()
-
-    def _safe_stop(self) -> None:
-        try:
-            self.display.stop()
-        except Exception:  # noqa: BLE001 - output is made safe by the device watchdog
-            pass
 
     def _finish(self) -> SessionResult:
         self.result.elapsed_s = time.monotonic() - self._t0

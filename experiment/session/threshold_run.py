@@ -36,16 +36,14 @@ from experiment.session.curves import curve_entry
 from experiment.session.orchestrate import (
     RunOptions,
     _check_responder,
-    _device_check,
-    _handshake_check,
     _json_safe,
-    _open_display,
+    _record_resume,
     package_versions,
     process_entry,
 )
 from experiment.session.plan import Check, SessionResult
+from experiment.session.preflight import device_check, handshake_check, open_checked
 from experiment.session.provenance import protocol_url
-from experiment.session.records import session_responder
 from experiment.session.responses import KeyboardResponses, Responses
 from experiment.session.storage import RowFormat, Storage, dataset_description, utc_now
 from experiment.session.threshold_plan import plan_trials, track_specs
@@ -187,44 +185,6 @@ def _responses(opts: RunOptions, proto: ThresholdProtocol) -> tuple[Responses, s
     raise VibrotexError(f"--responses must be keyboard or simulated, not {opts.responses!r}")
 
 
-def _record_resume(
-    writer: Any,
-    rows: list[dict[str, str]],
-    notes: list[str],
-    preflight: list[dict[str, Any]],
-    caps: dict[str, Any],
-    responder: str,
-    out: TextIO,
-) -> None:
-    """Metadata and journal of a resume, as a rating session's: the rows on disk, the repairs,
-    the process and its responder (a session resumed by another responder is marked mixed)."""
-    meta = writer.metadata
-    resumes = [
-        *meta.get("resumes", []),
-        {
-            "t": utc_now(),
-            "rows_on_disk": len(rows),
-            "repairs": list(notes),
-            "preflight": preflight,
-            "responder": responder,
-        },
-    ]
-    processes = [*(meta.get("processes") or []), process_entry("resume", responder)]
-    was = session_responder(meta)
-    responses = dict(meta.get("responses") or {})
-    if was is not None and was != responder:
-        kinds = sorted({*responses.get("responders", [was]), responder})
-        responses.update(mixed=True, responders=kinds)
-        writer.journal("mixed_responders", session_responder=was, responder=responder)
-        _say(out, f"note: this session now mixes answers by {' and '.join(kinds)}")
-    writer.write_metadata(
-        status="running", resumes=resumes, processes=processes, responses=responses, end_utc=None
-    )
-    for n in notes:
-        writer.journal("repair", note=n)
-    writer.journal("resume", rows_on_disk=len(rows), handshake=caps, responder=responder)
-
-
 def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResult:
     """Preflight, then run (or resume) one threshold session. See the module docstring."""
     out = out or sys.stdout
@@ -246,23 +206,19 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
     checks.append(Check("plan", True, f"up to {len(trials)} trials (seed {proto.seed})"))
     url = opts.device or protocol_url(proto, opts.data_dir)  # confined, as a rating study's
     if opts.device_check:
-        chk = _device_check(
-            url,
-            float(proto.display["max_missed_fraction"]),
-            float(proto.display["max_latency_ms"]),
-        )
+        chk = device_check(url, proto.display)
         checks.append(chk)
         if not chk.ok:
             for c in checks:
                 _say(out, c.line())
             raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}")
-    display, caps = _open_display(url)
+    display, caps = open_checked(url)
     writer = None
     responses: Responses | None = None
     runner: ThresholdRunner | None = None
     try:
         rate, chk = _signal_check(caps, url, proto)
-        checks += [_handshake_check(caps), chk]
+        checks += [handshake_check(caps), chk]
         responses, responder = _responses(opts, proto)
         if opts.verbose:
             _say(out, "preflight:")

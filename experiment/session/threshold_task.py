@@ -34,12 +34,12 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-from experiment.display.framing import DeviceError
 from experiment.display.signal import make_signal, sine_burst_um
 from experiment.errors import VibrotexError
 from experiment.protocol.threshold import ThresholdProtocol
 from experiment.psychophysics.observer import DetectionObserver
 from experiment.psychophysics.tracks import Track, TrackSpec
+from experiment.session.faults import DeviceFault, DeviceSteps, SessionAborted
 from experiment.session.plan import CONTINUE_KEYS, EXPERIMENTER_KEYS, SessionResult
 from experiment.session.responses import Key, Prompt, Responses
 from experiment.session.storage import SessionWriter, utc_now
@@ -71,6 +71,9 @@ INSTRUCTIONS: dict[str, str] = {
         "and n if you did not; some trials have none. Press Space to begin."
     ),
 }
+_Abort = SessionAborted
+_Fault = DeviceFault
+
 _QUESTION = {
     "2ifc": "Which interval held the vibration?  1 / 2",
     "yesno": "Did you feel a vibration?  y = yes, n = no",
@@ -134,17 +137,7 @@ class DetectionResponses:
         pass
 
 
-class _Abort(Exception):
-    pass
-
-
-class _Fault(Exception):
-    def __init__(self, exc: BaseException, row: dict[str, Any] | None = None) -> None:
-        self.exc, self.row = exc, row
-        super().__init__(str(exc))
-
-
-class ThresholdRunner:
+class ThresholdRunner(DeviceSteps):
     """Runs one threshold session (see the module docstring).
 
     Parameters
@@ -210,18 +203,6 @@ class ThresholdRunner:
         if self.verbose or important:
             self.out.write(text + "\n")
             self.out.flush()
-
-    def _device(self, op: str, *args: Any) -> Any:
-        try:
-            return getattr(self.display, op)(*args)
-        except DeviceError as exc:
-            raise _Fault(exc) from exc
-
-    def _heartbeat(self) -> None:
-        now = time.monotonic()
-        if now - self._last_hb >= self.heartbeat_s:
-            self._device("heartbeat")
-            self._last_hb = now
 
     def _wait(self, seconds: float | None, prompt: Prompt) -> tuple[str, Key] | None:
         """Wait up to ``seconds`` (scaled; None: forever) for a key the prompt knows."""
@@ -453,12 +434,6 @@ class ThresholdRunner:
             self.writer.journal("reconnected", attempts=failures + 1)
             return
 
-    def _guarded(self, step: Callable[[], Any]) -> None:
-        try:
-            step()
-        except _Fault as fault:
-            self._handle_fault(fault, None)
-
     def _instructions(self) -> None:
         self.say(INSTRUCTIONS[self.proto.paradigm])
         hit = self._wait(
@@ -483,7 +458,7 @@ class ThresholdRunner:
             self._guarded(self._instructions)
             self._loop(queue, attempts)
         except (_Abort, KeyboardInterrupt) as exc:
-            return self._stopped(exc, len(queue))
+            return self._stopped(exc, remaining=len(queue), saved=str(self.result.completed))
         self._safe_stop()
         self.result.status = "completed"
         self.say(f"Session complete: {self.result.completed} trials. Thank you!")
@@ -536,29 +511,6 @@ class ThresholdRunner:
                         float(self.proto.presentation["iti_s"]), Prompt("present", {})
                     )
                 )
-
-    def _stopped(self, exc: BaseException, remaining: int) -> SessionResult:
-        self._safe_stop()
-        interrupted = isinstance(exc, KeyboardInterrupt)
-        self.result.status = "interrupted" if interrupted else "aborted"
-        self.writer.journal(
-            "abort",
-            completed=self.result.completed,
-            remaining=remaining,
-            reason="interrupt" if interrupted else "experimenter",
-        )
-        self.say(
-            f"{'INTERRUPTED' if interrupted else 'ABORTED'}: {self.result.completed} trials are "
-            "saved; resume this session later with --resume",
-            important=True,
-        )
-        return self._finish()
-
-    def _safe_stop(self) -> None:
-        try:
-            self.display.stop()
-        except Exception:  # noqa: BLE001 - output is made safe by the device watchdog
-            pass
 
     def _finish(self) -> SessionResult:
         self.result.elapsed_s = time.monotonic() - self._t0
