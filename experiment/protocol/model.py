@@ -139,8 +139,40 @@ def condition_id(texture: str, method: str, levels: int | None, shift_db: float 
     return f"{texture}/{method}/b{format_number(shift_db)}-L{levels}"  # type: ignore[arg-type]
 
 
+class Sections:
+    """Views of a validated protocol document's sections, shared by rating and threshold
+    protocols (a mixin over a dataclass with ``data``, the document with defaults)."""
+
+    data: dict[str, Any]
+
+    @property
+    def study(self) -> str:
+        """Study name."""
+        return str(self.data["study"]["name"])
+
+    @property
+    def seed(self) -> int:
+        """Study seed."""
+        return int(self.data["randomisation"]["seed"])
+
+    @property
+    def display(self) -> dict[str, Any]:
+        """``display`` section (url, refresh rate, contactor, velocities, preflight limits)."""
+        return self.data["display"]
+
+    @property
+    def design(self) -> dict[str, Any]:
+        """``design`` section."""
+        return self.data["design"]
+
+    @property
+    def presentation(self) -> dict[str, Any]:
+        """``presentation`` section."""
+        return self.data["presentation"]
+
+
 @dataclass(frozen=True)
-class Protocol:
+class Protocol(Sections):
     """A validated protocol, with schema defaults applied.
 
     Attributes
@@ -172,31 +204,6 @@ class Protocol:
         """``"rating"`` (threshold protocols load as
         :class:`~experiment.protocol.threshold.ThresholdProtocol`)."""
         return str(self.data.get("task", "rating"))
-
-    @property
-    def study(self) -> str:
-        """Study name."""
-        return str(self.data["study"]["name"])
-
-    @property
-    def seed(self) -> int:
-        """Study seed."""
-        return int(self.data["randomisation"]["seed"])
-
-    @property
-    def display(self) -> dict[str, Any]:
-        """``display`` section (url, refresh_hz, contactor_diameter_mm, velocities)."""
-        return self.data["display"]
-
-    @property
-    def design(self) -> dict[str, Any]:
-        """``design`` section (repetitions, blocks, break_s, no_repeat, practice_trials)."""
-        return self.data["design"]
-
-    @property
-    def presentation(self) -> dict[str, Any]:
-        """``presentation`` section (mode, stimulus_s, isi_s, iti_s, limits)."""
-        return self.data["presentation"]
 
     @property
     def rating_points(self) -> list[dict[str, Any]]:

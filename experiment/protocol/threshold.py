@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from experiment import schemas
-from experiment.protocol.model import MAX_TRIALS, Problem
+from experiment.protocol.model import MAX_TRIALS, Problem, Sections
 from experiment.protocol.yamlload import Loaded
 
 __all__ = ["ThresholdProtocol", "check_threshold", "SCHEMA", "contactor_area_cm2"]
@@ -42,7 +42,7 @@ def contactor_area_cm2(diameter_mm: float) -> float:
 
 
 @dataclass(frozen=True)
-class ThresholdProtocol:
+class ThresholdProtocol(Sections):
     """A validated threshold protocol, with schema defaults applied.
 
     Attributes
@@ -64,21 +64,6 @@ class ThresholdProtocol:
     task = "threshold"
 
     @property
-    def study(self) -> str:
-        """Study name."""
-        return str(self.data["study"]["name"])
-
-    @property
-    def seed(self) -> int:
-        """Study seed."""
-        return int(self.data["randomisation"]["seed"])
-
-    @property
-    def display(self) -> dict[str, Any]:
-        """``display`` section."""
-        return self.data["display"]
-
-    @property
     def stimulus(self) -> dict[str, Any]:
         """``stimulus`` section."""
         return self.data["stimulus"]
@@ -87,16 +72,6 @@ class ThresholdProtocol:
     def procedure(self) -> dict[str, Any]:
         """``procedure`` section."""
         return self.data["procedure"]
-
-    @property
-    def presentation(self) -> dict[str, Any]:
-        """``presentation`` section."""
-        return self.data["presentation"]
-
-    @property
-    def design(self) -> dict[str, Any]:
-        """``design`` section."""
-        return self.data["design"]
 
     @property
     def frequencies(self) -> tuple[float, ...]:

@@ -49,6 +49,9 @@ _ADDED_IN_V2 = ("attempt", "responder")
 V1_COLUMNS: tuple[str, ...] = tuple(c for c in TRIAL_COLUMNS if c not in _ADDED_IN_V2)
 
 __all__ = [
+    "TRIAL_ROWS",
+    "RowFormat",
+    "field_kinds",
     "PLANNED_COLUMNS",
     "RESPONDERS",
     "RESPONSE_FIELDS",
@@ -70,22 +73,88 @@ __all__ = [
 ]
 
 
-def _types(name: str) -> set[str]:
-    prop = _SCHEMA["properties"][name]
+def field_kinds(prop: Mapping[str, Any]) -> set[str]:
+    """The JSON type names a schema property allows (an enum's: string or null)."""
     if "type" in prop:
         t = prop["type"]
         return set(t) if isinstance(t, list) else {t}
-    out = set()
-    for v in prop.get("enum", []):
-        out.add("null" if v is None else "string")
-    return out
+    return {"null" if v is None else "string" for v in prop.get("enum", [])}
 
 
-_FIELD_TYPES: dict[str, set[str]] = {c: _types(c) for c in TRIAL_COLUMNS}
+class RowFormat:
+    """CSV cells <-> typed records of one row schema (trial rows here; threshold rows in
+    :mod:`experiment.session.threshold_records`): the encoding of the module docstring.
+
+    Parameters
+    ----------
+    name : str
+        The schema's name in ``data_schema/`` (``trial``, ``threshold_trial``).
+    what : str
+        What a record is called in error messages (``trial``, ``threshold``).
+    """
+
+    def __init__(self, name: str, what: str) -> None:
+        schema = schemas.load_schema(name)
+        self.name, self.what = name, what
+        self.columns: tuple[str, ...] = tuple(schema["x-column-order"])
+        self.kinds = {c: field_kinds(schema["properties"][c]) for c in self.columns}
+
+    def value(self, column: str, text: str) -> Any:
+        """One cell of ``column`` as its typed value (:func:`parse_cell`)."""
+        return parse_cell(self.kinds[column], text)
+
+    def errors(self, record: Mapping[str, Any]) -> list[str]:
+        """Every schema problem of a typed record (empty when valid)."""
+        return schemas.errors(dict(record), self.name)
+
+    def parse(self, row: Mapping[str, str | None], *, where: str = "") -> dict[str, Any]:
+        """One CSV row (strings) as a typed, schema-valid record; an :class:`InputError`
+        naming ``where`` and the first bad column otherwise."""
+        prefix = f"{where}: " if where else ""
+        missing = [c for c in self.columns if c not in row]
+        if missing:
+            raise InputError(f"{prefix}missing column(s): {', '.join(missing)}")
+        out: dict[str, Any] = {}
+        for name in self.columns:
+            text = row[name]
+            if text is None:  # short row from csv.DictReader
+                raise InputError(f"{prefix}column {name!r} is missing from this row")
+            try:
+                out[name] = self.value(name, text)
+            except ValueError as exc:
+                raise InputError(f"{prefix}column {name!r}: {exc}") from None
+        problems = self.errors(out)
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise InputError(f"{prefix}{problems[0]}{more}")
+        return out
+
+    def cell(self, value: Any) -> str:
+        """A typed value as its CSV text (floats by the shortest round-trip ``repr``)."""
+        if value is None:
+            return ""
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, int):
+            return str(value)
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                raise InputError(
+                    f"cannot write non-finite number {value!r} to a {self.what} record"
+                )
+            return repr(value)
+        return str(value)
+
+    def strings(self, record: Mapping[str, Any]) -> dict[str, str]:
+        """A typed record's CSV strings in column order; missing fields become ``""`` and
+        unknown ones raise :class:`InputError`."""
+        unknown = sorted(set(record) - set(self.columns))
+        if unknown:
+            raise InputError(f"unknown {self.what} record field(s): {', '.join(unknown)}")
+        return {c: self.cell(record.get(c)) for c in self.columns}
 
 
-def _parse_value(name: str, text: str) -> Any:
-    return parse_cell(_FIELD_TYPES[name], text)
+TRIAL_ROWS = RowFormat("trial", "trial")
 
 
 def parse_cell(kinds: set[str], text: str) -> Any:
@@ -118,12 +187,12 @@ def parse_cell(kinds: set[str], text: str) -> Any:
 def parse_value(name: str, text: str) -> Any:
     """One CSV cell of column ``name`` as its typed value (what :func:`parse_row` does to
     each cell before validating the record); raises ValueError naming what was expected."""
-    return _parse_value(name, text)
+    return TRIAL_ROWS.value(name, text)
 
 
 def record_errors(record: Mapping[str, Any]) -> list[str]:
     """Return every schema problem of a typed trial record (empty when valid)."""
-    return schemas.errors(dict(record), "trial")
+    return TRIAL_ROWS.errors(record)
 
 
 def planned_errors(record: Mapping[str, Any]) -> list[str]:
@@ -271,38 +340,7 @@ def parse_row(row: Mapping[str, str], *, where: str = "") -> dict[str, Any]:
         Naming the first bad column, when a column is missing or a value is malformed
         or violates ``trial.schema.json``.
     """
-    prefix = f"{where}: " if where else ""
-    missing = [c for c in TRIAL_COLUMNS if c not in row]
-    if missing:
-        raise InputError(f"{prefix}missing column(s): {', '.join(missing)}")
-    out: dict[str, Any] = {}
-    for name in TRIAL_COLUMNS:
-        text = row[name]
-        if text is None:  # short row from csv.DictReader
-            raise InputError(f"{prefix}column {name!r} is missing from this row")
-        try:
-            out[name] = _parse_value(name, text)
-        except ValueError as exc:
-            raise InputError(f"{prefix}column {name!r}: {exc}") from None
-    problems = record_errors(out)
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise InputError(f"{prefix}{problems[0]}{more}")
-    return out
-
-
-def _format_value(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise InputError(f"cannot write non-finite number {value!r} to a trial record")
-        return repr(value)  # shortest string that round-trips
-    return str(value)
+    return TRIAL_ROWS.parse(row, where=where)
 
 
 def format_row(record: Mapping[str, Any]) -> dict[str, str]:
@@ -311,7 +349,4 @@ def format_row(record: Mapping[str, Any]) -> dict[str, str]:
     Missing fields (for example the response fields of a planned trial) become ``""``.
     Keys outside the schema raise :class:`InputError`.
     """
-    unknown = sorted(set(record) - set(TRIAL_COLUMNS))
-    if unknown:
-        raise InputError(f"unknown trial record field(s): {', '.join(unknown)}")
-    return {c: _format_value(record.get(c)) for c in TRIAL_COLUMNS}
+    return TRIAL_ROWS.strings(record)

@@ -14,13 +14,12 @@ This module is what the analysis (:mod:`analysis.thresholds`) reads the rows wit
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 from experiment import schemas
-from experiment.errors import InputError, StorageError
-from experiment.session.records import parse_cell
+from experiment.errors import StorageError
+from experiment.session.records import RowFormat
 
 __all__ = [
     "THRESHOLD_COLUMNS",
@@ -43,38 +42,12 @@ THRESHOLD_RESPONSE_FIELDS: tuple[str, ...] = tuple(_SCHEMA["x-response-fields"])
 THRESHOLD_TASK = "threshold"
 
 
-def _types(name: str) -> set[str]:
-    prop = _SCHEMA["properties"][name]
-    if "type" in prop:
-        t = prop["type"]
-        return set(t) if isinstance(t, list) else {t}
-    return {"null" if v is None else "string" for v in prop.get("enum", [])}
-
-
-_FIELD_TYPES: dict[str, set[str]] = {c: _types(c) for c in THRESHOLD_COLUMNS}
-
-
-def _parse_value(name: str, text: str) -> Any:
-    return parse_cell(_FIELD_TYPES[name], text)
-
-
-def _format_value(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise InputError(f"cannot write non-finite number {value!r} to a threshold record")
-        return repr(value)
-    return str(value)
+_ROWS = RowFormat(_NAME, "threshold")
 
 
 def threshold_record_errors(record: Mapping[str, Any]) -> list[str]:
     """Every schema problem of a typed threshold record (empty when valid)."""
-    return schemas.errors(dict(record), _NAME)
+    return _ROWS.errors(record)
 
 
 def parse_threshold_row(row: Mapping[str, str], *, where: str = "") -> dict[str, Any]:
@@ -85,32 +58,12 @@ def parse_threshold_row(row: Mapping[str, str], *, where: str = "") -> dict[str,
     InputError
         Naming the first bad column.
     """
-    prefix = f"{where}: " if where else ""
-    missing = [c for c in THRESHOLD_COLUMNS if c not in row]
-    if missing:
-        raise InputError(f"{prefix}missing column(s): {', '.join(missing)}")
-    out: dict[str, Any] = {}
-    for name in THRESHOLD_COLUMNS:
-        text = row[name]
-        if text is None:
-            raise InputError(f"{prefix}column {name!r} is missing from this row")
-        try:
-            out[name] = _parse_value(name, text)
-        except ValueError as exc:
-            raise InputError(f"{prefix}column {name!r}: {exc}") from None
-    problems = threshold_record_errors(out)
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise InputError(f"{prefix}{problems[0]}{more}")
-    return out
+    return _ROWS.parse(row, where=where)
 
 
 def threshold_row_strings(record: Mapping[str, Any]) -> dict[str, str]:
     """A typed record's CSV strings in column order (unknown fields raise InputError)."""
-    unknown = sorted(set(record) - set(THRESHOLD_COLUMNS))
-    if unknown:
-        raise InputError(f"unknown threshold record field(s): {', '.join(unknown)}")
-    return {c: _format_value(record.get(c)) for c in THRESHOLD_COLUMNS}
+    return _ROWS.strings(record)
 
 
 def format_threshold_row(record: Mapping[str, Any]) -> dict[str, str]:
