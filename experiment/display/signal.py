@@ -21,12 +21,12 @@ time-signal mode).
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from experiment.display.payload import Int16Payload
 from experiment.errors import InputError
 
 __all__ = ["SignalTable", "sine_burst_um", "make_signal", "INT16_PEAK", "MAX_SIGNAL_SAMPLES"]
@@ -38,7 +38,7 @@ MAX_SIGNAL_SAMPLES = 1 << 25
 
 
 @dataclass(frozen=True)
-class SignalTable:
+class SignalTable(Int16Payload):
     """An int16 time signal sampled at ``rate_hz``, ready for upload.
 
     Parameters
@@ -84,20 +84,6 @@ class SignalTable:
     def dx_um(self) -> float:
         """The sample period in microseconds (BeginUpload's ``dx_um`` field for a signal)."""
         return 1e6 / self.rate_hz
-
-    @property
-    def nbytes(self) -> int:
-        """Size of the samples on the wire (int16)."""
-        return 2 * self.n
-
-    def to_bytes(self) -> bytes:
-        """Samples as little-endian int16 bytes (the upload payload)."""
-        return self.heights.astype("<i2").tobytes()
-
-    @property
-    def crc32(self) -> int:
-        """CRC-32 (zlib) of :meth:`to_bytes`."""
-        return zlib.crc32(self.to_bytes()) & 0xFFFFFFFF
 
     def samples_um(self) -> NDArray[np.float64]:
         """The signal in micrometres."""

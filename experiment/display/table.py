@@ -43,7 +43,6 @@ rendered profile is then continuous everywhere, and the material is endless, as 
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,6 +50,7 @@ from numpy.typing import NDArray
 
 from experiment.codec import dct as _dct
 from experiment.codec.textures import Texture
+from experiment.display.payload import Int16Payload
 from experiment.errors import InputError
 
 #: Version of the table layout and resampling. Bump it whenever a table could change for the
@@ -72,7 +72,7 @@ MAX_TABLE_SAMPLES = 1 << 20
 
 
 @dataclass(frozen=True)
-class DisplayTable:
+class DisplayTable(Int16Payload):
     """An int16 height table on a uniform grid, ready for upload.
 
     Parameters
@@ -120,20 +120,6 @@ class DisplayTable:
     def length_um(self) -> float:
         """Length L = N dx covered by the table, in micrometres."""
         return self.n * self.dx_um
-
-    @property
-    def nbytes(self) -> int:
-        """Size of the heights on the wire (int16, little-endian)."""
-        return 2 * self.n
-
-    def to_bytes(self) -> bytes:
-        """Heights as little-endian int16 bytes (the upload payload)."""
-        return self.heights.astype("<i2").tobytes()
-
-    @property
-    def crc32(self) -> int:
-        """CRC-32 (zlib/IEEE 802.3) of :meth:`to_bytes`, used for the upload's final check."""
-        return zlib.crc32(self.to_bytes()) & 0xFFFFFFFF
 
     def heights_um(self) -> NDArray[np.float64]:
         """Heights in micrometres."""
