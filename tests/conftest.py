@@ -41,3 +41,17 @@ def firmware_build(tmp_path_factory) -> Path:
     from firmware_tools import build
 
     return build(tmp_path_factory.mktemp("firmware"), "all", "lib")
+
+
+@pytest.fixture(scope="session")
+def table():
+    """A display table of a 20,000-sample random walk (10 to 200 mm/s): what the device
+    tests upload and compare bit for bit."""
+    import numpy as np
+
+    from experiment.codec.textures import Texture
+    from experiment.display.table import make_table
+
+    rng = np.random.default_rng(7)
+    tex = Texture(np.cumsum(rng.standard_normal(20000)) * 0.01, dx_um=0.5, name="walk")
+    return make_table(tex, v_min_mm_s=10, v_max_mm_s=200)

@@ -28,6 +28,7 @@ import pytest
 from experiment.display import messages as m
 from experiment.display.emulator import EmulatorConfig, EmulatorCore, Recorder, read_record
 from experiment.display.framing import Frame, FrameDecoder, Garbled, encode_frame
+from experiment.display.table import sample_mirrored
 
 REPO = Path(__file__).resolve().parents[1]
 FIRMWARE = REPO / "firmware"
@@ -437,20 +438,39 @@ def compare_outputs(twin: Twin, record: dict) -> int:
 # ------------------------------------------------------------------ the host build as a process
 
 
-def start_device(binary: Path, *args: str, procs: list) -> tuple[str, subprocess.Popen]:
-    """Start ``vibrotex-device`` and return the URL it prints first (and the process)."""
+def start_process(cmd: list[str], procs: list, what: str) -> tuple[str, subprocess.Popen]:
+    """Start a device process (``vibrotex emulator`` or ``vibrotex-device``) and return the
+    URL it prints first, and the process (appended to ``procs`` for :func:`stop_processes`)."""
     import select
 
-    p = subprocess.Popen(
-        [str(binary), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs.append(p)
     ready, _, _ = select.select([p.stdout], [], [], 20.0)
     if not ready:
-        raise RuntimeError("vibrotex-device did not announce its URL within 20 s")
+        raise RuntimeError(f"{what} did not announce its URL within 20 s")
     url = p.stdout.readline().strip()
     assert url, p.stderr.read()
     return url, p
+
+
+def start_device(binary: Path, *args: str, procs: list) -> tuple[str, subprocess.Popen]:
+    """Start ``vibrotex-device`` and return the URL it prints first (and the process)."""
+    return start_process([str(binary), *args], procs, "vibrotex-device")
+
+
+def check_record(path, table, n_tables=1):
+    """The device's record: every upload bit for bit, and the output rendered by position
+    (within one count; the firmware's fixed-point core rounds half-count ties its own way)."""
+    r = read_record(path)
+    assert len(r["tables"]) == n_tables
+    for t in r["tables"]:
+        assert t["data"] == table.to_bytes()  # bit for bit
+        assert t["n"] == table.n and t["dx_um"] == table.dx_um and t["crc32"] == table.crc32
+    assert r["out"].size > 300  # at least 0.1 s rendered at 3 kHz
+    want = np.rint(sample_mirrored(table.heights, table.dx_um, r["pos_nm"] / 1000.0))
+    playing = r["out"] != 0
+    assert np.max(np.abs(r["out"][playing][:-100] - want[playing][:-100])) <= 1
+    return r
 
 
 def stop_processes(procs: list) -> None:

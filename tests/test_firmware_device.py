@@ -6,8 +6,9 @@ is replayed through the Python emulator at the same refreshes (:func:`firmware_t
 both must have sent the same replies and rendered the same output, sample by sample within
 one count (``compare_outputs`` in firmware_tools gives the reasons for that count; the
 in-process tests in test_firmware_core.py show it happens only at half-count ties). Uploads are
-verified bit for bit; each fault the emulator can inject ends in the same typed error; a silent
-host gets the heartbeat ramp to zero.
+verified bit for bit; a silent host gets the heartbeat ramp to zero. The faults both devices
+share (drops, corruption, a pulled link, a stall, the device check) are tested against both in
+test_device_contract.py.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from experiment.codec.textures import Texture
 from experiment.display import messages as m
 from experiment.display.base import open_display
 from experiment.display.emulator import read_record
-from experiment.display.serial_link import DeviceDisconnected, DeviceFault, DeviceTimeout
+from experiment.display.serial_link import DeviceFault
 from experiment.display.signal import make_signal, sine_burst_um
 from experiment.display.table import make_table
 
@@ -57,13 +58,6 @@ def device(binary):
     procs: list = []
     yield lambda *args: start_device(binary, *args, procs=procs)
     stop_processes(procs)
-
-
-@pytest.fixture(scope="module")
-def table():
-    rng = np.random.default_rng(7)
-    tex = Texture(np.cumsum(rng.standard_normal(20000)) * 0.01, dx_um=0.5, name="walk")
-    return make_table(tex, v_min_mm_s=10, v_max_mm_s=200)
 
 
 def transport_args(transport: str) -> list[str]:
@@ -153,66 +147,6 @@ def test_a_driven_session_replays_identically_through_the_emulator(
     assert fw["out"][-1] == 0  # ramped to zero at the end
 
 
-@pytest.mark.slow
-def test_device_check_passes_at_5_percent_drops_and_corruption(device):
-    url, _ = device("--drop-rate", "0.05", "--corrupt-rate", "0.05", "--seed", "11")
-    proc = subprocess.run(
-        # about drops and corruption: the host build's missed deadlines follow the host's load
-        [*CLI, "device", "check", "--device", url, "--json", "--quiet"]
-        + ["--max-missed-fraction", "1"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    r = json.loads(proc.stdout)
-    assert r["passed"] and r["retries"] > 0 and r["bad_frames_received"] > 0
-    assert r["capabilities"]["name"] == "vibrotex-device"
-    assert r["command_rtt_ms"]["n"] >= 1000 and r["position_to_output_ms"]["n"] >= 1000
-    assert r["upload"]["verified"] == "readback"
-
-
-@pytest.mark.slow
-def test_device_check_over_a_pty(device):
-    url, _ = device("--pty")
-    proc = subprocess.run(
-        # about the link: a time-shared host build misses deadlines as the machine's load says
-        [*CLI, "device", "check", "--device", url, "--json", "--quiet"]
-        + ["--max-missed-fraction", "1"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    r = json.loads(proc.stdout)
-    assert r["passed"] and r["telemetry_records"] >= 1000
-
-
-def test_tcp_disconnect_is_typed_error_then_reconnect_reuploads(device, tmp_path, table):
-    rec = tmp_path / "rec.jsonl"
-    url, p = device("--disconnect-after", "0.6", "--record", str(rec))
-    d = open_display(url)
-    d.open()
-    d.upload(0, table)
-    d.select(0)
-    d.play()
-    t0 = time.monotonic()
-    with pytest.raises(DeviceDisconnected):
-        while time.monotonic() - t0 < 5:
-            d.ping()
-            time.sleep(0.005)
-    assert time.monotonic() - t0 < 0.6 + 2.0
-    assert d.state.startswith("fault")
-    d.reconnect()  # a new connection: tables uploaded again, slot reselected
-    assert d.status()["slot"] == 0
-    d.close()
-    stop(p)
-    r = read_record(rec)
-    assert [t["data"] for t in r["tables"]] == [table.to_bytes()] * 2
-    assert [f["fault"] for f in r["faults"]][:1] == ["link_lost"]
-    assert r["out"][-1] == 0
-
-
 def test_a_second_connection_is_refused_and_the_host_keeps_the_device(device):
     # the emulator's rule (issue 10): one host at a time; an intruder is closed at once
     url, p = device("--listen", "127.0.0.1:0")
@@ -236,42 +170,6 @@ def test_a_second_connection_is_refused_and_the_host_keeps_the_device(device):
     again.close()
     stop(p)
     assert "refused 1 connection(s)" in p.stderr.read()
-
-
-@pytest.mark.slow
-def test_stall_times_out_and_the_output_ends_at_zero(device, tmp_path, table):
-    rec = tmp_path / "rec.jsonl"
-    url, p = device("--stall-ms", "1500", "--stall-after", "0.4", "--record", str(rec))
-    d = open_display(url, heartbeat_ms=0, timeout=0.05, retries=3)
-    d.open()
-    d.upload(0, table)
-    d.select(0)
-    d.play()
-    t0 = time.monotonic()
-    with pytest.raises(DeviceTimeout):
-        while time.monotonic() - t0 < 5:
-            d.ping()
-    assert time.monotonic() - t0 < 0.4 + 1.5
-    time.sleep(1.6)  # the stall ends; the device reads the driver's Stop
-    st = d.status()
-    assert st["state"] == "idle" and st["output"] == 0
-    assert st["missed_deadlines"] > 0  # the frozen refreshes were counted
-    d.close()
-    stop(p)
-    assert read_record(rec)["out"][-1] == 0
-
-
-def test_pty_disconnect_is_a_typed_error(device):
-    url, _ = device("--pty", "--disconnect-after", "0.4")
-    d = open_display(url, heartbeat_ms=0)
-    d.open()
-    t0 = time.monotonic()
-    with pytest.raises(DeviceDisconnected):  # EIO on the pty
-        while time.monotonic() - t0 < 5:
-            d.ping()
-            time.sleep(0.005)
-    assert time.monotonic() - t0 < 0.4 + 2.0
-    d.close()
 
 
 @pytest.mark.parametrize("transport", ["tcp", "pty"])
