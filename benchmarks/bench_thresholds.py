@@ -29,10 +29,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-if __package__ in (None, ""):  # run as a script: make the repository importable
+if __package__ in (None, ""):  # pragma: no cover - run as a plain script (PEP 366)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    __package__ = "benchmarks"
+    import benchmarks  # noqa: F401  (the parent of the relative imports below)
 
-from benchmarks.common import (  # noqa: E402
+from .common import (  # noqa: E402
     REPO,
     Progress,
     bench_parser,

@@ -301,10 +301,11 @@ def observer_sensitivity(_: str | None = None) -> str:
 # --------------------------------------------------------------------------- benchmarks
 
 
-def benchmark(area: str | None) -> str:
-    """``docs/benchmarks/AREA.json`` rendered by the benchmark's own ``report_markdown``."""
+def _benchmark_result(area: str | None, what: str) -> tuple[Any, dict] | str:
+    """The benchmark module of ``area`` and its ``docs/benchmarks/AREA.json``, or the note
+    that says how to measure it (``what``: the generator's name, for the error)."""
     if not area:
-        raise ValueError("the benchmark generator needs an area (codec, device, ...)")
+        raise ValueError(f"the {what} generator needs an area (codec, device, ratequality, ...)")
     path = DOCS / "benchmarks" / f"{area}.json"
     if not path.is_file():
         return (
@@ -313,8 +314,16 @@ def benchmark(area: str | None) -> str:
         )
     from experiment.commands.bench import load_benchmark
 
-    result = json.loads(path.read_text(encoding="utf-8"))
-    text = load_benchmark(area).report_markdown(result)
+    return load_benchmark(area), json.loads(path.read_text(encoding="utf-8"))
+
+
+def benchmark(area: str | None) -> str:
+    """``docs/benchmarks/AREA.json`` rendered by the benchmark's own ``report_markdown``."""
+    found = _benchmark_result(area, "benchmark")
+    if isinstance(found, str):
+        return found
+    module, result = found
+    text = module.report_markdown(result)
     text = re.sub(r"^#{1,2} ", "### ", text, flags=re.M)  # the page owns the top headings
     prov = result.get("provenance", {})
     when = (
@@ -331,19 +340,11 @@ def benchmark(area: str | None) -> str:
 
 def benchmark_plot(area: str | None) -> str:
     """``docs/benchmarks/AREA.json`` drawn by the benchmark's own ``plot_svg``, inline."""
-    if not area:
-        raise ValueError("the benchmark-plot generator needs an area (ratequality, ...)")
-    path = DOCS / "benchmarks" / f"{area}.json"
-    if not path.is_file():
-        return (
-            f'!!! note "Not measured yet"\n    `docs/benchmarks/{area}.json` is not in this '
-            "checkout. Run `make bench` and commit the JSON files it writes.\n"
-        )
-    from experiment.commands.bench import load_benchmark
-
-    result = json.loads(path.read_text(encoding="utf-8"))
-    svg = load_benchmark(area).plot_svg(result)
-    return f'<div class="vibrotex-figure" markdown="0">\n{svg}\n</div>\n'
+    found = _benchmark_result(area, "benchmark-plot")
+    if isinstance(found, str):
+        return found
+    module, result = found
+    return f'<div class="vibrotex-figure" markdown="0">\n{module.plot_svg(result)}\n</div>\n'
 
 
 def demo_results(_: str | None = None) -> str:

@@ -355,3 +355,31 @@ def test_benchmark_module_missing_is_one_line_error() -> None:
 
     with pytest.raises(VibrotexError, match="not installed"):
         benchmark_module("bench_nothing_here")
+
+
+def test_every_benchmark_imports_as_installed(tmp_path) -> None:
+    """Each ``benchmarks/bench_*.py`` imports as the installed package
+    ``experiment._benchmarks`` from outside the checkout (as the wheel, ``vibrotex bench`` and
+    the docs hooks under a plain ``mkdocs`` load them): no import of the checkout's
+    ``benchmarks`` package by name (bench_thresholds did, and failed there)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    names = sorted(p.stem for p in (Path(__file__).parents[1] / "benchmarks").glob("bench_*.py"))
+    assert len(names) >= 8
+    code = (
+        "import sys\n"
+        "from experiment.commands.bench import benchmark_module\n"
+        f"for name in {names!r}:\n"
+        "    m = benchmark_module(name)\n"
+        "    assert m.__name__ == 'experiment._benchmarks.' + name, m.__name__\n"
+        "assert 'benchmarks' not in sys.modules, 'the checkout package was imported'\n"
+        "print('ok')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
