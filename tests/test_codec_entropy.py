@@ -257,9 +257,13 @@ def test_version_2_files_still_decode(name):
     )
 
 
-def test_new_files_are_version_3():
-    data = encode(synthetic("wood"), CodecParams("linear", 14)).data
-    assert data[4] == bitstream.VERSION == 3
+def test_new_files_are_version_3_but_perceptual_ones_version_4():
+    """Version 4 changed only the perceptual side section: the other quantizers' files keep
+    the version 3 bytes (an older decoder still reads them)."""
+    assert bitstream.VERSION == 4 and 4 in bitstream.READABLE_VERSIONS
+    for params in (CodecParams("linear", 14), CodecParams("log", 8), CodecParams("none")):
+        assert encode(synthetic("wood"), params).data[4] == 3
+    assert encode(synthetic("wood"), CodecParams("perceptual", step=1.0)).data[4] == 4
 
 
 def _real() -> Texture:

@@ -4,8 +4,9 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
 
     offset size  field
     0      4     magic b"VTC\\x1a"
-    4      1     format version (3; versions 1 and 2, without the fields marked v2 or v3,
-                 still decode)
+    4      1     format version (4 for the perceptual quantizer, whose side section v4
+                 extends; 3 for the others, whose layout v4 leaves alone; versions 1 and 2,
+                 without the fields marked v2 or v3, still decode)
     5      1     kind: 0 profile, 1 time signal
     6      1     method: 0 none, 1 linear, 2 log, 3 threshold, 4 threshold+linear, 5 threshold+log,
                  6 perceptual (v2)
@@ -36,7 +37,8 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
                  (i - (N-1)/2) slope + offset to sample i; then the log range R in dB of the
                  log quantizer's floor (float64, informative)
     ...    4+Q   quantizer side section (v2): u32 length Q, then Q bytes (the perceptual
-                 quantizer's step table and envelope; empty for the other quantizers)
+                 quantizer's envelope and step table, and from v4 its coded length K_c and
+                 energy codes: :mod:`experiment.codec.perceptual`; empty for the others)
     ...    4+Z   zero-map section: u32 length Z, then Z bytes
     ...    4+S   symbol section: u32 length S, then S bytes
     ...    4     CRC-32 (zlib) of every byte before it
@@ -84,13 +86,18 @@ __all__ = [
     "MAX_EXPANSION",
     "MAX_SAMPLES",
     "check_expansion",
+    "written_version",
 ]
 
 MAGIC = b"VTC\x1a"
-VERSION = 3
+VERSION = 4
 #: Versions this decoder reads (1: before fill2, the side section and the methods, quantizers
-#: and coders marked v2; 2: before the removed-trend field).
-READABLE_VERSIONS = (1, 2, 3)
+#: and coders marked v2; 2: before the removed-trend field; 3: before the perceptual side
+#: section's K_c and energy codes).
+READABLE_VERSIONS = (1, 2, 3, 4)
+#: Files of the other quantizers, whose layout version 4 leaves as it was, are written as
+#: version 3: their bytes stay those of the version 3 codec.
+_UNCHANGED_SINCE_V3 = 3
 METHODS = (
     "none",
     "linear",
@@ -186,10 +193,11 @@ class Header:
 
 
 def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> bytes:
-    """Serialise a header and its sections (version 3) and append the CRC-32."""
+    """Serialise a header and its sections and append the CRC-32: version 4 for the
+    perceptual quantizer (its side section's layout), version 3 for the others."""
     fixed = _FIXED.pack(
         MAGIC,
-        VERSION,
+        written_version(header.quantizer),
         KINDS.index(header.kind),
         METHODS.index(header.method),
         QUANTIZERS.index(header.quantizer),
@@ -233,6 +241,11 @@ def pack(header: Header, zeromap: bytes, symbols: bytes, side: bytes = b"") -> b
         ]
     )
     return body + struct.pack("<I", zlib.crc32(body))
+
+
+def written_version(quantizer: str) -> int:
+    """The version :func:`pack` writes for a quantizer: the oldest whose layout holds it."""
+    return VERSION if quantizer == "perceptual" else _UNCHANGED_SINCE_V3
 
 
 def _pack_trend(header: Header) -> bytes:
@@ -411,7 +424,9 @@ def _check(h: Header) -> None:
         raise CodecError(f"fill level {h.fill - 1} is not a level of this {h.quantizer} quantizer")
     if h.fill2 and (not h.fill or h.fill2 == h.fill or h.fill2 > h.levels):
         raise CodecError(f"second fill level {h.fill2 - 1} without a distinct first fill level")
-    if h.zeromap == "none" and h.m != h.k:
+    # a version 4 perceptual file codes K_c <= K components (its side section says K_c)
+    coded_prefix = h.quantizer == "perceptual" and h.version >= 4
+    if h.zeromap == "none" and h.m != h.k and not coded_prefix:
         raise CodecError(f"no zero map but M={h.m} != K={h.k}")
     if not (math.isfinite(h.spacing) and h.spacing > 0):
         raise CodecError(f"implausible sample spacing {h.spacing!r}")

@@ -14,7 +14,7 @@ forward DCT of the decoded profile runs. ``vibrotex decompress`` still writes th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -92,9 +92,10 @@ def decode_parts(
     """
     header, zbuf, sbuf, side_buf = unpack_all(data)
     check_expansion(header, len(data), max_expansion)
+    if header.quantizer == "perceptual":
+        return _decode_perceptual(header, zbuf, sbuf, side_buf)
     check_section_sizes(header, len(zbuf), len(sbuf))
     k, m = header.k, header.m
-    side = None
     if header.quantizer == "raw":
         pos = read_zeromap(header.zeromap, zbuf, k, m)
         if len(sbuf) != 8 * m:
@@ -104,18 +105,31 @@ def decode_parts(
             raise CodecError("raw spectrum holds NaN or Inf")
         return header, spectrum_of(header, pos, values, None), None
     pos, idx, selector = read_indices(header, zbuf, sbuf)
-    if header.quantizer == "perceptual":
-        side = pq.Side.from_bytes(side_buf, header.n, k)
-        steps = header.step * pq.multipliers(side.steps, k)
-        listed = steps if pos is None else steps[pos]
-        values = pq.dequantize(pq.unzigzag(idx), listed)
-        spectrum = spectrum_of(header, pos, values, selector)
-        spectrum[0] = header.base
-        if not np.all(np.isfinite(spectrum)):
-            raise CodecError("perceptual quantizer parameters give non-finite values")
-        return header, spectrum, side
     values = dequantize_checked(idx, header)
-    return header, spectrum_of(header, pos, values, selector), side
+    return header, spectrum_of(header, pos, values, selector), None
+
+
+def _decode_perceptual(
+    header: Header, zbuf: memoryview, sbuf: memoryview, side_buf: memoryview
+) -> tuple[Header, NDArray[np.float64], pq.Side]:
+    """The perceptual quantizer's spectrum: its side section first (version 4 says K_c, the
+    components the zero map and the symbols cover; the rest of the K are 0)."""
+    k = header.k
+    side = pq.Side.from_bytes(side_buf, header.n, k, header.version)
+    kc = k if side.coded is None else side.coded
+    if header.m > kc or (header.zeromap == "none" and header.m != kc):
+        raise CodecError(f"header stores M={header.m} components of the K_c={kc} coded")
+    coded = header if kc == k else replace(header, k=kc)
+    check_section_sizes(coded, len(zbuf), len(sbuf))
+    pos, idx, selector = read_indices(coded, zbuf, sbuf)
+    steps = header.step * pq.multipliers(side.steps, kc, side.energy)
+    values = pq.dequantize(pq.unzigzag(idx), steps if pos is None else steps[pos])
+    spectrum = np.zeros(k)
+    spectrum[:kc] = spectrum_of(coded, pos, values, selector)
+    spectrum[0] = header.base
+    if not np.all(np.isfinite(spectrum)):
+        raise CodecError("perceptual quantizer parameters give non-finite values")
+    return header, spectrum, side
 
 
 def decode_spectrum(

@@ -24,23 +24,41 @@ Dead-zone mid-tread quantization
     Delta = w sigma_u, the relative step w (``CodecParams.step``, a Weber fraction) times
     sigma_u = sqrt(sum_{k>=1} C_k^2 / N), the RMS of u without its mean;
     q_k = sign(C_k) floor(|C_k| / (Delta W_k) + 1 - theta), theta = ``DEAD_ZONE`` (0.6: a
-    dead zone of 1.2 steps around zero, wider than rounding's 1.0), and
-    C'_k = q_k Delta W_k. The mean C_0 is stored exactly (header ``base``) and never
-    quantized. Symbols are the zig-zag map of q (0, -1, 1, -2, ... to 0, 1, 2, 3, ...), coded
-    by :mod:`experiment.codec.entropy` (banded rANS, or the dead zone as a zero map).
+    dead zone of 1.2 steps around zero, wider than rounding's 1.0). The mean C_0 is stored
+    exactly (header ``base``) and never quantized. Symbols are the zig-zag map of q (0, -1,
+    1, -2, ... to 0, 1, 2, 3, ...), coded by :mod:`experiment.codec.entropy` (rANS, the
+    fixed-length code or Huffman, with the dead zone in the stream or as a zero map).
+Coded length (v4)
+    Only the components up to the last non-zero index, K_c = max{k : q_k != 0} + 1, are
+    coded; K_c..K-1 are 0. On a short texture over the full band (K = N = 20,000) a coarse
+    step leaves a few hundred components below 1 kHz: a zero map or a stream of K_c symbols
+    instead of K is most of the file saved (``docs/explanation/codec-limits.md``).
+Energy per band (v4)
+    With E_b and E'_b the energies sum C_k^2 of band b's components k >= 1 in the original
+    and in q Delta W_k, the code e_b = round(8 log2(E_b / E'_b)) in -8..7 (0 where either
+    is 0), and C'_k = q_k Delta W_k G_b with G_b = 2^(e_b / 16): the decoder gives each band
+    the original's energy within 1/32 octave in amplitude (the dead zone and the grid take
+    energy away, and the skin feels a band's energy against its Weber fraction; the
+    energy-preservation principle of the CELT layer of Opus, RFC 6716). Only for a signal in a physical
+    unit (a profile, or a time signal the threshold curve can be placed against): on the
+    unitless real recording it costs ST-SIM, whose goal binds there.
 
 The constants were chosen by measurement on the real recording (ST-SIM at 8 kHz, band limit
 none; ``benchmarks/bench_ratequality.py``): alpha in [0.2, 0.3], gamma in [0.5, 0.75] and
 theta in [0.6, 0.7] each give the smallest file at ST-SIM 0.95, about 15 % below a flat step
 without envelope.
 
-Side section layout (``.vtc`` v2, the quantizer side section)::
+Side section layout (``.vtc`` v2-v4, the quantizer side section)::
 
     varint block length (samples), varint J (envelope blocks; 0 and block 0: no envelope,
-    g = 1), J x int8 gain codes, then the step table of the B bands (B follows from K):
-    u8 mode 0 and B x u8 codes, or mode 1, the first code (u8) and B - 1 signed 4-bit deltas
-    packed two a byte, high nibble first. A signal of fewer than 8 envelope blocks (a
-    20,000-sample profile played at 50 mm/s spans 4) has no envelope.
+    g = 1), J x int8 gain codes,
+    (v4) varint K_c (1..K), then the energy table: u8 0 (none: G_b = 1), or 1 and the B
+    codes e_b as signed 4-bit values, two a byte, high nibble first,
+    then the step table of the B bands (B follows from K_c in v4, from K before): u8 mode 0
+    and B x u8 codes, or mode 1, the first code (u8) and B - 1 signed 4-bit deltas packed
+    two a byte, high nibble first. The bands of K_c are those of K below K_c (the last one
+    cut at K_c), so the v4 table is the first B entries of K's. A signal of fewer than 8
+    envelope blocks (a 20,000-sample profile played at 50 mm/s spans 4) has no envelope.
 """
 
 from __future__ import annotations
@@ -59,8 +77,13 @@ __all__ = [
     "DEAD_ZONE",
     "ENVELOPE_S",
     "GAMMA",
+    "LAYOUT_VERSION",
     "MAX_INDEX",
+    "Plan",
     "Side",
+    "coded_length",
+    "energy_codes",
+    "plan",
     "band_edges",
     "envelope_codes",
     "gain",
@@ -85,32 +108,43 @@ DEAD_ZONE = 0.6
 MAX_INDEX = 32767
 _GAIN_STEPS_PER_OCTAVE = 8
 _STEP_CODES_PER_DB = 4
+_ENERGY_CODES_PER_OCTAVE = 16
+#: The ``.vtc`` version whose side section holds K_c and the energy codes.
+LAYOUT_VERSION = 4
 
 
 @dataclass(frozen=True)
 class Side:
-    """The perceptual quantizer's side information (the file's quantizer side section)."""
+    """The perceptual quantizer's side information (the file's quantizer side section).
+
+    ``coded`` is K_c, the components the symbol section codes (those from K_c to K - 1 are
+    0; None: all K, the layout of versions 2 and 3); ``steps`` holds the codes of the bands
+    of K_c (of K without ``coded``) and ``energy`` their energy codes (None: no correction).
+    """
 
     block: int  # envelope block length in samples
     gains: NDArray[np.int64]  # J int8 envelope codes
     steps: NDArray[np.int64]  # B u8 step codes of the half-octave bands
+    coded: int | None = None  # K_c (version 4)
+    energy: NDArray[np.int64] | None = None  # B energy codes in -8..7 (version 4)
 
     @property
     def has_envelope(self) -> bool:
         return self.gains.size > 0
 
     def to_bytes(self) -> bytes:
-        return b"".join(
-            [
-                varints(np.array([self.block, self.gains.size])),
-                self.gains.astype(np.int8).tobytes(),
-                _pack_steps(self.steps),
-            ]
-        )
+        parts = [
+            varints(np.array([self.block, self.gains.size])),
+            self.gains.astype(np.int8).tobytes(),
+        ]
+        if self.coded is not None:
+            parts += [varints(np.array([self.coded])), _pack_energy(self.energy)]
+        return b"".join([*parts, _pack_steps(self.steps)])
 
     @classmethod
-    def from_bytes(cls, buf: memoryview, n: int, k: int) -> Side:
-        """Parse and check the side section of an N-sample signal with K in-band components."""
+    def from_bytes(cls, buf: memoryview, n: int, k: int, version: int = LAYOUT_VERSION) -> Side:
+        """Parse and check the side section of an N-sample signal with K in-band components
+        (``version``: the file's; before :data:`LAYOUT_VERSION` without K_c and energy codes)."""
         (block, count), off = read_varints(buf, 0, 2)
         if count == 0:
             if block != 0:
@@ -120,8 +154,54 @@ class Side:
         if off + count > len(buf):
             raise CodecError("truncated perceptual envelope")
         gains = np.frombuffer(buf, np.int8, count=count, offset=off).astype(np.int64)
-        steps = _unpack_steps(buf, off + count, band_edges(k).size - 1)
-        return cls(block=int(block), gains=gains, steps=steps)
+        off += count
+        if version < LAYOUT_VERSION:
+            steps = _unpack_steps(buf, off, band_edges(k).size - 1)
+            return cls(block=int(block), gains=gains, steps=steps)
+        (coded,), off = read_varints(buf, off, 1)
+        if not 1 <= coded <= k:
+            raise CodecError(f"perceptual quantizer codes {coded} of K={k} components")
+        bands = band_edges(int(coded)).size - 1
+        energy, off = _unpack_energy(buf, off, bands)
+        steps = _unpack_steps(buf, off, bands)
+        return cls(block=int(block), gains=gains, steps=steps, coded=int(coded), energy=energy)
+
+
+def _pack_energy(energy: NDArray[np.int64] | None) -> bytes:
+    """The energy table: u8 0 (none), or 1 and the B codes as signed 4-bit values, two a
+    byte, high nibble first."""
+    if energy is None or not energy.any():
+        return bytes([0])
+    return bytes([1]) + _nibbles(energy)
+
+
+def _unpack_energy(buf: memoryview, off: int, bands: int) -> tuple[NDArray[np.int64] | None, int]:
+    """Inverse of :func:`_pack_energy`: the codes (None for none) and the offset after them."""
+    if off >= len(buf) or buf[off] > 1:
+        raise CodecError("perceptual energy table missing or of an unknown kind")
+    if buf[off] == 0:
+        return None, off + 1
+    nbytes = (bands + 1) // 2
+    if off + 1 + nbytes > len(buf):
+        raise CodecError("truncated perceptual energy table")
+    return _read_nibbles(buf, off + 1, bands), off + 1 + nbytes
+
+
+def _nibbles(values: NDArray[np.int64]) -> bytes:
+    """Signed 4-bit values (-8..7), two a byte, high nibble first, the last padded with 0."""
+    nib = (values & 0xF).astype(np.uint8)
+    if nib.size % 2:
+        nib = np.append(nib, np.uint8(0))
+    return ((nib[0::2] << 4) | nib[1::2]).tobytes()
+
+
+def _read_nibbles(buf: memoryview, off: int, count: int) -> NDArray[np.int64]:
+    """Inverse of :func:`_nibbles`: ``count`` signed values from ``off``."""
+    nbytes = (count + 1) // 2
+    packed = np.frombuffer(buf, np.uint8, count=nbytes, offset=off)
+    nib = np.empty(2 * nbytes, np.int64)
+    nib[0::2], nib[1::2] = packed >> 4, packed & 0xF
+    return np.where(nib >= 8, nib - 16, nib)[:count]
 
 
 def _pack_steps(steps: NDArray[np.int64]) -> bytes:
@@ -130,10 +210,7 @@ def _pack_steps(steps: NDArray[np.int64]) -> bytes:
     d = np.diff(steps)
     if d.size == 0 or np.any(d < -8) or np.any(d > 7):
         return bytes([0]) + steps.astype(np.uint8).tobytes()
-    nib = (d & 0xF).astype(np.uint8)
-    if nib.size % 2:
-        nib = np.append(nib, np.uint8(0))
-    return bytes([1, int(steps[0])]) + ((nib[0::2] << 4) | nib[1::2]).tobytes()
+    return bytes([1, int(steps[0])]) + _nibbles(d)
 
 
 def _unpack_steps(buf: memoryview, off: int, bands: int) -> NDArray[np.int64]:
@@ -148,10 +225,7 @@ def _unpack_steps(buf: memoryview, off: int, bands: int) -> NDArray[np.int64]:
     nbytes = (bands - 1 + 1) // 2
     if mode != 1 or bands < 2 or off + 2 + nbytes != len(buf):
         raise CodecError(f"perceptual step table does not hold {bands} bands")
-    packed = np.frombuffer(buf, np.uint8, count=nbytes, offset=off + 2)
-    nib = np.empty(2 * nbytes, np.int64)
-    nib[0::2], nib[1::2] = packed >> 4, packed & 0xF
-    d = np.where(nib >= 8, nib - 16, nib)[: bands - 1]
+    d = _read_nibbles(buf, off + 2, bands - 1)
     steps = np.concatenate([[buf[off + 1]], d]).cumsum()
     if steps.min() < 0 or steps.max() > 255:
         raise CodecError("perceptual step table outside 0..255")
@@ -242,11 +316,75 @@ def step_codes(
     return np.clip(codes, 0, 255).astype(np.int64)
 
 
-def multipliers(steps: NDArray[np.int64], k: int) -> NDArray[np.float64]:
-    """W_k = 10^(s_b / 80) of every component 0..K-1 from the band codes."""
+def multipliers(
+    steps: NDArray[np.int64], k: int, energy: NDArray[np.int64] | None = None
+) -> NDArray[np.float64]:
+    """W_k = 10^(s_b / 80) of every component 0..K-1 from the band codes, times the band's
+    energy correction G_b = 2^(e_b / 16) where there are energy codes."""
     edges = band_edges(k)
     w = np.power(10.0, steps.astype(np.float64) / (20.0 * _STEP_CODES_PER_DB))
+    if energy is not None:
+        w = w * np.exp2(energy.astype(np.float64) / _ENERGY_CODES_PER_OCTAVE)
     return np.repeat(w, np.diff(edges))
+
+
+def coded_length(q: NDArray[np.int64]) -> int:
+    """K_c: one past the last non-zero index (at least 1, the mean)."""
+    nz = np.flatnonzero(q)
+    return int(nz[-1]) + 1 if nz.size else 1
+
+
+def energy_codes(c: NDArray[np.float64], rec: NDArray[np.float64], kc: int) -> NDArray[np.int64]:
+    """Energy codes e_b = round(8 log2(E_b / E'_b)), clipped to -8..7, of the bands of K_c.
+
+    E_b and E'_b are the energies sum C_k^2 of the original and of the dequantized
+    components k >= 1 of band b; e_b = 0 where either is 0 (a band the dead zone empties
+    has nothing to scale). The decoder scales the band by G_b = 2^(e_b / 16), so that its
+    energy is the original's within a sixteenth of an octave in amplitude, as far as the
+    clipping allows.
+    """
+    edges = band_edges(kc)
+    e_orig = np.add.reduceat(np.concatenate([[0.0], c[1:kc] ** 2]), edges[:-1])
+    e_rec = np.add.reduceat(np.concatenate([[0.0], rec[1:kc] ** 2]), edges[:-1])
+    ok = (e_orig > 0) & (e_rec > 0)
+    ratio = np.where(ok, e_orig, 1.0) / np.where(ok, e_rec, 1.0)
+    codes = np.round(_ENERGY_CODES_PER_OCTAVE / 2.0 * np.log2(ratio))
+    return np.clip(codes, -8, 7).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The perceptual quantizer's output: side information, the K_c indices (q_0 = 0: the
+    mean travels in the header) and the K_c reconstruction steps Delta W_k G_b."""
+
+    side: Side
+    q: NDArray[np.int64]
+    steps: NDArray[np.float64]
+
+
+def plan(
+    c: NDArray[np.float64],
+    delta: float,
+    step_table: NDArray[np.int64],
+    block: int = 0,
+    envelope: NDArray[np.int64] | None = None,
+    *,
+    energy: bool = True,
+) -> Plan:
+    """Quantize the K components ``c`` of u = x / g with steps Delta W_k (``step_table``:
+    the codes of the bands of K), keep the first K_c (:func:`coded_length`), and, with
+    ``energy``, fit the bands' energy codes (:func:`energy_codes`) to what the decoder will
+    reconstruct (without: no energy table, C' = q Delta W_k as before)."""
+    k = c.size
+    q = np.zeros(k, np.int64)
+    q[1:] = quantize(c[1:], delta * multipliers(step_table, k)[1:])
+    kc = coded_length(q)
+    table = step_table[: band_edges(kc).size - 1]  # the bands of K_c: a prefix of K's
+    rec = dequantize(q[:kc], delta * multipliers(table, kc))
+    codes = energy_codes(c, rec, kc) if energy else None
+    env = np.zeros(0, np.int64) if envelope is None else envelope
+    side = Side(block=block, gains=env, steps=table, coded=kc, energy=codes)
+    return Plan(side=side, q=q[:kc], steps=delta * multipliers(table, kc, codes))
 
 
 def quantize(

@@ -478,21 +478,20 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     # without a physical unit takes the curve as it stands, as a displacement
     shaped = texture.kind == "profile" or texture.unit in units.PHYSICAL_UNITS
     thr = scene_threshold_db(texture if shaped else replace(texture, unit="um"), k, params)
-    side = pq.Side(block=block, gains=gains, steps=pq.step_codes(thr, k))
     sigma = pq.sigma(c, n)
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
     # a constant signal (its AC part at the round-off floor): every step above its components
     assert params.step is not None  # CodecParams requires a step for the perceptual method
     delta = float(params.step) * sigma if sigma > floor else 1.0 + abs(float(c[0]))
-    steps = delta * pq.multipliers(side.steps, k)
-    q = np.zeros(k, np.int64)
-    q[1:] = pq.quantize(c[1:], steps[1:])  # the mean travels exactly in the header
-    z = pq.zigzag(q)
+    # the bands' energy is kept where the level can be felt against the curve (a unit)
+    plan = pq.plan(c, delta, pq.step_codes(thr, k), block, gains, energy=shaped)
+    kc = plan.q.size  # components K_c..K-1 are zero: not coded (the side section says K_c)
+    z = pq.zigzag(plan.q)
     levels = max(2, int(z.max()) + 1)
-    mask = np.ones(k, dtype=bool)
-    coded = code_indices(z, mask, levels, params.entropy, zero_level=0)
+    coded = code_indices(z, np.ones(kc, dtype=bool), levels, params.entropy, zero_level=0)
     qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
-    listed, listed_mask = coded.idx, coded.mask
+    listed, listed_mask = coded.idx, np.zeros(k, dtype=bool)
+    listed_mask[:kc] = coded.mask
     return _Stage(
         qp,
         coded.entropy,
@@ -502,9 +501,9 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
         listed_mask,
         int(listed.size),
         coded.fill,
-        side=side,
-        stored_fn=lambda: pq.dequantize(pq.unzigzag(listed), steps[listed_mask]),
-        bound_fn=lambda: stream_entropy_bits(z, mask, levels),
+        side=plan.side,
+        stored_fn=lambda: pq.dequantize(pq.unzigzag(listed), plan.steps[coded.mask]),
+        bound_fn=lambda: stream_entropy_bits(np.pad(z, (0, k - kc)), np.ones(k, bool), levels),
     )
 
 
