@@ -39,9 +39,9 @@ Energy per band (v4)
     is 0), and C'_k = q_k Delta W_k G_b with G_b = 2^(e_b / 16): the decoder gives each band
     the original's energy within 1/32 octave in amplitude (the dead zone and the grid take
     energy away, and the skin feels a band's energy against its Weber fraction; the
-    energy-preservation principle of the CELT layer of Opus, RFC 6716). Only for a signal in a physical
-    unit (a profile, or a time signal the threshold curve can be placed against): on the
-    unitless real recording it costs ST-SIM, whose goal binds there.
+    energy-preservation principle of the CELT layer of Opus, RFC 6716). Only for a signal
+    in a physical unit (a profile, or a time signal the threshold curve can be placed
+    against): on the unitless real recording it costs ST-SIM, whose goal binds there.
 
 The constants were chosen by measurement on the real recording (ST-SIM at 8 kHz, band limit
 none; ``benchmarks/bench_ratequality.py``): alpha in [0.2, 0.3], gamma in [0.5, 0.75] and
