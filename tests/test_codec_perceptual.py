@@ -282,3 +282,41 @@ def test_version_3_perceptual_files_still_decode(name):
     assert dec.side.has_envelope == meta["envelope"]
     np.testing.assert_array_equal(dec.spectrum, np.load(V3 / "spectra.npz")[name])
     assert (dec.texture.n, dec.header.k, len(data)) == (meta["n"], meta["k"], meta["bytes"])
+
+
+def _smallest_undetectable_linear(tex: Texture) -> tuple[int, str]:
+    """The smallest file of the linear quantizers (paper and mid-tread, L up to 64, full
+    band) that the simulated observer cannot tell from the original (D < 1)."""
+    from experiment.session.observer import perceived_difference
+
+    best: tuple[int, str] | None = None
+    for quantizer, lowest in (("paper", 2), ("midtread", 3)):
+        for levels in range(lowest, 65):
+            data = encode(
+                tex, CodecParams("linear", levels, quantizer=quantizer, skin_limit_hz=None)
+            ).data
+            if best is not None and len(data) >= best[0]:
+                continue
+            if perceived_difference(tex, decode(data).texture) < 1.0:
+                best = (len(data), f"{quantizer} L={levels}")
+    assert best is not None
+    return best
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["wood", "sandpaper", "leather"])
+def test_undetectable_at_the_smallest_size_the_linear_quantizers_reach_unnoticed(name):
+    """Issue 13 goal: at the size of the smallest file of the linear quantizers that the
+    simulated observer cannot detect (every L scanned, not bisected), the perceptual file
+    that rate control fits into it (``size:``) is not detectable either."""
+    from experiment.codec import ratecontrol
+    from experiment.session.observer import perceived_difference
+
+    tex = synthetic(name, 0)
+    floor, which = _smallest_undetectable_linear(tex)
+    target = ratecontrol.Target("size", 100.0 * floor / (2 * tex.n))
+    out = ratecontrol.search(tex, CodecParams("perceptual", step=1.0, skin_limit_hz=None), target)
+    data = encode(tex, out.params).data
+    assert len(data) <= floor
+    d = perceived_difference(tex, decode(data).texture)
+    assert d < 1.0, f"{name}: D = {d:.2f} at {len(data)} bytes (floor {floor}, {which})"
