@@ -141,6 +141,11 @@ def _measure(texture: Any, params: Any) -> dict[str, Any]:
         "spqi": rep.quality.spqi,
         "snr_db": rep.errors.as_dict()["snr_db"],
         "coder": rep.encoded.stats.entropy_coder,
+        # where the bytes go: header (with the side section), side section, zero map, symbols
+        "header_bytes": rep.encoded.stats.header_bytes,
+        "side_bytes": rep.encoded.stats.side_bytes,
+        "zeromap_bytes": rep.encoded.stats.zeromap_bytes,
+        "payload_bytes": rep.encoded.stats.payload_bytes,
     }
     if texture.kind == "profile":
         from experiment.session.observer import perceived_difference
@@ -303,7 +308,17 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
                 entry["perceptual_undetectable_vs_best_other"] = (
                     perc["undetectable"]["ratio"] / floor
                 )
+        at_floor = result.get("perceptual_at_floor", {}).get(t)
+        if at_floor is not None:
+            entry["perceptual_at_floor"] = at_floor
         out[t] = entry
+    floors = result.get("perceptual_at_floor", {})
+    if floors:
+        out["goal_synthetic_perceptual"] = {
+            "goal": "D < 1 at the smallest size any other method reaches with D < 1",
+            "observer_d": {t: v.get("observer_d") for t, v in floors.items()},
+            "met": all(v.get("undetectable", False) for v in floors.values()),
+        }
     real = result["textures"].get(Path(REAL_FILE).stem)
     if real:
         perc = next((r for r in real if r["method"] == "perceptual"), None)
@@ -413,6 +428,13 @@ def _summary_lines(summ: dict[str, Any]) -> list[str]:
         elif at is not None:
             text += f"; perceptual cannot fit {100 * at['floor_ratio']:.2f} %"
         lines.append(text + ".")
+    g = summ.get("goal_synthetic_perceptual")
+    if g:
+        ds = ", ".join(f"{t} {d:.2f}" for t, d in g["observer_d"].items() if d is not None)
+        lines.append(
+            f"- goal ({g['goal']}, synthetic profiles, perceptual): D = {ds}: "
+            f"{'met' if g['met'] else 'NOT met'}."
+        )
     g = summ.get("goal_real_perceptual")
     if g:
         lines.append(
