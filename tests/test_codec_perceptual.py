@@ -12,6 +12,7 @@ from experiment.codec import perceptual as pq
 from experiment.codec.bitstream import unpack_all
 from experiment.codec.dct import dct, idct
 from experiment.codec.pipeline import CodecParams, band_limit, compress, decode, encode
+from experiment.codec.rans import varints
 from experiment.codec.scene import scene_threshold_db
 from experiment.codec.textures import Texture, synthetic
 from experiment.errors import CodecError
@@ -320,3 +321,44 @@ def test_undetectable_at_the_smallest_size_the_linear_quantizers_reach_unnoticed
     assert len(data) <= floor
     d = perceived_difference(tex, decode(data).texture)
     assert d < 1.0, f"{name}: D = {d:.2f} at {len(data)} bytes (floor {floor}, {which})"
+
+
+def _resealed(body: bytearray) -> bytes:
+    import struct
+    import zlib
+
+    return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
+
+
+def test_tampered_version_4_fields_are_refused():
+    """K_c beyond K, M beyond K_c, a stream of K_c symbols with another M, an unknown energy
+    table kind, and a version 4 side section read as version 3: one-line CodecErrors."""
+    tex = synthetic("leather")
+    enc = encode(tex, CodecParams("perceptual", step=2.0, skin_limit_hz=None))
+    data = enc.data
+    h, z, s, side = unpack_all(data)
+    assert h.version == 4 and enc.side is not None and enc.side.coded is not None
+    start = data.index(bytes(side))
+    k_at = start + len(varints(np.array([enc.side.block, enc.side.gains.size])))
+    kc_len = len(varints(np.array([enc.side.coded])))
+    body = bytearray(data[:-4])
+    from dataclasses import replace
+
+    from experiment.codec.bitstream import pack
+
+    beyond = replace(enc.side, coded=h.k + 1).to_bytes()
+    with pytest.raises(CodecError, match=f"codes {h.k + 1} of K={h.k}"):
+        decode(pack(h, bytes(z), bytes(s), beyond))
+    bad = bytearray(body)
+    bad[k_at + kc_len] = 7  # energy table kind
+    with pytest.raises(CodecError, match="energy table"):
+        decode(_resealed(bad))
+    bad = bytearray(body)
+    bad[4] = 3  # the same bytes read as version 3: the side section does not parse
+    with pytest.raises(CodecError):
+        decode(_resealed(bad))
+    bad = bytearray(body)
+    struct_m = 20  # offset of M in the fixed header
+    bad[struct_m : struct_m + 4] = (enc.side.coded + 1).to_bytes(4, "little")
+    with pytest.raises(CodecError):
+        decode(_resealed(bad))
