@@ -13,7 +13,7 @@ Layout (all integers little-endian; see ``docs/reference/vtc.md``)::
     7      1     quantizer: 0 raw float64, 1 linear (paper), 2 linear (mid-tread), 3 log,
                  4 perceptual dead-zone mid-tread (v2)
     8      1     entropy coder of the symbol section: 0 raw, 1 canonical Huffman, 2 fixed
-                 length, 3 rANS (v2)
+                 length, 3 rANS (v2), 4 geometric model a band (v4, perceptual)
     9      1     zero map: 0 none, 1 bitmap, 2 run lengths of the stored positions,
                  3 run lengths of the zeroed positions (both Huffman coded)
     10     2     fill: 0 = components the zero map leaves out are 0; f > 0 = they take the
@@ -108,7 +108,7 @@ METHODS = (
     "perceptual",
 )
 QUANTIZERS = ("raw", "paper", "midtread", "log", "perceptual")
-ENTROPY = ("raw", "huffman", "fixed", "rans")
+ENTROPY = ("raw", "huffman", "fixed", "rans", "geometric")
 #: Enumeration values a version-1 file may hold (method, quantizer, entropy coder).
 _V1_LIMITS = (6, 4, 3)
 ZEROMAPS = ("none", "bitmap", "runlength", "zeroruns")
@@ -426,6 +426,8 @@ def _check(h: Header) -> None:
         raise CodecError(f"second fill level {h.fill2 - 1} without a distinct first fill level")
     # a version 4 perceptual file codes K_c <= K components (its side section says K_c)
     coded_prefix = h.quantizer == "perceptual" and h.version >= 4
+    if h.entropy == "geometric" and not (coded_prefix and h.zeromap == "none" and not h.fill):
+        raise CodecError("the geometric coder codes only a version 4 perceptual stream, whole")
     if h.zeromap == "none" and h.m != h.k and not coded_prefix:
         raise CodecError(f"no zero map but M={h.m} != K={h.k}")
     if not (math.isfinite(h.spacing) and h.spacing > 0):

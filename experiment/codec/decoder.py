@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
+from experiment.codec import geometric
 from experiment.codec import perceptual as pq
 from experiment.codec.bitstream import MAX_EXPANSION, Header, check_expansion, unpack_all
 from experiment.codec.detrend import Trend, restore_trend
@@ -121,7 +122,10 @@ def _decode_perceptual(
         raise CodecError(f"header stores M={header.m} components of the K_c={kc} coded")
     coded = header if kc == k else replace(header, k=kc)
     check_section_sizes(coded, len(zbuf), len(sbuf))
-    pos, idx, selector = read_indices(coded, zbuf, sbuf)
+    if header.entropy == "geometric":  # every one of the K_c indices, in one stream
+        pos, idx, selector = None, geometric.decode(sbuf, header.levels, kc), None
+    else:
+        pos, idx, selector = read_indices(coded, zbuf, sbuf)
     steps = header.step * pq.multipliers(side.steps, kc, side.energy)
     values = pq.dequantize(pq.unzigzag(idx), steps if pos is None else steps[pos])
     spectrum = np.zeros(k)

@@ -42,8 +42,8 @@ from numpy.typing import NDArray
 from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
+from experiment.codec import geometric, units
 from experiment.codec import perceptual as pq
-from experiment.codec import units
 from experiment.codec.bitstream import METHODS, Header, pack
 from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
 from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
@@ -489,6 +489,7 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     z = pq.zigzag(plan.q)
     levels = max(2, int(z.max()) + 1)
     coded = code_indices(z, np.ones(kc, dtype=bool), levels, params.entropy, zero_level=0)
+    coded = geometric.choose(z, levels, coded, params.entropy)  # short streams: no tables
     qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
     listed, listed_mask = coded.idx, np.zeros(k, dtype=bool)
     listed_mask[:kc] = coded.mask
