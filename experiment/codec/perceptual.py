@@ -27,7 +27,9 @@ Dead-zone mid-tread quantization
     dead zone of 1.2 steps around zero, wider than rounding's 1.0). The mean C_0 is stored
     exactly (header ``base``) and never quantized. Symbols are the zig-zag map of q (0, -1,
     1, -2, ... to 0, 1, 2, 3, ...), coded by :mod:`experiment.codec.entropy` (rANS, the
-    fixed-length code or Huffman, with the dead zone in the stream or as a zero map).
+    fixed-length code or Huffman, with the dead zone in the stream or as a zero map) or, a
+    short stream, by :mod:`experiment.codec.geometric` (a two-parameter model a band),
+    whichever is smallest.
 Coded length (v4)
     Only the components up to the last non-zero index, K_c = max{k : q_k != 0} + 1, are
     coded; K_c..K-1 are 0. On a short texture over the full band (K = N = 20,000) a coarse
