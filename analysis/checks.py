@@ -18,6 +18,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import pandas as pd
 
 from experiment.errors import InputError
@@ -38,16 +39,30 @@ __all__ = [
 
 def completed_rows(df: pd.DataFrame) -> pd.DataFrame:
     """One row per trial of a session's records: its completed row, or (for a trial never
-    completed) its last presentation; with a boolean column ``rated``. File order is kept."""
-    df = df.assign(rated=df["status"].eq("completed") & df["rating"].notna())
-    last = df.sort_values("rated", kind="stable").groupby("trial", sort=False).tail(1)
-    return last.sort_index()
+    completed) its last presentation; with a boolean column ``rated``. File order is kept.
+
+    Picked with numpy (one sort of ``(trial, rated, position)``, the last of each trial),
+    the rows pandas' stable sort by ``rated`` and ``groupby("trial").tail(1)`` would pick."""
+    rated = (df["status"].eq("completed") & df["rating"].notna()).to_numpy(bool)
+    df = df.assign(rated=rated)
+    if df.empty:
+        return df
+    codes = pd.factorize(df["trial"], use_na_sentinel=False)[0]
+    pos = np.arange(codes.size)
+    order = np.lexsort((pos, rated, codes))
+    sorted_codes = codes[order]
+    last = order[np.append(sorted_codes[1:] != sorted_codes[:-1], True)]
+    return df.iloc[np.sort(last)]
 
 
 def not_completed_counts(df: pd.DataFrame) -> dict[str, int]:
     """Non-practice presentations that were not completed, by status (skipped, timeout ...)."""
-    rows = df[~df["is_practice"].astype(bool) & df["status"].ne("completed")]
-    return {str(k): int(v) for k, v in rows["status"].value_counts().sort_index().items()}
+    status = df["status"].to_numpy(dtype=object)
+    mask = ~df["is_practice"].astype(bool).to_numpy() & (status != "completed")
+    if not mask.any():
+        return {}
+    counts = Counter(str(v) for v in status[mask] if isinstance(v, str))
+    return {k: counts[k] for k in sorted(counts)}
 
 
 def skip_notes(sessions: Sequence[SessionFile]) -> list[str]:

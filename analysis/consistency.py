@@ -69,11 +69,17 @@ def _record(df: pd.DataFrame, pos: int) -> dict[str, Any]:
 def _combos(df: pd.DataFrame) -> tuple[np.ndarray, list[dict[str, Any]]]:
     """The distinct (condition, texture, method, levels, shift) of the rows: each row's
     combination number and each combination's first record (a session holds a few dozen
-    combinations, so the per-row checks run once per combination, not once per row)."""
-    groups = df.groupby(_COMBO, dropna=False, sort=False)
-    codes = groups.ngroup().to_numpy()
+    combinations, so the per-row checks run once per combination, not once per row).
+
+    The records hold the :data:`_COMBO` columns only, read column by column (a row of the
+    whole frame, ``df.iloc[pos]``, costs a cross-section of every column)."""
+    codes = np.zeros(len(df), dtype=np.int64)
+    for k in _COMBO:  # one code per combination, numbered in order of first appearance
+        col = pd.factorize(df[k], use_na_sentinel=False)[0]
+        codes = pd.factorize(codes * (int(col.max(initial=0)) + 1) + col)[0]
     firsts = np.unique(codes, return_index=True)[1]
-    return codes, [_record(df, int(i)) for i in firsts]
+    columns = {k: df[k].to_numpy(dtype=object)[firsts] for k in _COMBO}
+    return codes, [{k: _plain(columns[k][j]) for k in _COMBO} for j in range(firsts.size)]
 
 
 def _first(mask: np.ndarray) -> int | None:

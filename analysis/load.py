@@ -226,12 +226,16 @@ except ImportError:  # pragma: no cover - only before experiment.session.records
 
 def _check_identity(path: Path, df: pd.DataFrame) -> tuple[str, str, int]:
     """Every row must name the same study/subject/session, agreeing with the file name."""
-    keys = {
-        (str(st), str(sj), int(se))
-        for st, sj, se in df[["study", "subject", "session"]]
-        .drop_duplicates()
-        .itertuples(index=False)
-    }
+    cols = [df[c].to_numpy() for c in ("study", "subject", "session")]
+    if all(bool((c == c[0]).all()) for c in cols):  # the usual case, without a drop_duplicates
+        keys = {(str(cols[0][0]), str(cols[1][0]), int(cols[2][0]))}
+    else:
+        keys = {
+            (str(st), str(sj), int(se))
+            for st, sj, se in df[["study", "subject", "session"]]
+            .drop_duplicates()
+            .itertuples(index=False)
+        }
     if len(keys) > 1:
         shown = ", ".join(f"{s}/{p}/{n}" for s, p, n in sorted(keys)[:3])
         raise InputError(f"rows name more than one study/subject/session ({shown})")

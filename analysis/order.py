@@ -36,6 +36,7 @@ from analysis.ttest import paired_ttest
 __all__ = ["OrderEffect", "order_effects"]
 
 _FIRST = ("reference_first", "compressed_first")
+_EMPTY = pd.DataFrame(columns=list(_FIRST), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -63,12 +64,21 @@ class OrderEffect:
         return dict(self.__dict__)
 
 
-def _per_participant(rows: pd.DataFrame) -> pd.DataFrame:
-    """subject x pair_order table of mean ratings, only participants with both orders."""
-    wide = rows.pivot_table(index="subject", columns="pair_order", values="rating", aggfunc="mean")
+def _all_per_participant(comp: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Condition -> subject x pair_order table of mean ratings, only participants who met
+    both orders, for every condition of ``comp`` from one grouped mean (not one pivot
+    table per condition)."""
+    means = comp.groupby(["condition", "subject", "pair_order"], sort=True)["rating"].mean()
+    wide = means.unstack("pair_order")
     if not all(c in wide.columns for c in _FIRST):
-        return wide.iloc[0:0]
-    return wide[list(_FIRST)].dropna()
+        return {}
+    wide = wide[list(_FIRST)]
+    out = {}
+    for cond, part in wide.groupby(level="condition", sort=False):
+        part = part.droplevel("condition").dropna()
+        part.columns.name = "pair_order"
+        out[str(cond)] = part
+    return out
 
 
 def _effect(scope: str, tex: str | None, meth: str | None, wide: pd.DataFrame) -> OrderEffect:
@@ -78,7 +88,12 @@ def _effect(scope: str, tex: str | None, meth: str | None, wide: pd.DataFrame) -
         return OrderEffect(
             scope, tex, meth, 0, nan, nan, nan, nan, nan, nan, "no participant met both orders"
         )
-    r = paired_ttest(wide[_FIRST[0]].to_numpy(float), wide[_FIRST[1]].to_numpy(float))
+    r = paired_ttest(
+        wide[_FIRST[0]].to_numpy(float),
+        wide[_FIRST[1]].to_numpy(float),
+        dz_ci=False,  # not reported: the effect is in scale points
+        signed_rank=False,  # likewise
+    )
     return OrderEffect(
         scope, tex, meth, n, r.mean_diff, r.ci_low, r.ci_high, r.t, r.p, math.nan, r.note
     )
@@ -109,15 +124,18 @@ def order_effects(
     comp = trials[~trials["is_control"].astype(bool) & trials["pair_order"].isin(_FIRST)]
     out: list[OrderEffect] = []
     per_subject: list[pd.Series] = []
-    by_cond = dict(tuple(comp.groupby("condition", sort=False)))
+    firsts = comp.drop_duplicates("condition")
+    names = dict(
+        zip(firsts["condition"], zip(firsts["texture"], firsts["method"], strict=True), strict=True)
+    )
+    tables = _all_per_participant(comp)
     for cond in conditions:
-        rows = by_cond.get(cond)
-        if rows is None:
+        if cond not in names:
             nan = math.nan
             out.append(OrderEffect(cond, None, None, 0, nan, nan, nan, nan, nan, nan, "no ratings"))
             continue
-        wide = _per_participant(rows)
-        out.append(_effect(cond, str(rows["texture"].iloc[0]), str(rows["method"].iloc[0]), wide))
+        wide = tables.get(cond, _EMPTY)
+        out.append(_effect(cond, str(names[cond][0]), str(names[cond][1]), wide))
         if wide.shape[0]:
             per_subject.append((wide[_FIRST[0]] - wide[_FIRST[1]]).rename(cond))
     p_adj = adjust([e.p for e in out], correction)

@@ -399,6 +399,7 @@ def paired_ttest(
     confidence: float = 0.95,
     alternative: str = "two-sided",
     dz_ci: bool = True,
+    signed_rank: bool = True,
 ) -> PairedTest:
     """Paired Student t-test of ``x`` against ``y`` with CI, d_z and Wilcoxon test.
 
@@ -413,6 +414,9 @@ def paired_ttest(
     dz_ci : bool
         Compute the CI of d_z; False leaves it NaN, for a caller that computes those of many
         tests in one call (:func:`with_dz_cis`).
+    signed_rank : bool
+        Run the Wilcoxon signed-rank test; False leaves its figures NaN, for a caller that
+        does not report them (:func:`analysis.order.order_effects`).
 
     Returns
     -------
@@ -473,8 +477,11 @@ def paired_ttest(
             wilcoxon_p=nan,
             note=f"n = {n} < 2: no test",
         )
-    w, wp = wilcoxon_paired(xa, ya, alternative)
-    wp2 = wp if alternative == "two-sided" else wilcoxon_paired(xa, ya)[1]
+    if signed_rank:
+        w, wp = wilcoxon_paired(xa, ya, alternative)
+        wp2 = wp if alternative == "two-sided" else wilcoxon_paired(xa, ya)[1]
+    else:
+        w = wp = wp2 = nan
     # Exact zero variance (ratings on a 4-point scale often tie exactly). Round-off
     # guard: differences equal to within 1e-12 of their scale are treated as equal.
     scale = max(1.0, float(np.max(np.abs(d))))

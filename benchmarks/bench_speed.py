@@ -158,6 +158,8 @@ def stimuli_part(rounds: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]
     rows, goals = [], []
     for name, path in shipped_protocols().items():
         proto = load_protocol(path)
+        if proto.task != "rating":  # a threshold task prepares nothing
+            continue
         ids = stimulus_ids(proto)  # synthesises the textures once, before timing
         jobs = {}
         for c in proto.conditions:
