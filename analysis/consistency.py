@@ -28,7 +28,13 @@ from experiment.errors import InputError
 if TYPE_CHECKING:
     from analysis.load import SessionFile
 
-__all__ = ["check_against_metadata", "check_one_study", "check_rows", "expected_condition"]
+__all__ = [
+    "check_against_metadata",
+    "check_one_study",
+    "check_rows",
+    "expected_condition",
+    "flagged_sessions",
+]
 
 
 def expected_condition(rec: Mapping[str, Any]) -> str:
@@ -124,6 +130,44 @@ def check_rows(df: pd.DataFrame) -> None:
             f"trial {trial}: the same presentation as trial {earlier} "
             f"({cond}, repetition {rep}); a row is duplicated"
         )
+
+
+#: The columns :func:`check_rows` reads.
+_ROW_CHECK_COLUMNS = [*_COMBO, "is_control", "is_practice", "status", "repetition"]
+
+
+def flagged_sessions(frames: Mapping[Any, pd.DataFrame]) -> set[Any]:
+    """The keys of the frames :func:`check_rows` may reject, found for all of them at once.
+
+    The same checks as :func:`check_rows` on the concatenation of the frames (the
+    combinations of the whole dataset checked once, the duplicate presentations keyed by
+    frame as well), so that the loader calls :func:`check_rows`, for its message, only
+    for the sessions flagged here; every frame :func:`check_rows` rejects is flagged
+    (``tests/test_fast_load.py``). Should the columns not combine, every frame is flagged.
+    """
+    keys = [k for k, f in frames.items() if not f.empty]
+    if not keys:
+        return set()
+    try:
+        sizes = np.array([len(frames[k]) for k in keys])
+        owner = np.repeat(np.arange(len(keys)), sizes)
+        rows = pd.concat([frames[k][_ROW_CHECK_COLUMNS] for k in keys], ignore_index=True)
+        codes, combos = _combos(rows)
+        combo_ok = np.array([c["condition"] == expected_condition(c) for c in combos])
+        bad = ~combo_ok[codes]
+        bad |= rows["is_control"].to_numpy(bool) != (rows["method"] == "none").to_numpy()
+        counted = ~rows["is_practice"].to_numpy(bool) & (rows["status"] == "completed").to_numpy()
+        presented = pd.DataFrame(
+            {
+                "owner": owner[counted],
+                "condition": rows["condition"].to_numpy(dtype=object)[counted],
+                "repetition": rows["repetition"].to_numpy(dtype=object)[counted],
+            }
+        )
+        bad[np.flatnonzero(counted)[presented.duplicated().to_numpy()]] = True
+    except (TypeError, ValueError, KeyError):  # pragma: no cover - then check every frame
+        return set(keys)
+    return {keys[j] for j in np.unique(owner[bad]).tolist()}
 
 
 def check_against_metadata(df: pd.DataFrame, meta: Mapping[str, Any]) -> None:

@@ -62,7 +62,12 @@ from analysis.checks import (
     skip_notes,
     v1_notes,
 )
-from analysis.consistency import check_against_metadata, check_one_study, check_rows
+from analysis.consistency import (
+    check_against_metadata,
+    check_one_study,
+    check_rows,
+    flagged_sessions,
+)
 from analysis.multicomp import CORRECTIONS
 from analysis.trialfiles import Rows, read_rows, typed_frames
 from experiment.errors import InputError, VibrotexError
@@ -504,6 +509,8 @@ def load_dataset(
         except OSError as exc:
             unread[i] = (Problem(str(path), f"cannot read ({exc.strerror})"), False)
     typed = typed_frames(read)
+    # the row checks over every typed file at once; check_rows explains a flagged one
+    flagged = flagged_sessions({i: f for i, f in typed.items() if isinstance(f, pd.DataFrame)})
     for i, path in enumerate(files):
         meta_path, doc = docs[i]
         if i in unread:
@@ -534,7 +541,8 @@ def load_dataset(
                 if progress:
                     progress(i + 1, len(files), path.name)
                 continue
-            check_rows(df)
+            if i in flagged:
+                check_rows(df)
             check_against_metadata(df, doc)
             if key in by_key:
                 raise InputError(

@@ -234,6 +234,24 @@ def _none_if_nan(v: Any) -> Any:
     return v
 
 
+_EMPTY = pd.Series(dtype=float)
+
+
+def _split(means: pd.Series) -> dict[Any, pd.Series]:
+    """A (key, subject)-indexed Series as key -> its subject-indexed part."""
+    return {key: part.droplevel(0) for key, part in means.groupby(level=0, sort=False)}
+
+
+def _paired(x: pd.Series, y: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+    """The scores of the participants in both (subject-indexed, sorted) Series and not NaN
+    in either, in subject order: ``pd.concat([x, y], axis=1, join="inner").dropna()``."""
+    common = x.index.intersection(y.index, sort=False)
+    xs = x.reindex(common).to_numpy(float)
+    ys = y.reindex(common).to_numpy(float)
+    keep = ~(np.isnan(xs) | np.isnan(ys))
+    return xs[keep], ys[keep]
+
+
 def summarize(
     ds: Dataset,
     settings: Settings | None = None,
@@ -265,9 +283,13 @@ def summarize(
     ref_rows = trials[trials["is_control"].astype(bool)]
     ref = ref_rows.groupby(["texture", "subject"], sort=True)["rating"].mean()
     textures = sorted(set(ds.conditions["texture"]))
+    # per condition and per texture, the participants' means (subject-indexed, sorted), split
+    # once rather than looked up in the two-level Series once per level
+    by_condition = _split(means)
+    by_texture = _split(ref)
     references = []
     for tex in textures:
-        r = ref[tex] if tex in ref.index.get_level_values(0) else pd.Series(dtype=float)
+        r = by_texture.get(tex, _EMPTY)
         references.append(
             Reference(
                 tex,
@@ -286,19 +308,13 @@ def summarize(
         comp.groupby(["texture", "method"]), key=lambda kv: (kv[0][0], _method_key(kv[0][1]))
     ):
         grp = grp.sort_values(["data_size_ratio", "condition"], ascending=[False, True])
-        r = ref[tex] if tex in ref.index.get_level_values(0) else pd.Series(dtype=float)
+        r = by_texture.get(tex, _EMPTY)
         tests: list[tuple[dict, PairedTest, Tost, np.ndarray, str]] = []
         wide = {"reference": r}
         for c in grp.itertuples(index=False):
-            cond_means = (
-                means[c.condition]
-                if c.condition in means.index.get_level_values(0)
-                else pd.Series(dtype=float)
-            )
+            cond_means = by_condition.get(c.condition, _EMPTY)
             wide[c.condition] = cond_means
-            paired = pd.concat([cond_means, r], axis=1, join="inner").dropna()
-            x = paired.iloc[:, 0].to_numpy(float)
-            y = paired.iloc[:, 1].to_numpy(float)
+            x, y = _paired(cond_means, r)
             test = paired_ttest(
                 x, y, confidence=confidence, alternative=st.alternative, dz_ci=False
             )
@@ -307,9 +323,9 @@ def summarize(
                 note = f"nobody rated this level ({c.trials} trial(s), all skipped)"
             elif r.size == 0:
                 note = "no reference score (no rated control pair)"
-            elif cond_means.size > paired.shape[0]:
+            elif cond_means.size > x.size:
                 note = (
-                    f"{cond_means.size - paired.shape[0]} participant(s) without a "
+                    f"{cond_means.size - x.size} participant(s) without a "
                     f"reference score left out; {test.note}".rstrip("; ")
                 )
             else:
@@ -369,11 +385,20 @@ def summarize(
             for c in conds
         ]
         rules = apply_rules(tex, method, evidence, st.alpha)
-        fam_trials = trials[
-            (trials["texture"] == tex)
-            & (trials["is_control"].astype(bool) | (trials["method"] == method))
-        ]
-        fitted = _second_opinions(fam_trials, conds, models, st, confidence)
+        fitted = (
+            _second_opinions(
+                trials[
+                    (trials["texture"] == tex)
+                    & (trials["is_control"].astype(bool) | (trials["method"] == method))
+                ],
+                conds,
+                models,
+                st,
+                confidence,
+            )
+            if models
+            else ()
+        )
         notes += _less_different_notes(conds, st)
         notes += _disagreement_notes(conds, fitted, st.alpha)
         methods.append(
