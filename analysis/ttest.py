@@ -333,7 +333,7 @@ def signed_rank_exact_p(nz: np.ndarray, alternative: str = "two-sided") -> float
     """
     check_alternative(alternative)
     a = np.asarray(nz, float)
-    r2 = np.rint(2.0 * stats.rankdata(np.abs(a))).astype(np.int64)
+    r2 = np.rint(2.0 * midranks(np.abs(a))).astype(np.int64)
     total = int(r2.sum())
     dist = np.zeros(total + 1)
     dist[0] = 1.0
@@ -373,7 +373,7 @@ def wilcoxon_paired(
         return (math.nan, math.nan)
     nz = d[d != 0]
     if nz.size <= WILCOXON_EXACT_MAX_N:
-        ranks = stats.rankdata(np.abs(nz))
+        ranks = midranks(np.abs(nz))
         w_plus = float(ranks[nz > 0].sum())
         w = w_plus if alternative != "two-sided" else min(w_plus, float(ranks.sum()) - w_plus)
         return (w, signed_rank_exact_p(nz, alternative))
@@ -383,13 +383,33 @@ def wilcoxon_paired(
     return (float(res.statistic), float(res.pvalue))
 
 
+def midranks(a: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of ``a``, ties at their mean rank: :func:`scipy.stats.rankdata`'s
+    ``"average"`` (the same values: integers and halves, exact in float), without its
+    per-call overhead; an input with NaN goes to scipy."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 1 or np.isnan(a).any():
+        return np.asarray(stats.rankdata(a), dtype=float)
+    order = np.argsort(a, kind="mergesort")
+    s = a[order]
+    new = np.empty(s.size, dtype=bool)
+    new[:1] = True
+    np.not_equal(s[1:], s[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    ends = np.append(starts[1:], s.size)
+    ranks = np.empty(s.size)
+    ranks[order] = ((starts + ends + 1) / 2.0)[np.cumsum(new) - 1]
+    return ranks
+
+
 def _t_p(t: float, df: int, alternative: str) -> float:
-    """p of Student's t statistic ``t`` on ``df`` for ``alternative`` (+/-inf allowed)."""
+    """p of Student's t statistic ``t`` on ``df`` for ``alternative`` (+/-inf allowed):
+    :func:`scipy.special.stdtr`, which ``scipy.stats.t.sf`` and ``.cdf`` evaluate."""
     if alternative == "greater":
-        return float(stats.t.sf(t, df))
+        return float(special.stdtr(df, -t))
     if alternative == "less":
-        return float(stats.t.cdf(t, df))
-    return float(min(1.0, 2.0 * stats.t.sf(abs(t), df)))
+        return float(special.stdtr(df, t))
+    return float(min(1.0, 2.0 * special.stdtr(df, -abs(t))))
 
 
 def paired_ttest(
@@ -515,7 +535,8 @@ def paired_ttest(
         if alternative == "two-sided"
         else _t_p(float(res.statistic), n - 1, "two-sided")
     )
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sd_d / math.sqrt(n)
+    # scipy.stats.t.ppf is special.stdtrit
+    half = float(special.stdtrit(n - 1, 0.5 + confidence / 2.0)) * sd_d / math.sqrt(n)
     dz = mean_d / sd_d
     dz_lo, dz_hi = dz_confidence_interval(dz, n, confidence) if dz_ci else (nan, nan)
     return PairedTest(
