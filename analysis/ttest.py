@@ -402,6 +402,27 @@ def midranks(a: np.ndarray) -> np.ndarray:
     return ranks
 
 
+def ttest_rel_1d(d: np.ndarray, alternative: str = "two-sided") -> tuple[float, float]:
+    """``scipy.stats.ttest_rel(x, y, alternative=...)`` of the differences ``d = x - y``
+    (1-D, n >= 2, no NaN), as (statistic, p): scipy's arithmetic step by step (the mean, the
+    second central moment times n / (n - 1), ``t = mean / sqrt(var / n)``, p from
+    :func:`scipy.special.stdtr`), without its per-call dispatch. The same values
+    (``tests/test_fast_stats.py``)."""
+    n = d.size
+    mean = np.mean(d)
+    var = np.mean((d - np.mean(d, keepdims=True)) ** 2) * (float(n) / float(n - 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.divide(mean - 0.0, np.sqrt(var / n))
+    df = float(n - 1)
+    if alternative == "greater":
+        p = special.stdtr(df, -t)
+    elif alternative == "less":
+        p = special.stdtr(df, t)
+    else:
+        p = 2 * special.stdtr(df, -np.abs(t))
+    return float(t), float(p)
+
+
 def _t_p(t: float, df: int, alternative: str) -> float:
     """p of Student's t statistic ``t`` on ``df`` for ``alternative`` (+/-inf allowed):
     :func:`scipy.special.stdtr`, which ``scipy.stats.t.sf`` and ``.cdf`` evaluate."""
@@ -529,20 +550,16 @@ def paired_ttest(
             p_two_sided=p2,
             wilcoxon_p_two_sided=wp2,
         )
-    res = stats.ttest_rel(xa, ya, alternative=alternative)
-    p2 = (
-        float(res.pvalue)
-        if alternative == "two-sided"
-        else _t_p(float(res.statistic), n - 1, "two-sided")
-    )
+    t_stat, p_alt = ttest_rel_1d(d, alternative)
+    p2 = p_alt if alternative == "two-sided" else _t_p(t_stat, n - 1, "two-sided")
     # scipy.stats.t.ppf is special.stdtrit
     half = float(special.stdtrit(n - 1, 0.5 + confidence / 2.0)) * sd_d / math.sqrt(n)
     dz = mean_d / sd_d
     dz_lo, dz_hi = dz_confidence_interval(dz, n, confidence) if dz_ci else (nan, nan)
     return PairedTest(
         **common,
-        t=float(res.statistic),
-        p=float(res.pvalue),
+        t=t_stat,
+        p=p_alt,
         ci_low=mean_d - half,
         ci_high=mean_d + half,
         dz=dz,
