@@ -88,11 +88,11 @@ def test_failure_midway_keeps_what_was_built(demo, tmp_path, monkeypatch):
     real = stimuli._build_entry
     built = []
 
-    def flaky(protocol, sid, tex, kwargs):
+    def flaky(protocol, sid, tex, kwargs, *shared):
         if len(built) == 3:
             raise VibrotexError("texture went away")
         built.append(sid)
-        return real(protocol, sid, tex, kwargs)
+        return real(protocol, sid, tex, kwargs, *shared)
 
     monkeypatch.setattr(stimuli, "_build_entry", flaky)
     with pytest.raises(VibrotexError, match="texture went away"):

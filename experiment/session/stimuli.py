@@ -301,11 +301,38 @@ class _Built:
         return len(self.vtc) + len(self.table)
 
 
-def _build_entry(protocol: Protocol, sid: str, texture_id: str, kwargs: dict) -> _Built:
+class _Shared:
+    """What the stimuli of one :func:`prepare` share, computed once: each texture's digest
+    and, per texture and scene velocity, the reference half of the quality metrics
+    (:class:`experiment.codec.scorer.Scorer`)."""
+
+    def __init__(self, protocol: Protocol) -> None:
+        self.protocol = protocol
+        self._digests: dict[str, str] = {}
+        self._scorers: dict[tuple[str, float], Any] = {}
+
+    def digest(self, texture_id: str) -> str:
+        if texture_id not in self._digests:
+            self._digests[texture_id] = texture_digest(self.protocol.load_texture(texture_id))
+        return self._digests[texture_id]
+
+    def scorer(self, texture_id: str, velocity_mm_s: float) -> Any:
+        from experiment.codec.scorer import Scorer
+
+        key = (texture_id, float(velocity_mm_s))
+        if key not in self._scorers:
+            self._scorers[key] = Scorer(self.protocol.load_texture(texture_id), velocity_mm_s)
+        return self._scorers[key]
+
+
+def _build_entry(
+    protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
+) -> _Built:
     """Encode and tabulate one stimulus; nothing is written."""
     from experiment.codec.pipeline import CodecParams, encode
     from experiment.display.table import table_from_vtc
 
+    shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
     params = CodecParams(**kwargs)
     texture = protocol.load_texture(texture_id)
     enc = encode(texture, params)
@@ -320,7 +347,7 @@ def _build_entry(protocol: Protocol, sid: str, texture_id: str, kwargs: dict) ->
         name="decoded",
         source=sid,
     )
-    stats = enc.stats.as_dict() | _quality(texture, enc.data, params)
+    stats = enc.stats.as_dict() | _quality(shared, texture_id, enc.data, params)
     table_data = _table_bytes(table)
     from experiment import __version__
 
@@ -329,7 +356,7 @@ def _build_entry(protocol: Protocol, sid: str, texture_id: str, kwargs: dict) ->
         "id": sid,
         "texture": texture_id,
         "texture_source": protocol.texture_spec(texture_id).source,
-        "texture_sha256": texture_digest(texture),
+        "texture_sha256": shared.digest(texture_id),
         "params": params.as_dict(),
         "codec_version": CODEC_VERSION,
         "vibrotex_version": __version__,
@@ -363,29 +390,24 @@ def _write_entries(cache: Path, built: list[_Built]) -> None:
         raise VibrotexError(f"cannot write the stimulus cache: {exc.message}", path=cache) from None
 
 
-def _compute(protocol: Protocol, cache: Path, sid: str, texture_id: str, kwargs: dict) -> dict:
-    """Build one entry and write it (a batch of one)."""
-    built = _build_entry(protocol, sid, texture_id, kwargs)
-    _write_entries(cache, [built])
-    return built.entry
-
-
 #: A batch of new cache entries is written and synced once it holds this many entries or
 #: bytes (and at the end of :func:`prepare`): one sync per batch, memory bounded.
 BATCH_ENTRIES = 64
 BATCH_BYTES = 64 * 2**20
 
 
-def _quality(texture: Any, data: bytes, params: Any) -> dict[str, Any]:
+def _quality(shared: _Shared, texture_id: str, data: bytes, params: Any) -> dict[str, Any]:
     """ST-SIM and SPQI of the decoded stimulus against its texture (None without the
-    optional extra vibrotex[metrics], or where the signal is too short to score)."""
-    from experiment.codec.metrics import available, objective_quality
+    optional extra vibrotex[metrics], or where the signal is too short to score): the
+    numbers of :func:`experiment.codec.metrics.objective_quality`, the texture's half of
+    them computed once per :func:`prepare` (:class:`experiment.codec.scorer.Scorer`)."""
+    from experiment.codec.metrics import available
     from experiment.codec.pipeline import decode
 
     if params.method == "none" or not available():
         # the uncompressed reference is its own texture: a score of 1 says nothing
         return {"stsim": 1.0 if params.method == "none" else None, "spqi": None}
-    q = objective_quality(texture, decode(data).texture, params.velocity_mm_s)
+    q = shared.scorer(texture_id, params.velocity_mm_s).score(decode(data).texture)
     return q.as_dict()
 
 
@@ -444,12 +466,13 @@ def prepare(
         jobs.setdefault(comp, (cond.texture, cond.codec))
     out: dict[str, Stimulus] = {}
     pending: list[_Built] = []
+    shared = _Shared(protocol)
     try:
         for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
             entry = _read_entry(cache, sid)
             computed = entry is None
             if entry is None:
-                pending.append(_build_entry(protocol, sid, tex, kwargs))
+                pending.append(_build_entry(protocol, sid, tex, kwargs, shared))
                 entry = pending[-1].entry
                 if len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES:
                     batch, pending = pending, []

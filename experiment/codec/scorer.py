@@ -1,0 +1,154 @@
+"""ST-SIM and SPQI of many decodings of one texture, the reference's half computed once.
+
+:func:`experiment.codec.metrics.objective_quality` scores one decoded texture against its
+original: it resamples both to the metrics' 8 kHz (designing the anti-aliasing FIR each time),
+and vibromaf's ST-SIM and SPQI each transform both signals again. A protocol's stimuli are a
+handful of textures each decoded at many levels, so :class:`Scorer` does the original's part
+once per texture and scene velocity: the FIR (:func:`scipy.signal.firwin` with the window and
+length ``resample_poly`` designs, passed to it as coefficients), the original at 8 kHz and
+full scale, its perceptual spectrum, spectral support and normalised blocks. Each decoded
+texture then costs one resampling and its own half of the two metrics.
+
+The arithmetic is vibromaf's (0.0.8, ``vibromaf.metrics.stsim.STSIM.calculate`` and
+``vibromaf.metrics.spqi.SPQI.calculate``), step by step on the same arrays, with one
+change of route: the spectral support ``scipy.stats.norm.cdf(x, scale=12)``, applied
+row by row, is :func:`scipy.special.ndtr` of ``x / 12``, the function ``norm.cdf``
+evaluates. The scores are the same numbers as :func:`~experiment.codec.metrics.objective_quality`
+gives (``tests/test_scorer.py`` compares them exactly).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from experiment.codec import metrics
+from experiment.codec.textures import Texture
+from experiment.errors import InputError
+
+__all__ = ["Scorer"]
+
+#: vibromaf's parameters: ST-SIM's eta, SPQI's eta and threshold, the spectral support's scale.
+_STSIM_ETA = 2 / 3
+_SPQI_ETA = 0.3
+_SPQI_THRESHOLD = -2.0
+_SUPPORT_SCALE = 12
+_EPS = np.finfo(float).eps
+
+
+class Scorer:
+    """ST-SIM and SPQI against one original texture at one scene velocity.
+
+    ``Scorer(original, velocity_mm_s).score(decoded)`` equals
+    ``objective_quality(original, decoded, velocity_mm_s)``.
+    """
+
+    def __init__(self, original: Texture, velocity_mm_s: float = 50.0) -> None:
+        self.original = original
+        self.velocity_mm_s = velocity_mm_s
+        self.reason = ""
+        try:
+            self._setup()
+        except InputError as exc:
+            self.reason = exc.message
+
+    def _setup(self) -> None:
+        from scipy.signal import firwin
+        from vibromaf.signal.transform import PerceptualSpectrumBuilder
+
+        metrics.require_metrics()
+        self._builder = PerceptualSpectrumBuilder()
+        rate = metrics.scene_rate_hz(self.original, self.velocity_mm_s)
+        if not (math.isfinite(rate) and rate > 0):
+            raise InputError(f"sampling rate must be positive, got {rate!r}")
+        self._up, self._down = metrics._ratio(rate)
+        self._fir: NDArray[np.float64] | None = None
+        if self._up != self._down:
+            half_len = 10 * max(self._up, self._down)
+            self._fir = firwin(
+                2 * half_len + 1, 1.0 / max(self._up, self._down), window=metrics.RESAMPLE_WINDOW
+            )
+        ref = self._resample(self.original.values)
+        if ref.size < metrics.BLOCK:
+            raise InputError(
+                f"signal too short for the metrics: {ref.size} samples at 8 kHz, "
+                f"they need {metrics.BLOCK}"
+            )
+        peak = float(np.max(np.abs(ref)))
+        if peak == 0.0:
+            raise InputError("reference signal is zero")
+        self._peak = peak
+        self._ref = ref / peak
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self._ref_spectrum = self._builder.compute_perceptual_spectrum(self._ref)
+            self._ref_support = self._support(self._ref_spectrum)
+            self._ref_blocks = self._builder.block_builder.divide_and_normalize(self._ref)
+            self._ref_power = _db2pow(self._ref_spectrum)
+            self._ref_power_sum = np.sum(np.abs(self._ref_power), axis=1)
+
+    def _resample(self, x: NDArray[Any]) -> NDArray[np.float64]:
+        """:func:`experiment.codec.metrics.to_metric_rate`, the FIR designed once."""
+        from scipy.signal import resample_poly
+
+        x64 = np.asarray(x, dtype=np.float64)
+        if self._fir is None:
+            return x64.copy()
+        return np.asarray(resample_poly(x64, self._up, self._down, window=self._fir))
+
+    @staticmethod
+    def _support(spectrum: NDArray[np.float64]) -> NDArray[np.float64]:
+        """vibromaf's spectral support, ``norm.cdf(spectrum, scale=12)`` row by row."""
+        from scipy.special import ndtr
+
+        return np.asarray(ndtr(spectrum / _SUPPORT_SCALE))
+
+    def score(self, decoded: Texture) -> metrics.Quality:
+        """ST-SIM and SPQI of ``decoded`` (None where they cannot be computed or are not
+        real numbers, as :func:`~experiment.codec.metrics.objective_quality`)."""
+        if self.reason:
+            return metrics.Quality(None, None, self.reason)
+        if decoded.n != self.original.n:
+            why = f"decoded signal has {decoded.n} samples, the original {self.original.n}"
+            return metrics.Quality(None, None, why)
+        dist = self._resample(decoded.values) / self._peak
+        if dist.size > self._ref.size:  # vibromaf truncates (never here: the sizes are equal)
+            dist = np.resize(dist, self._ref.shape)
+        if np.array_equal(dist, self._ref):
+            return metrics.Quality(1.0, 1.0)
+        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            spectrum = self._builder.compute_perceptual_spectrum(dist)
+            return metrics.Quality(self._stsim(dist, spectrum), self._spqi(spectrum))
+
+    def _stsim(self, dist: NDArray[np.float64], spectrum: NDArray[np.float64]) -> float | None:
+        spectral = _sim(self._ref_support, self._support(spectrum))
+        blocks = self._builder.block_builder.divide_and_normalize(dist)
+        temporal = _sim(self._ref_blocks, blocks)
+        value = pow(temporal, _STSIM_ETA) * pow(spectral, 1 - _STSIM_ETA)
+        if isinstance(value, complex):  # a temporal similarity below 0
+            return None
+        return value if math.isfinite(value) else None
+
+    def _spqi(self, spectrum: NDArray[np.float64]) -> float | None:
+        difference = np.sum(np.abs(self._ref_power - _db2pow(spectrum)), axis=1)
+        normalised = 10.0 * np.log10(difference / (self._ref_power_sum + _EPS))
+        blocks = (1 - np.tanh(_SPQI_ETA * normalised - _SPQI_THRESHOLD)) / 2
+        value = float(np.mean(blocks))
+        return value if math.isfinite(value) else None
+
+
+def _db2pow(decibel: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.power(10.0, decibel / 10.0)
+
+
+def _sim(reference: NDArray[np.float64], distorted: NDArray[np.float64]) -> float:
+    """vibromaf's ``STSIM.compute_sim``."""
+    return float(
+        np.mean(
+            np.sum(reference * distorted, axis=1) / (np.sum(np.power(reference, 2), axis=1) + _EPS)
+        )
+    )
