@@ -62,6 +62,9 @@ class Scorer:
 
         metrics.require_metrics()
         self._builder = PerceptualSpectrumBuilder()
+        self._threshold = self._builder.perceptual_threshold.calculate(
+            self._builder.block_builder.block_length
+        )
         rate = metrics.scene_rate_hz(self.original, self.velocity_mm_s)
         if not (math.isfinite(rate) and rate > 0):
             raise InputError(f"sampling rate must be positive, got {rate!r}")
@@ -84,9 +87,9 @@ class Scorer:
         self._peak = peak
         self._ref = ref / peak
         with np.errstate(divide="ignore", invalid="ignore"):
-            self._ref_spectrum = self._builder.compute_perceptual_spectrum(self._ref)
+            self._ref_spectrum = self._spectrum(self._ref)
             self._ref_support = self._support(self._ref_spectrum)
-            self._ref_blocks = self._builder.block_builder.divide_and_normalize(self._ref)
+            self._ref_blocks = self._normalised_blocks(self._ref)
             self._ref_power = _db2pow(self._ref_spectrum)
             self._ref_power_sum = np.sum(np.abs(self._ref_power), axis=1)
 
@@ -98,6 +101,21 @@ class Scorer:
         if self._fir is None:
             return x64.copy()
         return np.asarray(resample_poly(x64, self._up, self._down, window=self._fir))
+
+    def _spectrum(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """vibromaf's ``PerceptualSpectrumBuilder.compute_perceptual_spectrum``: its block
+        transform row by row (a loop for its ``apply_along_axis``), its threshold once."""
+        from vibromaf.signal.transform import compute_block_dct
+
+        blocks = self._builder.block_builder.divide(x)
+        return np.array([compute_block_dct(b) for b in blocks]) - self._threshold
+
+    def _normalised_blocks(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """vibromaf's ``BlockBuilder.divide_and_normalize``, row by row as it does."""
+        blocks = self._builder.block_builder.divide(x)
+        means = np.array([np.mean(b) for b in blocks]).reshape((blocks.shape[0], 1))
+        stds = np.array([np.std(b) for b in blocks]).reshape((blocks.shape[0], 1))
+        return (blocks - means) / (stds + _EPS)
 
     @staticmethod
     def _support(spectrum: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -121,12 +139,12 @@ class Scorer:
             return metrics.Quality(1.0, 1.0)
         with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            spectrum = self._builder.compute_perceptual_spectrum(dist)
+            spectrum = self._spectrum(dist)
             return metrics.Quality(self._stsim(dist, spectrum), self._spqi(spectrum))
 
     def _stsim(self, dist: NDArray[np.float64], spectrum: NDArray[np.float64]) -> float | None:
         spectral = _sim(self._ref_support, self._support(spectrum))
-        blocks = self._builder.block_builder.divide_and_normalize(dist)
+        blocks = self._normalised_blocks(dist)
         temporal = _sim(self._ref_blocks, blocks)
         value = pow(temporal, _STSIM_ETA) * pow(spectral, 1 - _STSIM_ETA)
         if isinstance(value, complex):  # a temporal similarity below 0

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +62,7 @@ __all__ = [
     "DisplayTable",
     "make_table",
     "table_from_vtc",
+    "table_from_parts",
     "table_resolution_um",
     "sample_mirrored",
     "INT16_MAX",
@@ -287,9 +289,45 @@ def table_from_vtc(
     N-point inverse DCT, and no forward DCT of the decoded profile. The two agree to
     round-off (a count where a value sits on a rounding boundary).
     """
-    from experiment.codec.decoder import decode_parts, render_at
+    from experiment.codec.decoder import decode_parts
 
     header, spectrum, side = decode_parts(data)
+    return table_from_parts(
+        header,
+        spectrum,
+        side,
+        refresh_hz=refresh_hz,
+        v_min_mm_s=v_min_mm_s,
+        v_max_mm_s=v_max_mm_s,
+        band_hz=band_hz,
+        alias_free=alias_free,
+        um_per_count=um_per_count,
+        max_samples=max_samples,
+        name=name,
+        source=source,
+    )
+
+
+def table_from_parts(
+    header: Any,
+    spectrum: NDArray[np.float64],
+    side: Any,
+    *,
+    refresh_hz: float = 3000.0,
+    v_min_mm_s: float,
+    v_max_mm_s: float,
+    band_hz: float = 1000.0,
+    alias_free: bool = False,
+    um_per_count: float | None = None,
+    max_samples: int = MAX_TABLE_SAMPLES,
+    name: str = "table",
+    source: str = "",
+) -> DisplayTable:
+    """:func:`table_from_vtc` of a file already decoded to its parts
+    (:func:`experiment.codec.decoder.decode_parts`: header, in-band spectrum, side
+    information), for a caller that decodes the profile as well and parses the file once."""
+    from experiment.codec.decoder import render_at
+
     if header.kind != "profile":
         raise InputError(f"{name!r}: a display table needs a height profile, not a time signal")
     scene = _Scene(refresh_hz, v_min_mm_s, v_max_mm_s, band_hz, alias_free)

@@ -329,17 +329,26 @@ def _build_entry(
     protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
 ) -> _Built:
     """Encode and tabulate one stimulus; nothing is written."""
+    from experiment.codec.decoder import decode, decode_parts
     from experiment.codec.pipeline import CodecParams, encode
-    from experiment.display.table import table_from_vtc
+    from experiment.display.table import table_from_parts
 
     shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
     params = CodecParams(**kwargs)
     texture = protocol.load_texture(texture_id)
     enc = encode(texture, params)
     v_min, v_max = params.velocities
+    # the file parsed once: the decoded profile for the quality metrics (a compressed
+    # stimulus) and the in-band spectrum for the table
+    decoded = None
+    if params.method != "none" and _scored():
+        decoded = decode(enc.data, max_expansion=None)
+        parts = (decoded.header, decoded.spectrum, decoded.side)
+    else:
+        parts = decode_parts(enc.data, max_expansion=None)
     # straight from the spectrum to the display's grid: one inverse DCT of the table's size
-    table = table_from_vtc(
-        enc.data,
+    table = table_from_parts(
+        *parts,
         refresh_hz=params.refresh_hz,
         v_min_mm_s=v_min,
         v_max_mm_s=v_max,
@@ -347,7 +356,7 @@ def _build_entry(
         name="decoded",
         source=sid,
     )
-    stats = enc.stats.as_dict() | _quality(shared, texture_id, enc.data, params)
+    stats = enc.stats.as_dict() | _quality(shared, texture_id, decoded, params)
     table_data = _table_bytes(table)
     from experiment import __version__
 
@@ -396,19 +405,23 @@ BATCH_ENTRIES = 64
 BATCH_BYTES = 64 * 2**20
 
 
-def _quality(shared: _Shared, texture_id: str, data: bytes, params: Any) -> dict[str, Any]:
-    """ST-SIM and SPQI of the decoded stimulus against its texture (None without the
-    optional extra vibrotex[metrics], or where the signal is too short to score): the
-    numbers of :func:`experiment.codec.metrics.objective_quality`, the texture's half of
-    them computed once per :func:`prepare` (:class:`experiment.codec.scorer.Scorer`)."""
+def _scored() -> bool:
+    """True if the quality metrics can be computed (the optional extra vibrotex[metrics])."""
     from experiment.codec.metrics import available
-    from experiment.codec.pipeline import decode
 
-    if params.method == "none" or not available():
+    return available()
+
+
+def _quality(shared: _Shared, texture_id: str, decoded: Any, params: Any) -> dict[str, Any]:
+    """ST-SIM and SPQI of the decoded stimulus (:class:`experiment.codec.decoder.Decoded`)
+    against its texture (None without the optional extra vibrotex[metrics], or where the
+    signal is too short to score): the numbers of
+    :func:`experiment.codec.metrics.objective_quality`, the texture's half of them computed
+    once per :func:`prepare` (:class:`experiment.codec.scorer.Scorer`)."""
+    if params.method == "none" or decoded is None:
         # the uncompressed reference is its own texture: a score of 1 says nothing
         return {"stsim": 1.0 if params.method == "none" else None, "spqi": None}
-    q = shared.scorer(texture_id, params.velocity_mm_s).score(decode(data).texture)
-    return q.as_dict()
+    return shared.scorer(texture_id, params.velocity_mm_s).score(decoded.texture).as_dict()
 
 
 def _json_default(o: Any) -> Any:
