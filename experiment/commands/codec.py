@@ -183,14 +183,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument(
         "-o", "--output", metavar="OUT.(csv|npy)", required=True, help="profile file to write"
     )
-    d.add_argument(
+    expansion = d.add_argument(
         "--max-expansion",
         type=_expansion,
         default=None,
         metavar="X",
         help="most output samples per byte of IN.vtc (default "
-        f"{_default_expansion()}; a texture truncated to its mean needs more when long)",
+        "%(default_expansion)s; a texture truncated to its mean needs more when long)",
     )
+    # read when the help is printed: building the parser of every command imports no codec
+    expansion.default_expansion = _LazyDefault()  # type: ignore[attr-defined]
     d.set_defaults(func=_decompress)
 
     i = sub.add_parser(
@@ -203,6 +205,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("input", metavar="IN.vtc", help="the .vtc file to read")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=_inspect)
+
+
+class _LazyDefault:
+    """:data:`experiment.codec.bitstream.MAX_EXPANSION` as text, imported when shown."""
+
+    def __str__(self) -> str:
+        return str(_default_expansion())
 
 
 def _default_expansion() -> int:
