@@ -28,6 +28,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "completed_rows",
+    "completed_positions",
+    "rated_rows",
     "not_completed_counts",
     "skip_notes",
     "session_origin",
@@ -41,18 +43,26 @@ def completed_rows(df: pd.DataFrame) -> pd.DataFrame:
     """One row per trial of a session's records: its completed row, or (for a trial never
     completed) its last presentation; with a boolean column ``rated``. File order is kept.
 
-    Picked with numpy (one sort of ``(trial, rated, position)``, the last of each trial),
-    the rows pandas' stable sort by ``rated`` and ``groupby("trial").tail(1)`` would pick."""
-    rated = (df["status"].eq("completed") & df["rating"].notna()).to_numpy(bool)
-    df = df.assign(rated=rated)
+    The rows pandas' stable sort by ``rated`` and ``groupby("trial").tail(1)`` would pick
+    (:func:`completed_positions`)."""
+    rated = rated_rows(df)
+    return df.assign(rated=rated).iloc[completed_positions(df, rated)]
+
+
+def rated_rows(df: pd.DataFrame) -> np.ndarray:
+    """Which rows are rated presentations (status ``completed`` with a rating)."""
+    return (df["status"].eq("completed") & df["rating"].notna()).to_numpy(bool)
+
+
+def completed_positions(df: pd.DataFrame, rated: np.ndarray) -> np.ndarray:
+    """Positions, ascending, of the row :func:`completed_rows` keeps of each trial: one
+    sort of ``(trial, rated, position)`` and the last row of each trial."""
     if df.empty:
-        return df
+        return np.zeros(0, dtype=np.intp)
     codes = pd.factorize(df["trial"], use_na_sentinel=False)[0]
-    pos = np.arange(codes.size)
-    order = np.lexsort((pos, rated, codes))
+    order = np.lexsort((np.arange(codes.size), rated, codes))
     sorted_codes = codes[order]
-    last = order[np.append(sorted_codes[1:] != sorted_codes[:-1], True)]
-    return df.iloc[np.sort(last)]
+    return np.sort(order[np.append(sorted_codes[1:] != sorted_codes[:-1], True)])
 
 
 def not_completed_counts(df: pd.DataFrame) -> dict[str, int]:

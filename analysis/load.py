@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from analysis import (
@@ -56,8 +57,9 @@ from analysis.acceptable import RULES
 from analysis.checks import (
     case_clashes,
     check_responders,
-    completed_rows,
+    completed_positions,
     not_completed_counts,
+    rated_rows,
     session_origin,
     skip_notes,
     v1_notes,
@@ -491,7 +493,7 @@ def load_dataset(
     files = _find_data_files(root, problems)
     sessions: list[SessionFile] = []
     per_session_settings: list[tuple[str, dict[str, Any]]] = []
-    frames: list[pd.DataFrame] = []
+    parts: list[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]] = []
     by_key: dict[tuple[str, str, int], str] = {}
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
@@ -562,16 +564,18 @@ def load_dataset(
         session_settings, status = _read_metadata(meta_path, problems)
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
-        responders = set(df["responder"]) | metadata_responders(doc)
+        responders = set(df["responder"].unique()) | metadata_responders(doc)
         not_done = not_completed_counts(df)
-        df = completed_rows(df)
-        practice = df["is_practice"].astype(bool)
-        never = int((~practice & ~df["rated"]).sum())
+        # each trial by its completed row (checks.completed_rows), as positions: the rows
+        # of every session are taken at once, after the loop
+        rated_all = rated_rows(df)
+        picked = completed_positions(df, rated_all)
+        practice = df["is_practice"].astype(bool).to_numpy()[picked]
+        rated = rated_all[picked]
+        never = int((~practice & ~rated).sum())
         excl_practice += int(practice.sum())
         excl_skipped += never
-        df = df.loc[~practice, [*_KEEP, "status", "rated"]].copy()
-        df["file"] = path.name
-        frames.append(df)
+        parts.append((df, picked[~practice], rated[~practice], path.name))
         if status is not None and status != "completed":
             problems.append(
                 Problem(
@@ -587,7 +591,7 @@ def load_dataset(
                 key[1],
                 key[2],
                 n_rows,
-                int(df["rated"].sum()),
+                int(rated[~practice].sum()),
                 digest,
                 str(meta_path) if meta_path.exists() else None,
                 status,
@@ -601,12 +605,12 @@ def load_dataset(
         if progress:
             progress(i + 1, len(files), path.name)
     check_one_study(sessions)
-    if not frames:
+    if not parts:
         why = f"; {len(problems)} problem(s), first: {problems[0]}" if problems else ""
         raise InputError(f"no usable session data under {root / 'data'}{why}")
     origin, simulated = check_responders(sessions, include_simulated)
     problems.extend(Problem("(dataset)", why, "warning") for why in case_clashes(sessions))
-    conditions, trials = condition_catalogue(frames, problems)
+    conditions, trials = condition_catalogue([_kept_rows(parts)], problems)
     settings = resolve_settings(per_session_settings, overrides, problems)
     return Dataset(
         str(root),
@@ -621,6 +625,20 @@ def load_dataset(
         simulated,
         tuple(skip_notes(sessions)),
     )
+
+
+def _kept_rows(parts: Sequence[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]]) -> pd.DataFrame:
+    """The analysed rows of every session in one frame: :data:`_KEEP` and ``status`` of the
+    rows at each session's positions, ``rated`` and ``file``, as the sessions' frames
+    concatenated (one concatenation and one take, not one per session)."""
+    cols = [*_KEEP, "status"]
+    allrows = pd.concat([df[cols] for df, _, _, _ in parts], ignore_index=True)
+    offsets = np.cumsum([0] + [len(df) for df, _, _, _ in parts[:-1]])
+    take = np.concatenate([pos + off for (_, pos, _, _), off in zip(parts, offsets, strict=True)])
+    out = allrows.iloc[take].reset_index(drop=True)
+    out["rated"] = np.concatenate([rated for _, _, rated, _ in parts]).astype(bool)
+    out["file"] = np.repeat([name for *_, name in parts], [pos.size for _, pos, _, _ in parts])
+    return out
 
 
 def condition_catalogue(
