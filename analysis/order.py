@@ -36,7 +36,7 @@ from analysis.ttest import paired_ttest
 __all__ = ["OrderEffect", "order_effects"]
 
 _FIRST = ("reference_first", "compressed_first")
-_EMPTY = pd.DataFrame(columns=list(_FIRST), dtype=float)
+_EMPTY = (pd.Index([]), np.zeros(0), np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -64,33 +64,42 @@ class OrderEffect:
         return dict(self.__dict__)
 
 
-def _all_per_participant(comp: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """Condition -> subject x pair_order table of mean ratings, only participants who met
-    both orders, for every condition of ``comp`` from one grouped mean (not one pivot
-    table per condition)."""
+def _all_per_participant(comp: pd.DataFrame) -> dict[str, tuple[pd.Index, np.ndarray, np.ndarray]]:
+    """Condition -> (subjects, mean rating with the reference first, with the compressed
+    texture first) of the participants who met both orders, for every condition of
+    ``comp`` from one grouped mean (not one pivot table per condition)."""
     means = comp.groupby(["condition", "subject", "pair_order"], sort=True)["rating"].mean()
     wide = means.unstack("pair_order")
     if not all(c in wide.columns for c in _FIRST):
         return {}
-    wide = wide[list(_FIRST)]
+    first = wide[_FIRST[0]].to_numpy(float)
+    second = wide[_FIRST[1]].to_numpy(float)
+    both = ~(np.isnan(first) | np.isnan(second))
+    conds = wide.index.get_level_values("condition")
+    subjects = wide.index.get_level_values("subject")
+    codes, names = pd.factorize(conds)  # sorted by condition: each a contiguous run
+    bounds = np.flatnonzero(np.diff(codes)) + 1
     out = {}
-    for cond, part in wide.groupby(level="condition", sort=False):
-        part = part.droplevel("condition").dropna()
-        part.columns.name = "pair_order"
-        out[str(cond)] = part
+    for start, stop in zip(
+        np.concatenate([[0], bounds]), np.concatenate([bounds, [codes.size]]), strict=True
+    ):
+        keep = np.flatnonzero(both[start:stop]) + start
+        out[str(names[codes[start]])] = (subjects[keep], first[keep], second[keep])
     return out
 
 
-def _effect(scope: str, tex: str | None, meth: str | None, wide: pd.DataFrame) -> OrderEffect:
-    n = int(wide.shape[0])
+def _effect(
+    scope: str, tex: str | None, meth: str | None, first: np.ndarray, second: np.ndarray
+) -> OrderEffect:
+    n = int(first.size)
     if n == 0:
         nan = math.nan
         return OrderEffect(
             scope, tex, meth, 0, nan, nan, nan, nan, nan, nan, "no participant met both orders"
         )
     r = paired_ttest(
-        wide[_FIRST[0]].to_numpy(float),
-        wide[_FIRST[1]].to_numpy(float),
+        first,
+        second,
         dz_ci=False,  # not reported: the effect is in scale points
         signed_rank=False,  # likewise
     )
@@ -134,10 +143,10 @@ def order_effects(
             nan = math.nan
             out.append(OrderEffect(cond, None, None, 0, nan, nan, nan, nan, nan, nan, "no ratings"))
             continue
-        wide = tables.get(cond, _EMPTY)
-        out.append(_effect(cond, str(names[cond][0]), str(names[cond][1]), wide))
-        if wide.shape[0]:
-            per_subject.append((wide[_FIRST[0]] - wide[_FIRST[1]]).rename(cond))
+        subjects, first, second = tables.get(cond, _EMPTY)
+        out.append(_effect(cond, str(names[cond][0]), str(names[cond][1]), first, second))
+        if first.size:
+            per_subject.append(pd.Series(first - second, index=subjects, name=cond))
     p_adj = adjust([e.p for e in out], correction)
     out = [
         OrderEffect(**{**e.__dict__, "p_adjusted": float(pa)})
@@ -146,9 +155,8 @@ def order_effects(
     if per_subject:
         table = pd.concat(per_subject, axis=1)
         overall = table.mean(axis=1, skipna=True).dropna()
-        wide = pd.DataFrame({_FIRST[0]: overall.to_numpy(float), _FIRST[1]: np.zeros(overall.size)})
-        e = _effect("overall", None, None, wide)
+        e = _effect("overall", None, None, overall.to_numpy(float), np.zeros(overall.size))
         out.append(OrderEffect(**{**e.__dict__, "p_adjusted": e.p}))
     else:
-        out.append(_effect("overall", None, None, pd.DataFrame(columns=list(_FIRST))))
+        out.append(_effect("overall", None, None, np.zeros(0), np.zeros(0)))
     return tuple(out)
