@@ -658,12 +658,16 @@ def condition_catalogue(
             levels=("levels", "first"),
             shift_db=("shift_db", "first"),
             data_size_ratio=("data_size_ratio", "mean"),
-            ratio_spread=("data_size_ratio", lambda s: float(s.max() - s.min())),
+            ratio_max=("data_size_ratio", "max"),
+            ratio_min=("data_size_ratio", "min"),
             trials=("rated", "size"),
             rated=("rated", "sum"),
         )
         .reset_index()
     )
+    # max - min by the grouped max and min (not a Python function per condition)
+    spread = (conditions.pop("ratio_max") - conditions.pop("ratio_min")).astype(float)
+    conditions.insert(conditions.columns.get_loc("trials"), "ratio_spread", spread)
     for c in conditions.itertuples():
         if c.ratio_spread > 1e-9:
             problems.append(
