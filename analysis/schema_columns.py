@@ -398,8 +398,13 @@ def parse_columns(header: Sequence[str], rows: Sequence[Sequence[str]]) -> dict[
     """Factorise and type every trial column of ``rows`` (lists of strings, each as long as
     ``header``, which holds every :data:`TRIAL_COLUMNS` name)."""
     index = {name: i for i, name in enumerate(header)}
-    by_position = list(zip(*rows, strict=True)) if rows else [() for _ in header]
-    return {c: _parse_column(c, by_position[index[c]]) for c in TRIAL_COLUMNS}
+    if not rows:
+        return {c: _parse_column(c, ()) for c in TRIAL_COLUMNS}
+    # one 2-D object array (a C loop over the rows), its columns taken as contiguous copies
+    table = np.array(rows, dtype=object)
+    if table.shape != (len(rows), len(header)):  # pragma: no cover - read_rows checks widths
+        raise ValueError("rows of unequal width")
+    return {c: _parse_column(c, np.ascontiguousarray(table[:, index[c]])) for c in TRIAL_COLUMNS}
 
 
 def _satisfied(rules: Mapping[str, ValueRule], cols: Mapping[str, Column], n: int) -> np.ndarray:
