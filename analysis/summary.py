@@ -238,16 +238,34 @@ _EMPTY = pd.Series(dtype=float)
 
 
 def _split(means: pd.Series) -> dict[Any, pd.Series]:
-    """A (key, subject)-indexed Series as key -> its subject-indexed part."""
-    return {key: part.droplevel(0) for key, part in means.groupby(level=0, sort=False)}
+    """A (key, subject)-indexed Series, sorted, as key -> its subject-indexed part (the
+    parts ``means.groupby(level=0)`` gives, cut from the sorted index's runs)."""
+    if means.empty:
+        return {}
+    keys = means.index.get_level_values(0)
+    subjects = means.index.get_level_values(1)
+    values = means.to_numpy()
+    codes, names = pd.factorize(keys)
+    bounds = np.flatnonzero(np.diff(codes)) + 1
+    starts = np.concatenate([[0], bounds])
+    stops = np.concatenate([bounds, [codes.size]])
+    return {
+        names[codes[a]]: pd.Series(values[a:b], index=subjects[a:b], name=means.name)
+        for a, b in zip(starts.tolist(), stops.tolist(), strict=True)
+    }
 
 
 def _paired(x: pd.Series, y: pd.Series) -> tuple[np.ndarray, np.ndarray]:
     """The scores of the participants in both (subject-indexed, sorted) Series and not NaN
     in either, in subject order: ``pd.concat([x, y], axis=1, join="inner").dropna()``."""
-    common = x.index.intersection(y.index, sort=False)
-    xs = x.reindex(common).to_numpy(float)
-    ys = y.reindex(common).to_numpy(float)
+    _, ix, iy = np.intersect1d(
+        x.index.to_numpy(dtype=object),
+        y.index.to_numpy(dtype=object),
+        assume_unique=True,
+        return_indices=True,
+    )
+    xs = x.to_numpy(float)[ix]
+    ys = y.to_numpy(float)[iy]
     keep = ~(np.isnan(xs) | np.isnan(ys))
     return xs[keep], ys[keep]
 
