@@ -381,7 +381,7 @@ class Column:
         return per_value[self.codes]
 
 
-def _parse_column(name: str, texts: Sequence[str]) -> Column:
+def _parse_column(name: str, texts: Sequence[str] | np.ndarray) -> Column:
     codes, uniques = pd.factorize(np.asarray(texts, dtype=object), sort=False)
     values: list[Any] = []
     bad = np.zeros(len(uniques), dtype=bool)

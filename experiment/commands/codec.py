@@ -192,7 +192,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "%(default_expansion)s; a texture truncated to its mean needs more when long)",
     )
     # read when the help is printed: building the parser of every command imports no codec
-    expansion.default_expansion = _LazyDefault()  # type: ignore[attr-defined]
+    expansion.default_expansion = _LazyDefault()
     d.set_defaults(func=_decompress)
 
     i = sub.add_parser(
