@@ -61,7 +61,7 @@ def test_random_pairs_score_exactly_as_objective_quality(seed, n, noise, velocit
         b = Texture(values=y, kind="time", rate_hz=10000.0, name="t")
     want = metrics.objective_quality(a, b, velocity)
     assert Scorer(a, velocity).score(b) == want
-    if noise == 0.0:
+    if noise == 0.0 and not want.reason:  # identical (and long enough to score)
         assert want.stsim == 1.0 and want.spqi == 1.0
 
 
