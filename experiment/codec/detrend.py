@@ -16,14 +16,15 @@ So the codec removes it first (``detrend``) and stores it exactly in the ``.vtc`
     x_i = a + b (i - c) + r_i, c = (N - 1)/2, the least-squares line: a = mean of x,
     b = sum (i - c) x_i / sum (i - c)^2 (per sample; form removal as in ISO 4287 practice).
 
-The sums use :func:`math.fsum` (exactly rounded), and the removed part at sample i is the one
-float64 expression ``(i - c) * b + a`` in encoder and decoder alike, so the decoder adds back
-exactly what the encoder subtracted. Errors and SNR are reported on the AC part r, what the
+The sums are exactly rounded (the value of :func:`math.fsum`, :func:`exact_sum`), and the
+removed part at sample i is the one float64 expression ``(i - c) * b + a`` in encoder and
+decoder alike, so the decoder adds back exactly what the encoder subtracted. Errors and SNR are reported on the AC part r, what the
 participant feels (:func:`experiment.codec.pipeline.evaluate`).
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -33,7 +34,15 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["DETRENDS", "Trend", "fit_trend", "trend_values", "remove_trend", "restore_trend"]
+__all__ = [
+    "DETRENDS",
+    "Trend",
+    "exact_sum",
+    "fit_trend",
+    "trend_values",
+    "remove_trend",
+    "restore_trend",
+]
 
 #: The detrending choices, in the order of their .vtc code.
 DETRENDS = ("none", "mean", "linear")
@@ -87,15 +96,15 @@ def fit_trend(values: NDArray[np.float64], kind: str) -> Trend:
     n = x.size
     if kind == "none" or n == 0:
         return Trend("none" if n == 0 else kind)
-    mean = _fsum(x) / n
+    mean = exact_sum(x) / n
     if not math.isfinite(mean):
         raise CodecError("the mean of the signal overflows float64")
     if kind == "mean" or n < 2:
         return Trend(kind, mean, 0.0)
-    u = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
     # sum u^2 = N (N^2 - 1) / 12 exactly (a closed form, no rounding of a long sum)
     suu = n * (n * n - 1.0) / 12.0
-    slope = _fsum(u * x) / suu
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
+        slope = exact_sum(_centred(n) * x) / suu
     if not math.isfinite(slope):
         raise CodecError("the trend of the signal overflows float64")
     return Trend(kind, mean, slope)
@@ -110,15 +119,85 @@ def _fsum(x: NDArray[np.float64]) -> float:
         raise CodecError("the trend of the signal overflows float64") from None
 
 
+#: Below this many values :func:`math.fsum` of the list is as fast as the array passes.
+_EXACT_SUM_MIN = 256
+#: Extraction rounds of :func:`exact_sum` before it hands over to :func:`math.fsum`.
+_EXACT_SUM_ROUNDS = 4
+
+
+def exact_sum(x: NDArray[np.float64]) -> float:
+    """The exactly rounded sum of ``x``: the value of :func:`math.fsum`, in a few array passes.
+
+    Error-free extraction (Rump, Ogita and Oishi, "Accurate floating-point summation part I",
+    SIAM J. Sci. Comput. 31(1), 2008, Algorithm 3.2): with 2^p >= n + 2, 2^e >= max |x_i|
+    and sigma = 2^(p + e), q_i = (sigma + x_i) - sigma and r_i = x_i - q_i are exact, every
+    q_i is a multiple of 2^-53 sigma and |q_i| <= 2^e, so S = sum q_i is exact in float64 in
+    any order, and |r_i| <= 2^(e + p - 53). Round j extracts S_j from the rest of round
+    j - 1; the rest left, whatever it is, lies within B = n 2^(e + j (p - 53)). Rounding is
+    monotone, so when fsum(S_1, ..., S_j, -B) and fsum(S_1, ..., S_j, B) agree (exact sums
+    of a few terms, then one rounding), that value is the rounded sum of ``x`` (38 more
+    bits a round at n = 20,000: two rounds for a signal with a mean, three when the sum
+    cancels to nothing). The result is defined, not the path: deterministic. NaN, Inf, a
+    sum near the float64 limit or one that no round decides go to :func:`math.fsum`
+    itself, which raises :class:`CodecError` as before.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> exact_sum(np.array([1e16, 1.0, -1e16] * 100))
+    100.0
+    """
+    v = np.asarray(x, dtype=np.float64).ravel()
+    n = v.size
+    if n < _EXACT_SUM_MIN:
+        return _fsum(v)
+    top = max(float(v.max()), -float(v.min()))
+    if not math.isfinite(top):
+        return _fsum(v)  # NaN or Inf: fsum's own result or error
+    if top == 0.0:
+        return 0.0
+    p = (n + 1).bit_length()  # 2^p >= n + 2
+    e = math.frexp(top)[1]  # 2^e > top
+    parts: list[float] = []
+    rest = v
+    for j in range(_EXACT_SUM_ROUNDS):
+        if e + p > 1000 or e + p - 53 < -1000:
+            break  # sigma would overflow, or the rest reach the subnormals: fsum decides
+        sigma = math.ldexp(1.0, e + p)
+        q = np.add(rest, sigma)
+        q -= sigma
+        parts.append(float(np.einsum("i->", q)))  # exact, so in any order (einsum: SIMD)
+        e += p - 53  # |rest - q| <= 2^e
+        bound = math.ldexp(float(n), e)
+        lo = math.fsum([*parts, -bound])
+        if lo == math.fsum([*parts, bound]):
+            return lo
+        if j + 1 < _EXACT_SUM_ROUNDS:
+            rest = np.subtract(rest, q, out=q)  # exact
+    return _fsum(v)
+
+
+@functools.lru_cache(maxsize=8)
+def _centred_cached(n: int) -> NDArray[np.float64]:
+    u = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
+    u.flags.writeable = False
+    return u
+
+
+def _centred(n: int) -> NDArray[np.float64]:
+    """u_i = i - (n - 1)/2 for i = 0..n-1 (read-only, remembered for a few lengths)."""
+    return _centred_cached(int(n))
+
+
 def trend_values(trend: Trend, n: int) -> NDArray[np.float64]:
     """The removed part at samples 0..n-1: ``(i - (n - 1)/2) * slope + offset``."""
     if trend.kind == "none":
         return np.zeros(n)
     if trend.slope == 0.0:
         return np.full(n, trend.offset)
-    u = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
     with np.errstate(over="ignore", invalid="ignore"):
-        out = u * trend.slope + trend.offset
+        out = _centred(n) * trend.slope
+        out += trend.offset
     if not np.all(np.isfinite(out)):
         raise CodecError("the removed trend overflows float64 over the signal's length")
     return out
