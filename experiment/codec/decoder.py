@@ -14,6 +14,7 @@ forward DCT of the decoded profile runs. ``vibrotex decompress`` still writes th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -159,6 +160,27 @@ def synthesize(
     return values
 
 
+def _bounded(header: Header, spectrum: NDArray[np.float64], side: pq.Side | None) -> bool:
+    """True when no decoded sample can overflow, so that the N samples need no check.
+
+    The orthonormal inverse DCT gives |x_i| <= sqrt(2/N) sum_k |C_k| (every basis vector is
+    at most sqrt(2/N) in magnitude); the perceptual envelope multiplies by at most
+    2^(max(e_j, 0) / 8), and the trend adds at most |offset| + |slope| N / 2. Decided from
+    the K components when K is small against N (else the two reductions over the N
+    samples cost no more); 1e290 leaves the transform's intermediate sums room.
+    """
+    n, k = header.n, spectrum.size
+    if 4 * k > n:
+        return False
+    gain = 1.0
+    if side is not None and side.has_envelope:
+        gain = 2.0 ** (max(int(side.gains.max()), 0) / 8.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        bound = math.sqrt(2.0 / n) * float(np.sum(np.abs(spectrum))) * gain
+    bound += abs(header.offset) + abs(header.slope) * n
+    return bound < 1e290
+
+
 def header_trend(header: Header) -> Trend:
     """The removed part a header records (none for version 1 and 2 files)."""
     return Trend(header.detrend, header.offset, header.slope)
@@ -188,19 +210,21 @@ def decode(
         One-line reason when the file is corrupt, truncated or implausible.
     """
     header, spectrum, side = decode_parts(data, max_expansion=max_expansion)
+    values = synthesize(spectrum, header.n, side)
+    bounded = _bounded(header, spectrum, side)
     with np.errstate(over="ignore", invalid="ignore"):
-        values = restore_trend(synthesize(spectrum, header.n, side), header_trend(header))
-    if not (np.isfinite(values.min()) and np.isfinite(values.max())):
+        values = restore_trend(values, header_trend(header), overwrite=True, checked=bounded)
+    if not (bounded or (np.isfinite(values.min()) and np.isfinite(values.max()))):
         raise CodecError("the decoded signal overflows float64 (implausible spectrum)")
     profile = header.kind == "profile"
-    texture = Texture(
-        values=values,
-        kind="profile" if profile else "time",
-        dx_um=header.spacing if profile else None,
-        rate_hz=None if profile else header.spacing,
-        name="decoded",
-        source=source or "",
-        unit=header.unit,
+    texture = Texture._checked_elsewhere(
+        values,
+        "profile" if profile else "time",
+        header.spacing if profile else None,
+        None if profile else header.spacing,
+        "decoded",
+        source or "",
+        header.unit,
     )
     return Decoded(texture=texture, spectrum=spectrum, header=header, side=side)
 

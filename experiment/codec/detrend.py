@@ -208,16 +208,24 @@ def remove_trend(values: NDArray[np.float64], trend: Trend) -> NDArray[np.float6
     x = np.asarray(values, dtype=np.float64)
     if trend.kind == "none":
         return x.copy()
+    if trend.slope == 0.0:
+        return np.subtract(x, trend.offset)  # x_i - offset, as against a constant array
     return x - trend_values(trend, x.size)
 
 
-def restore_trend(ac: NDArray[np.float64], trend: Trend) -> NDArray[np.float64]:
-    """x = r + trend: what the decoder returns."""
+def restore_trend(
+    ac: NDArray[np.float64], trend: Trend, *, overwrite: bool = False, checked: bool = False
+) -> NDArray[np.float64]:
+    """x = r + trend: what the decoder returns (into ``ac`` itself with ``overwrite``;
+    ``checked``: the caller has shown that no sample can overflow)."""
     r = np.asarray(ac, dtype=np.float64)
     if trend.kind == "none":
         return r
     with np.errstate(over="ignore", invalid="ignore"):
-        out = r + trend_values(trend, r.size)
-    if not np.all(np.isfinite(out)):
+        if trend.slope == 0.0:
+            out = np.add(r, trend.offset, out=r if overwrite else None)
+        else:
+            out = np.add(r, trend_values(trend, r.size), out=r if overwrite else None)
+    if not checked and not (math.isfinite(out.min()) and math.isfinite(out.max())):
         raise CodecError("the signal with its removed trend overflows float64")
     return out

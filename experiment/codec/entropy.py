@@ -126,10 +126,27 @@ def _estimates(
 
         out["rans"] = (rans.estimate_size(counts), None)
     if coder in ("auto", "huffman"):
-        # Huffman spends at least one bit a symbol: size it exactly only when it may win
-        if coder == "huffman" or n / 8.0 < min(v[0] for v in out.values()):
+        # Huffman spends at least one bit a symbol: size it exactly only when it may win,
+        # or come close enough to the best for :func:`_symbols` to realise it as runner-up
+        best = min((v[0] for v in out.values()), default=math.inf)
+        if coder == "huffman" or (
+            n / 8.0 < best and _huffman_lower_bound(counts, n, alphabet) - best <= _margin(best)
+        ):
             out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
     return out
+
+
+def _huffman_lower_bound(counts: NDArray[np.int64], n: int, alphabet: int) -> float:
+    """Bytes a Huffman block of symbols with histogram ``counts`` takes at least: its table
+    with the longest code at least ceil(log2 A) bits, and at least max(n, n H0) code bits
+    (Shannon's bound; one bit a symbol). A lower bound only decides what need not be sized."""
+    from experiment.codec.rans import entropy_bits
+
+    used = int(np.count_nonzero(counts))
+    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+    longest = max(1, (used - 1).bit_length())
+    bits = max(float(n), entropy_bits(counts) * (1.0 - 1e-9))
+    return 1 + 1 + 4 * longest + width * used + 8 + math.ceil(bits / 8.0)
 
 
 def _refine(symbols: NDArray[np.int64], est: dict[str, tuple[float, Any]]) -> None:
@@ -153,9 +170,14 @@ _CLOSE_BYTES = 8
 _CLOSE = 1.02
 
 
+def _margin(a: float) -> float:
+    """How far above the best estimate ``a`` another counts as close (:func:`_close`)."""
+    return max(_CLOSE_BYTES, (_CLOSE - 1.0) * a)
+
+
 def _close(a: float, b: float) -> bool:
     """Estimates too close to choose between without coding both."""
-    return b - a <= max(_CLOSE_BYTES, (_CLOSE - 1.0) * a)
+    return b - a <= _margin(a)
 
 
 def _realise(symbols: NDArray[np.int64], alphabet: int, coder: str, plan: Any = None) -> bytes:

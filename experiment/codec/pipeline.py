@@ -319,33 +319,25 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     """
     k = band_limit(texture, params)
     trend = fit_trend(texture.values, params.detrend)
-    ac = remove_trend(texture.values, trend)
     log_range: float | None = None
     if params.method == "perceptual":
-        ac_texture = replace(texture, values=ac)
+        ac_texture = replace(texture, values=remove_trend(texture.values, trend))
         stage, curve_name = _perceptual_stage(ac_texture, params, k), params.curve
     else:
-        c = _sfft.dct(ac, type=2, norm="ortho")[:k]  # float64 already (Texture)
+        if trend.kind == "none":
+            c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 (Texture)
+        else:  # the AC part is a fresh array: transformed in place
+            ac = remove_trend(texture.values, trend)
+            c = _sfft.dct(ac, type=2, norm="ortho", overwrite_x=True)[:k]
         if not np.isfinite(c).all():
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
         mask, curve_name, every, log_range = _stored_mask(texture, c, params)
         stage = _entropy_stage(c if every else c[mask], mask, params)
-    header = _with_trend(_header(texture, params, k, stage, curve_name), trend, log_range)
+    header = _header(texture, params, k, stage, curve_name, trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
     return Encoded(
         data=data, header=header, params=params, side=stage.side, stage=stage, trend=trend
-    )
-
-
-def _with_trend(header: Header, trend: Trend, log_range_db: float | None) -> Header:
-    """The header with the removed trend (step 0) and the log quantizer's range (step 4)."""
-    return replace(
-        header,
-        detrend=trend.kind,
-        offset=trend.offset,
-        slope=trend.slope,
-        log_range_db=math.nan if log_range_db is None else float(log_range_db),
     )
 
 
@@ -509,9 +501,16 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
 
 
 def _header(
-    texture: Texture, params: CodecParams, k: int, stage: _Stage, curve_name: str
+    texture: Texture,
+    params: CodecParams,
+    k: int,
+    stage: _Stage,
+    curve_name: str,
+    trend: Trend,
+    log_range_db: float | None,
 ) -> Header:
-    """The ``.vtc`` header of an encoding: everything the decoder needs besides the sections."""
+    """The ``.vtc`` header of an encoding: everything the decoder needs besides the sections,
+    the removed trend (step 0) and the log quantizer's range (step 4) included."""
     v_min, v_max = params.velocities
     qp = stage.qp
     return Header(
@@ -540,6 +539,10 @@ def _header(
         unit=texture.unit,
         fill=stage.fill,
         fill2=stage.fill2,
+        detrend=trend.kind,
+        offset=trend.offset,
+        slope=trend.slope,
+        log_range_db=math.nan if log_range_db is None else float(log_range_db),
     )
 
 

@@ -507,7 +507,42 @@ def rans_block(
     ``bands`` and ``mode`` force the band count (a power of two) and the model mode; by
     default both come from :func:`choose_model`.
     """
+    if bands is None and mode is None:
+        s = np.asarray(symbols, dtype=np.int64)
+        if 0 < s.size < 2 * MIN_BAND and int(s.min()) >= 0 and int(s.max()) < (1 << 20):
+            return _single_band_block(s, np.bincount(s))
     return encode_plan(plan(symbols, bands, mode))
+
+
+def _single_band_block(s: NDArray[np.int64], present: NDArray[np.int64]) -> bytes:
+    """The block :func:`encode_plan` writes for a stream too short for bands (one static
+    model: ``plan`` chooses B = 1 below 2 ``MIN_BAND`` symbols), in one function: the
+    same bytes, without the plan's arrays (a short stream's time is mostly overhead)."""
+    counts = present.tolist()
+    values = [i for i, c in enumerate(counts) if c]
+    used = len(values)
+    head = _varints_py([used, values[0], *(b - a - 1 for a, b in zip(values, values[1:]))])
+    if used == 1:
+        return head + bytes([STATIC]) + b"\x01\x00"  # B = 1, W = 0
+    freq = [counts[v] for v in values]
+    if used == len(counts):  # every symbol 0..max is used: ranks are the symbols
+        codes = s.astype(np.int32)
+    else:
+        rank = np.zeros(len(counts), np.int32)
+        rank[values] = np.arange(used, dtype=np.int32)
+        codes = rank[s]
+    model_mod, stack = _constriction()
+    coder = stack.AnsCoder()
+    coder.encode_reverse(codes, _model(model_mod, np.array(freq, np.float64)))
+    words = coder.get_compressed()
+    return b"".join(
+        [
+            head,
+            bytes([STATIC, 1]),  # mode, B = 1
+            _varints_py([used, *freq, int(words.size)]),  # the row (t = A, no zero counts), W
+            words.astype("<u4", copy=False).tobytes(),
+        ]
+    )
 
 
 def encode_plan(p: Plan) -> bytes:

@@ -98,6 +98,34 @@ class Texture:
         else:
             raise InputError(f"texture {self.name!r}: unknown kind {self.kind!r}")
 
+    @classmethod
+    def _checked_elsewhere(
+        cls,
+        values: NDArray[np.float64],
+        kind: Kind,
+        dx_um: float | None,
+        rate_hz: float | None,
+        name: str,
+        source: str,
+        unit: str,
+    ) -> Texture:
+        """A texture whose fields the caller has already checked (the decoder: a float64
+        1-D array known to be finite, and the checked header's kind, spacing and unit),
+        built without :meth:`__post_init__`'s passes over the samples."""
+        obj = object.__new__(cls)
+        for key, value in (
+            ("values", values),
+            ("kind", kind),
+            ("dx_um", dx_um),
+            ("rate_hz", rate_hz),
+            ("name", name),
+            ("source", source),
+            ("unit", unit),
+            ("meta", {}),
+        ):
+            object.__setattr__(obj, key, value)
+        return obj
+
     @property
     def n(self) -> int:
         """Number of samples N."""
