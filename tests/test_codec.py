@@ -65,16 +65,14 @@ def test_decoding_is_bit_exact_and_sizes_are_honest(wood, params):
     assert s.nonzero_components == np.count_nonzero(dec.spectrum)
 
 
-def _ac(values):
-    """The AC part: the values less their exactly rounded mean (a second implementation)."""
-    return values - math.fsum(values.tolist()) / values.size
-
-
 def test_method_none_is_lossless_within_the_band(wood):
     enc = encode(wood, CodecParams())
-    c = dct(_ac(wood.values))
+    c = dct(wood.values - enc.header.offset)  # the AC part, less the mean the header records
     np.testing.assert_array_equal(enc.spectrum, c[: enc.header.k])
-    assert enc.header.detrend == "mean" and enc.header.offset == math.fsum(wood.values) / wood.n
+    # that mean against the exactly rounded one: pairwise summation's bound (22 ulp of sum |x|)
+    exact = math.fsum(wood.values.tolist()) / wood.n
+    assert enc.header.detrend == "mean"
+    assert abs(enc.header.offset - exact) <= 22 * 2**-53 * float(np.abs(wood.values).mean())
     plain = encode(wood, CodecParams(detrend="none"))
     np.testing.assert_array_equal(plain.spectrum, dct(wood.values)[: plain.header.k])
     full = encode(wood, CodecParams(skin_limit_hz=None))
@@ -128,7 +126,7 @@ def _interp_threshold(curve, f):
 def test_threshold_truncation_matches_a_scalar_reference(shift):
     tex = synthetic("sandpaper", seed=1)
     enc = encode(tex, CodecParams("threshold", shift_db=shift))
-    c = dct(_ac(tex.values))
+    c = dct(tex.values - enc.header.offset)  # the AC part the codec transforms
     curve = load_curve("fingertip-default")
     n = tex.n
     kept = []
@@ -244,7 +242,7 @@ def test_round_trip_error_within_the_quantizer_bound(values, levels, kind):
     enc = encode(tex, CodecParams(method, levels, quantizer=quantizer, skin_limit_hz=None))
     dec = decode(enc.data)
     np.testing.assert_array_equal(dec.spectrum, enc.spectrum)
-    c = dct(_ac(tex.values))
+    c = dct(tex.values - enc.header.offset)  # the AC part the codec transforms
     h = enc.header
     if kind == "log":
         nz = np.abs(c) > 16 * np.finfo(float).eps * np.linalg.norm(c)  # round-off floor

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from experiment.codec import dct
 from experiment.codec.bitstream import pack, unpack
@@ -47,6 +49,53 @@ def _shifted(t: Texture, values: np.ndarray) -> Texture:
 # ------------------------------------------------------------------ item 3: DC and trend
 
 
+def _pairwise_bound(x: np.ndarray) -> float:
+    """What NumPy's pairwise mean may differ from the exactly rounded one: (16 + log2(n/128))
+    units of 2^-53 of mean |x| (blocks of 128 in eight accumulators, then halving)."""
+    depth = 16 + max(0, math.ceil(math.log2(max(x.size, 1) / 128)))
+    return depth * 2.0**-53 * float(np.mean(np.abs(x)))
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(2, 5000),
+    st.floats(-1e6, 1e6),
+    st.floats(-10.0, 10.0),
+    st.floats(1e-6, 1e3),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_removed_mean_and_line_are_accurate(n, offset, slope, scale, seed):
+    """The mean and the least-squares line against math.fsum of the same terms (an exactly
+    rounded sum), within pairwise summation's bound; a strided view gives the same bits."""
+    from experiment.codec.detrend import fit_trend
+
+    rng = np.random.default_rng(seed)
+    u = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
+    x = offset + slope * u + scale * rng.standard_normal(n)
+    mean = fit_trend(x, "mean")
+    assert abs(mean.offset - math.fsum(x.tolist()) / n) <= _pairwise_bound(x) + 2**-52 * abs(
+        mean.offset
+    )
+    line = fit_trend(x, "linear")
+    suu = n * (n * n - 1.0) / 12.0
+    ux = u * x
+    exact_slope = math.fsum(ux.tolist()) / suu
+    assert abs(line.slope - exact_slope) <= n * _pairwise_bound(ux) / suu + 2**-52 * abs(
+        exact_slope
+    )
+    strided = np.repeat(x, 2)[::2]  # the same values in a non-contiguous view
+    assert fit_trend(strided, "linear") == line
+
+
+def test_a_mean_that_overflows_is_refused():
+    from experiment.codec.detrend import fit_trend
+
+    with pytest.raises(CodecError, match="overflows"):
+        fit_trend(np.full(4, 1e308), "mean")
+    with pytest.raises(CodecError, match="overflows"):
+        fit_trend(np.array([1e308, -1e308, 1e308, 1e308]), "linear")
+
+
 def test_an_offset_profile_compresses_as_well_as_without_it(wood):
     """25 um above the datum, as a profilometer file is: the same errors, SNR and size."""
     offset = _shifted(wood, wood.values + 25.0)
@@ -55,7 +104,8 @@ def test_an_offset_profile_compresses_as_well_as_without_it(wood):
     for key in ("rms_error", "max_abs_error", "snr_db", "snr_in_band_db"):
         assert getattr(b.errors, key) == pytest.approx(getattr(a.errors, key), rel=1e-9), key
     assert b.encoded.stats.compressed_bytes == a.encoded.stats.compressed_bytes
-    assert b.encoded.header.offset == math.fsum(offset.values.tolist()) / offset.n
+    exact = math.fsum(offset.values.tolist()) / offset.n
+    assert abs(b.encoded.header.offset - exact) <= _pairwise_bound(offset.values) + 2**-52 * 25
     dec = decode(b.encoded.data).texture.values
     np.testing.assert_allclose(dec - 25.0, decode(a.encoded.data).texture.values, atol=1e-9)
     # the paper's pipeline quantizes C_0 = 25 sqrt(N) with the rest: far worse, and its
@@ -250,7 +300,7 @@ def test_the_real_recording_compresses_by_threshold_once_its_unit_is_given():
     assert 10 < m < k // 10  # keeps the supra-threshold components, drops the rest
     assert enc.stats.compressed_bytes < 0.01 * enc.stats.original_bytes
     # an independent check of what is kept: displacement amplitude against the curve
-    c = dct.dct(sig.values - math.fsum(sig.values.tolist()) / sig.n)[:k]
+    c = dct.dct(sig.values - enc.header.offset)[:k]  # the AC part the codec transforms
     f = np.arange(k) * 10000.0 / (2 * sig.n)
     with np.errstate(divide="ignore"):
         disp_um = np.abs(c) * math.sqrt(2 / sig.n) / (2 * np.pi * f) ** 2 * 1e6
@@ -311,7 +361,7 @@ def test_the_log_floor_removes_the_fragility(wood):
 def test_levels_span_at_most_the_range_below_each_sign_maximum(wood):
     for r in (20.0, 40.0, 60.0):
         enc = encode(wood, CodecParams("log", 10, log_range_db=r))
-        c = dct.dct(wood.values - math.fsum(wood.values.tolist()) / wood.n)[: enc.header.k]
+        c = dct.dct(wood.values - enc.header.offset)[: enc.header.k]
         q = enc.spectrum
         for side in (c > 0, c < 0):
             top = np.abs(c[side]).max()

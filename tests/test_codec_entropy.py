@@ -302,15 +302,15 @@ def test_real_recording_streams_within_2_percent_of_the_bound(params):
 
     tex = _real()
     k = band_limit(tex, params)
-    ac = tex.values - math.fsum(tex.values.tolist()) / tex.n  # params.detrend == "mean"
-    c = dct(ac)[:k]
+    enc = encode(tex, params)
+    c = dct(tex.values - enc.header.offset)[:k]  # params.detrend == "mean": the AC part
     if params.quantizer_kind == "log":  # no log level for round-off (the removed mean's C_0)
         c = c[np.abs(c) > 16 * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))]
     idx, _ = quantize(c, params.levels, params.quantizer_kind)
     bound = h0_bits(idx) / 8
     if bound / k < 0.5 / 8:
         pytest.skip("H0 below 0.5 bit a symbol")
-    st_ = encode(tex, params).stats
+    st_ = enc.stats
     assert st_.zeromap_bytes + st_.payload_bytes <= 1.02 * bound
 
 

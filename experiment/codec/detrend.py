@@ -16,16 +16,18 @@ So the codec removes it first (``detrend``) and stores it exactly in the ``.vtc`
     x_i = a + b (i - c) + r_i, c = (N - 1)/2, the least-squares line: a = mean of x,
     b = sum (i - c) x_i / sum (i - c)^2 (per sample; form removal as in ISO 4287 practice).
 
-The sums are exactly rounded (the value of :func:`math.fsum`, :func:`exact_sum`), and the
-removed part at sample i is the one float64 expression ``(i - c) * b + a`` in encoder and
-decoder alike, so the decoder adds back exactly what the encoder subtracted. Errors and SNR are reported on the AC part r, what the
+The sums are NumPy's pairwise sums of the contiguous samples (:func:`accurate_sum`: a fixed
+order, so the same input gives the same bits, with an error of a few units in the last place
+of sum |x_i|, against an exactly rounded :func:`math.fsum` that costs 2 ms a 20,000-sample
+signal), and the removed part at sample i is the one float64 expression ``(i - c) * b + a``
+in encoder and decoder alike. The header stores that removed part exactly, so the decoder
+adds back exactly what the encoder subtracted, whatever rounding the sums had. Errors and SNR are reported on the AC part r, what the
 participant feels (:func:`experiment.codec.pipeline.evaluate`).
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,7 +39,7 @@ from experiment.errors import CodecError
 __all__ = [
     "DETRENDS",
     "Trend",
-    "exact_sum",
+    "accurate_sum",
     "fit_trend",
     "trend_values",
     "remove_trend",
@@ -96,7 +98,7 @@ def fit_trend(values: NDArray[np.float64], kind: str) -> Trend:
     n = x.size
     if kind == "none" or n == 0:
         return Trend("none" if n == 0 else kind)
-    mean = exact_sum(x) / n
+    mean = accurate_sum(x) / n
     if not math.isfinite(mean):
         raise CodecError("the mean of the signal overflows float64")
     if kind == "mean" or n < 2:
@@ -104,77 +106,35 @@ def fit_trend(values: NDArray[np.float64], kind: str) -> Trend:
     # sum u^2 = N (N^2 - 1) / 12 exactly (a closed form, no rounding of a long sum)
     suu = n * (n * n - 1.0) / 12.0
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
-        slope = exact_sum(_centred(n) * x) / suu
+        slope = accurate_sum(_centred(n) * x) / suu
     if not math.isfinite(slope):
         raise CodecError("the trend of the signal overflows float64")
     return Trend(kind, mean, slope)
 
 
-def _fsum(x: NDArray[np.float64]) -> float:
-    """Exactly rounded sum of ``x`` (:func:`math.fsum`), fed in chunks: bounded memory."""
-    chunks = (x[i : i + 65536].tolist() for i in range(0, x.size, 65536))
-    try:
-        return math.fsum(itertools.chain.from_iterable(chunks))
-    except (OverflowError, ValueError):  # inf - inf, or an intermediate overflow
-        raise CodecError("the trend of the signal overflows float64") from None
+def accurate_sum(x: NDArray[np.float64]) -> float:
+    """sum x_i by NumPy's pairwise summation over the contiguous samples.
 
-
-#: Below this many values :func:`math.fsum` of the list is as fast as the array passes.
-_EXACT_SUM_MIN = 256
-#: Extraction rounds of :func:`exact_sum` before it hands over to :func:`math.fsum`.
-_EXACT_SUM_ROUNDS = 4
-
-
-def exact_sum(x: NDArray[np.float64]) -> float:
-    """The exactly rounded sum of ``x``: the value of :func:`math.fsum`, in a few array passes.
-
-    Error-free extraction (Rump, Ogita and Oishi, "Accurate floating-point summation part I",
-    SIAM J. Sci. Comput. 31(1), 2008, Algorithm 3.2): with 2^p >= n + 2, 2^e >= max |x_i|
-    and sigma = 2^(p + e), q_i = (sigma + x_i) - sigma and r_i = x_i - q_i are exact, every
-    q_i is a multiple of 2^-53 sigma and |q_i| <= 2^e, so S = sum q_i is exact in float64 in
-    any order, and |r_i| <= 2^(e + p - 53). Round j extracts S_j from the rest of round
-    j - 1; the rest left, whatever it is, lies within B = n 2^(e + j (p - 53)). Rounding is
-    monotone, so when fsum(S_1, ..., S_j, -B) and fsum(S_1, ..., S_j, B) agree (exact sums
-    of a few terms, then one rounding), that value is the rounded sum of ``x`` (38 more
-    bits a round at n = 20,000: two rounds for a signal with a mean, three when the sum
-    cancels to nothing). The result is defined, not the path: deterministic. NaN, Inf, a
-    sum near the float64 limit or one that no round decides go to :func:`math.fsum`
-    itself, which raises :class:`CodecError` as before.
+    Pairwise summation (blocks of 128 in eight accumulators, then halving; Higham, "The
+    accuracy of floating point summation", SIAM J. Sci. Comput. 14(4), 1993) errs by at most
+    about (16 + log2(n / 128)) units of 2^-53 sum |x_i|: 22 at 20,000 samples, against n for
+    a running sum. The order is fixed by the algorithm and the contiguous layout (a strided
+    view is copied first, so that NumPy does not sum it in buffered chunks): one input, one
+    result. An overflow (an infinite or NaN sum of finite samples) raises
+    :class:`CodecError`.
 
     Examples
     --------
     >>> import numpy as np
-    >>> exact_sum(np.array([1e16, 1.0, -1e16] * 100))
-    100.0
+    >>> accurate_sum(np.full(1000, 0.1))  # a running sum gives 99.9999999999986
+    100.00000000000001
     """
-    v = np.asarray(x, dtype=np.float64).ravel()
-    n = v.size
-    if n < _EXACT_SUM_MIN:
-        return _fsum(v)
-    top = max(float(v.max()), -float(v.min()))
-    if not math.isfinite(top):
-        return _fsum(v)  # NaN or Inf: fsum's own result or error
-    if top == 0.0:
-        return 0.0
-    p = (n + 1).bit_length()  # 2^p >= n + 2
-    e = math.frexp(top)[1]  # 2^e > top
-    parts: list[float] = []
-    rest = v
-    for j in range(_EXACT_SUM_ROUNDS):
-        if e + p > 1000 or e + p - 53 < -1000:
-            break  # sigma would overflow, or the rest reach the subnormals: fsum decides
-        sigma = math.ldexp(1.0, e + p)
-        q = np.add(rest, sigma)
-        q -= sigma
-        parts.append(float(np.einsum("i->", q)))  # exact, so in any order (einsum: SIMD)
-        e += p - 53  # |rest - q| <= 2^e
-        bound = math.ldexp(float(n), e)
-        lo = math.fsum([*parts, -bound])
-        if lo == math.fsum([*parts, bound]):
-            return lo
-        if j + 1 < _EXACT_SUM_ROUNDS:
-            rest = np.subtract(rest, q, out=q)  # exact
-    return _fsum(v)
+    v = np.ascontiguousarray(x, dtype=np.float64).ravel()
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.add.reduce(v))
+    if not math.isfinite(total):
+        raise CodecError("the trend of the signal overflows float64")
+    return total
 
 
 @functools.lru_cache(maxsize=8)
