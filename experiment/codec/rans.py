@@ -521,7 +521,8 @@ def _single_band_block(s: NDArray[np.int64], present: NDArray[np.int64]) -> byte
     counts = present.tolist()
     values = [i for i, c in enumerate(counts) if c]
     used = len(values)
-    head = _varints_py([used, values[0], *(b - a - 1 for a, b in zip(values, values[1:]))])
+    gaps = [b - a - 1 for a, b in zip(values[:-1], values[1:], strict=True)]
+    head = _varints_py([used, values[0], *gaps])
     if used == 1:
         return head + bytes([STATIC]) + b"\x01\x00"  # B = 1, W = 0
     freq = [counts[v] for v in values]
