@@ -121,31 +121,38 @@ def _estimates(
     out: dict[str, tuple[float, Any]] = {}
     if coder in ("auto", "fixed"):
         out["fixed"] = (float(fixed_size(n, alphabet)), None)
+    h0_bits: float | None = None
     if coder in ("auto", "rans"):
         from experiment.codec import rans
 
-        out["rans"] = (rans.estimate_size(counts), None)
+        size, h0_bits = rans.estimate_size_and_bound(counts)
+        out["rans"] = (size, None)
     if coder in ("auto", "huffman"):
         # Huffman spends at least one bit a symbol: size it exactly only when it may win,
         # or come close enough to the best for :func:`_symbols` to realise it as runner-up
         best = min((v[0] for v in out.values()), default=math.inf)
         if coder == "huffman" or (
-            n / 8.0 < best and _huffman_lower_bound(counts, n, alphabet) - best <= _margin(best)
+            n / 8.0 < best
+            and _huffman_lower_bound(counts, n, alphabet, h0_bits) - best <= _margin(best)
         ):
             out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
     return out
 
 
-def _huffman_lower_bound(counts: NDArray[np.int64], n: int, alphabet: int) -> float:
+def _huffman_lower_bound(
+    counts: NDArray[np.int64], n: int, alphabet: int, h0_bits: float | None = None
+) -> float:
     """Bytes a Huffman block of symbols with histogram ``counts`` takes at least: its table
     with the longest code at least ceil(log2 A) bits, and at least max(n, n H0) code bits
-    (Shannon's bound; one bit a symbol). A lower bound only decides what need not be sized."""
+    (Shannon's bound; one bit a symbol; ``h0_bits`` = n H0 when the caller has it). A lower
+    bound only decides what need not be sized."""
     from experiment.codec.rans import entropy_bits
 
     used = int(np.count_nonzero(counts))
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
     longest = max(1, (used - 1).bit_length())
-    bits = max(float(n), entropy_bits(counts) * (1.0 - 1e-9))
+    h0 = entropy_bits(counts) if h0_bits is None else h0_bits
+    bits = max(float(n), h0 * (1.0 - 1e-9))
     return 1 + 1 + 4 * longest + width * used + 8 + math.ceil(bits / 8.0)
 
 
@@ -180,7 +187,13 @@ def _close(a: float, b: float) -> bool:
     return b - a <= _margin(a)
 
 
-def _realise(symbols: NDArray[np.int64], alphabet: int, coder: str, plan: Any = None) -> bytes:
+def _realise(
+    symbols: NDArray[np.int64],
+    alphabet: int,
+    coder: str,
+    plan: Any = None,
+    counts: NDArray[np.int64] | None = None,
+) -> bytes:
     if symbols.size == 0:
         return b""
     if coder == "fixed":
@@ -189,7 +202,11 @@ def _realise(symbols: NDArray[np.int64], alphabet: int, coder: str, plan: Any = 
         return huffman_block(symbols, alphabet)
     from experiment.codec import rans
 
-    return rans.encode_plan(plan) if plan is not None else rans.rans_block(symbols)
+    if plan is not None:
+        return rans.encode_plan(plan)
+    if symbols.size < 2 * rans.MIN_BAND and counts is not None:
+        return rans.single_band_block(symbols, counts)  # what rans_block codes, directly
+    return rans.rans_block(symbols)
 
 
 def _symbols(
@@ -205,12 +222,12 @@ def _symbols(
     est = _estimates(symbols, counts, alphabet, coder) if est is None else est
     ranked = sorted(est, key=lambda name: est[name][0])
     best = ranked[0]
-    block = _realise(symbols, alphabet, best, est[best][1])
+    block = _realise(symbols, alphabet, best, est[best][1], counts)
     if len(ranked) > 1 and _close(est[best][0], est[ranked[1]][0]):
         second = ranked[1]
         if second in _EXACT and est[second][0] >= len(block):
             return best, block  # its exact size does not beat what was realised
-        other = _realise(symbols, alphabet, second, est[second][1])
+        other = _realise(symbols, alphabet, second, est[second][1], counts)
         if len(other) < len(block):
             return second, other
     return best, block

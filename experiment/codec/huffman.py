@@ -30,6 +30,7 @@ __all__ = [
     "decode",
     "code_lengths",
     "code_lengths_of",
+    "cost_of",
     "entropy_bits",
 ]
 
@@ -133,6 +134,39 @@ def _code_lengths(freq: list[int]) -> list[int]:
     for i in range(2 * n - 3, -1, -1):  # children were created before their parents
         depth[i] = depth[parent[i]] + 1
     return depth[:n]
+
+
+def cost_of(freq: list[int]) -> tuple[int, int]:
+    """(sum f_i l_i, max l_i) of the Huffman code of :func:`code_lengths_of`, without it.
+
+    The same merges as the heap of :func:`_code_lengths`, by the two-queue method: leaves
+    sorted by (frequency, index), merged nodes in a FIFO (their weights never decrease,
+    and on equal weight the heap's tie-break by node id takes a leaf first). The cost is
+    the sum of the merged weights, the longest code the height of the tree.
+    """
+    n = len(freq)
+    if n == 1:
+        return freq[0], 1
+    leaves = sorted(zip(freq, range(n), strict=True))
+    lw = [f for f, _ in leaves]
+    mw: list[int] = []  # merged weights, in creation order
+    mh: list[int] = []  # their heights
+    i = j = 0
+    total = 0
+    for _ in range(n - 1):
+        pair = []
+        for _ in range(2):
+            if i < n and (j >= len(mw) or lw[i] <= mw[j]):
+                pair.append((lw[i], 0))
+                i += 1
+            else:
+                pair.append((mw[j], mh[j]))
+                j += 1
+        (fa, ha), (fb, hb) = pair
+        total += fa + fb
+        mw.append(fa + fb)
+        mh.append(max(ha, hb) + 1)
+    return total, mh[-1]
 
 
 def code_lengths_of(freq: list[int]) -> list[int]:

@@ -59,6 +59,8 @@ __all__ = [
     "read_varints",
     "entropy_bits",
     "estimate_size",
+    "estimate_size_and_bound",
+    "single_band_block",
     "Plan",
     "plan",
     "encode_plan",
@@ -343,8 +345,14 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
     model: the symbol list, the table, and the zeroth-order bound in 32-bit words plus one
     for the coder's final state (the banded models :func:`choose_model` may pick can only
     be smaller by their estimate)."""
+    return estimate_size_and_bound(counts)[0]
+
+
+def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
+    """:func:`estimate_size`, and the zeroth-order bound sum c log2(n / c) in bits that it
+    is built on (:func:`entropy_bits`, up to rounding), from one pass over the histogram."""
     if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_VECTOR_MIN:
-        return _estimate_size_np(counts)
+        return _estimate_size_np(counts), entropy_bits(counts)
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
     log2 = math.log2
     used = n = xlx = table = 0
@@ -363,12 +371,14 @@ def estimate_size(counts: NDArray[np.integer]) -> float:
         xlx += v * log2(v)
         table += 1 if v < 128 else (2 if v < 16384 else _varint_len(v))
     if used == 0:
-        return 0.0
+        return 0.0, 0.0
     head += _varint_len(used) + gaps
     if used == 1:
-        return float(head + 3)
-    words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
-    return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+        return float(head + 3), 0.0
+    bits = n * log2(n) - xlx
+    words = math.ceil(bits / 32.0) + 1
+    size = float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+    return size, max(bits, 0.0)
 
 
 #: Histograms longer than this are sized by :func:`_estimate_size_np` (measured: a loop over a
@@ -510,14 +520,15 @@ def rans_block(
     if bands is None and mode is None:
         s = np.asarray(symbols, dtype=np.int64)
         if 0 < s.size < 2 * MIN_BAND and int(s.min()) >= 0 and int(s.max()) < (1 << 20):
-            return _single_band_block(s, np.bincount(s))
+            return single_band_block(s, np.bincount(s))
     return encode_plan(plan(symbols, bands, mode))
 
 
-def _single_band_block(s: NDArray[np.int64], present: NDArray[np.int64]) -> bytes:
+def single_band_block(s: NDArray[np.int64], present: NDArray[np.int64]) -> bytes:
     """The block :func:`encode_plan` writes for a stream too short for bands (one static
     model: ``plan`` chooses B = 1 below 2 ``MIN_BAND`` symbols), in one function: the
-    same bytes, without the plan's arrays (a short stream's time is mostly overhead)."""
+    same bytes, without the plan's arrays (a short stream's time is mostly overhead).
+    ``present`` is ``bincount(s)`` (trailing zero counts allowed)."""
     counts = present.tolist()
     values = [i for i, c in enumerate(counts) if c]
     used = len(values)
@@ -526,7 +537,7 @@ def _single_band_block(s: NDArray[np.int64], present: NDArray[np.int64]) -> byte
     if used == 1:
         return head + bytes([STATIC]) + b"\x01\x00"  # B = 1, W = 0
     freq = [counts[v] for v in values]
-    if used == len(counts):  # every symbol 0..max is used: ranks are the symbols
+    if used == values[-1] + 1:  # every symbol 0..max is used: ranks are the symbols
         codes = s.astype(np.int32)
     else:
         rank = np.zeros(len(counts), np.int32)

@@ -209,11 +209,10 @@ _POSITION_LIST_MAX = 8
 
 def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
     """Exact size in bytes of :func:`huffman_block` of symbols with histogram ``counts``."""
-    freq = counts[counts > 0]
-    lengths = huffman.code_lengths_of(freq.tolist())
+    freq = [f for f in counts.tolist() if f > 0] if counts.size <= 4096 else counts[counts > 0]
+    nbits, longest = huffman.cost_of(freq if isinstance(freq, list) else freq.tolist())
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    nbits = sum(f * n for f, n in zip(freq.tolist(), lengths, strict=True))
-    return 1 + 1 + 4 * max(lengths) + width * int(freq.size) + 8 + (nbits + 7) // 8
+    return 1 + 1 + 4 * longest + width * len(freq) + 8 + (nbits + 7) // 8
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
