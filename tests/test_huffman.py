@@ -108,3 +108,16 @@ def test_numpy_word_packer_equals_bitarray_encoder(n, alphabet, seed):
     ref = bitarray(endian="big")
     ref.encode(huffman._codebook(table), s.tolist())
     assert nbits == len(ref) and raw == ref.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(1, 10**6), min_size=1, max_size=60), st.booleans())
+def test_cost_of_matches_the_heap_code_lengths(freq, few_values):
+    """The two-queue cost and longest code against the heap's code lengths (with many ties
+    when ``few_values``: the tie-break must agree)."""
+    if few_values:
+        freq = [1 + f % 4 for f in freq]
+    lengths = huffman.code_lengths_of(freq)
+    cost = sum(f * n for f, n in zip(freq, lengths, strict=True))
+    assert huffman.cost_of(freq) == (cost, max(lengths))
+    assert cost == reference_huffman_cost(freq)

@@ -140,32 +140,37 @@ def cost_of(freq: list[int]) -> tuple[int, int]:
     """(sum f_i l_i, max l_i) of the Huffman code of :func:`code_lengths_of`, without it.
 
     The same merges as the heap of :func:`_code_lengths`, by the two-queue method: leaves
-    sorted by (frequency, index), merged nodes in a FIFO (their weights never decrease,
-    and on equal weight the heap's tie-break by node id takes a leaf first). The cost is
-    the sum of the merged weights, the longest code the height of the tree.
+    sorted by frequency, merged nodes in a FIFO (their weights never decrease, and on equal
+    weight the heap's tie-break by node id takes a leaf first; leaves of equal weight are
+    interchangeable). The cost is the sum of the merged weights, the longest code the
+    height of the tree.
     """
     n = len(freq)
     if n == 1:
         return freq[0], 1
-    leaves = sorted(zip(freq, range(n), strict=True))
-    lw = [f for f, _ in leaves]
+    lw = sorted(freq)
     mw: list[int] = []  # merged weights, in creation order
     mh: list[int] = []  # their heights
-    i = j = 0
+    i = j = m = 0
     total = 0
     for _ in range(n - 1):
-        pair = []
-        for _ in range(2):
-            if i < n and (j >= len(mw) or lw[i] <= mw[j]):
-                pair.append((lw[i], 0))
-                i += 1
-            else:
-                pair.append((mw[j], mh[j]))
-                j += 1
-        (fa, ha), (fb, hb) = pair
-        total += fa + fb
-        mw.append(fa + fb)
-        mh.append(max(ha, hb) + 1)
+        if i < n and (j >= m or lw[i] <= mw[j]):
+            fa, ha = lw[i], 0
+            i += 1
+        else:
+            fa, ha = mw[j], mh[j]
+            j += 1
+        if i < n and (j >= m or lw[i] <= mw[j]):
+            fb, hb = lw[i], 0
+            i += 1
+        else:
+            fb, hb = mw[j], mh[j]
+            j += 1
+        w = fa + fb
+        total += w
+        mw.append(w)
+        mh.append((ha if ha > hb else hb) + 1)
+        m += 1
     return total, mh[-1]
 
 
