@@ -616,7 +616,31 @@ class _Reader:
         if count > 32:  # a long run (a large alphabet's symbol list or table): vectorised
             values, self.off = read_varints(self.buf, self.off, count)
             return values.tolist()
-        return [self.varint() for _ in range(count)]
+        buf, off, end = self.buf, self.off, self.end
+        out = []
+        for _ in range(count):  # the loop of :meth:`varint`, inlined (a table of a few)
+            if off >= end:
+                raise CodecError("truncated rANS block")
+            byte = buf[off]
+            off += 1
+            if byte < 0x80:
+                out.append(byte)
+                continue
+            value, shift = byte & 0x7F, 7
+            while True:
+                if off >= end:
+                    raise CodecError("truncated rANS block")
+                byte = buf[off]
+                off += 1
+                value |= (byte & 0x7F) << shift
+                if byte < 0x80:
+                    break
+                shift += 7
+                if shift > 56:
+                    raise CodecError("implausible varint (over 9 bytes)")
+            out.append(value)
+        self.off = off
+        return out
 
     def byte(self) -> int:
         if self.off >= self.end:
