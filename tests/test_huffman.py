@@ -118,6 +118,29 @@ def test_cost_of_matches_the_heap_code_lengths(freq, few_values):
     if few_values:
         freq = [1 + f % 4 for f in freq]
     lengths = huffman.code_lengths_of(freq)
+    assert lengths == _heap_code_lengths(freq)
     cost = sum(f * n for f, n in zip(freq, lengths, strict=True))
     assert huffman.cost_of(freq) == (cost, max(lengths))
     assert cost == reference_huffman_cost(freq)
+
+
+def _heap_code_lengths(freq: list[int]) -> list[int]:
+    """Code lengths by a heap of (weight, node id), leaves 0..n-1, merged nodes numbered in
+    creation order (the reference for the codec's two-queue merge, tie-break included)."""
+    n = len(freq)
+    if n == 1:
+        return [1]
+    heap = [(f, i) for i, f in enumerate(freq)]
+    heapq.heapify(heap)
+    parent = [0] * (2 * n - 1)
+    node = n
+    while len(heap) > 1:
+        fa, a = heapq.heappop(heap)
+        fb, b = heapq.heappop(heap)
+        parent[a] = parent[b] = node
+        heapq.heappush(heap, (fa + fb, node))
+        node += 1
+    depth = [0] * (2 * n - 1)
+    for i in range(2 * n - 3, -1, -1):
+        depth[i] = depth[parent[i]] + 1
+    return depth[:n]

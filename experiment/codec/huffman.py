@@ -10,7 +10,7 @@ No Python loop runs per coded symbol.
 
 from __future__ import annotations
 
-import heapq
+import functools
 import itertools
 import struct
 from collections.abc import Sequence
@@ -114,25 +114,37 @@ def need(buf: memoryview, offset: int, n: int) -> None:
 def _code_lengths(freq: list[int]) -> list[int]:
     """Optimal (Huffman) code length of each symbol with frequency ``freq[i]``.
 
-    The textbook merge of the two lightest trees (Huffman 1952), ties broken by node id so the
-    result is deterministic; one step per distinct symbol, none per coded symbol.
+    The textbook merge of the two lightest trees (Huffman 1952), ties broken by node id (a
+    leaf's id is its index, merged nodes follow in creation order) so the result is
+    deterministic; one step per distinct symbol, none per coded symbol. The lightest trees
+    are found by the two-queue method (van Leeuwen 1976): the leaves sorted by (frequency,
+    index), the merged nodes in a FIFO, whose weights never decrease, so the two fronts hold
+    the two lightest, and a tie between a leaf and a merged node goes to the leaf (the
+    smaller id): the merges of a heap of (weight, id), without the heap.
     """
     n = len(freq)
     if n == 1:
         return [1]
-    heap = [(f, i) for i, f in enumerate(freq)]
-    heapq.heapify(heap)
-    parent = [0] * (2 * n - 1)
-    node = n
-    while len(heap) > 1:
-        fa, a = heapq.heappop(heap)
-        fb, b = heapq.heappop(heap)
-        parent[a] = parent[b] = node
-        heapq.heappush(heap, (fa + fb, node))
-        node += 1
+    order = sorted(range(n), key=freq.__getitem__)  # stable: ties by index
+    lw = [freq[i] for i in order]
+    mw: list[int] = []  # merged weights, in creation order (node n + position)
+    parent = [0] * (2 * n - 1)  # by node: leaves 0..n-1 (as ``order``), merged nodes after
+    i = j = 0
+    for node in range(n, 2 * n - 1):
+        w = 0
+        for _ in range(2):
+            if i < n and (j >= len(mw) or lw[i] <= mw[j]):
+                parent[order[i]] = node
+                w += lw[i]
+                i += 1
+            else:
+                parent[n + j] = node
+                w += mw[j]
+                j += 1
+        mw.append(w)
     depth = [0] * (2 * n - 1)
-    for i in range(2 * n - 3, -1, -1):  # children were created before their parents
-        depth[i] = depth[parent[i]] + 1
+    for k in range(2 * n - 3, -1, -1):  # children were created before their parents
+        depth[k] = depth[parent[k]] + 1
     return depth[:n]
 
 
@@ -222,11 +234,13 @@ def canonical_codes(table: HuffmanTable) -> tuple[NDArray[np.uint64], NDArray[np
     return codes, lengths
 
 
+@functools.lru_cache(maxsize=64)
 def _codebook(table: HuffmanTable) -> dict[int, bitarray]:
     """The canonical code of each symbol as a bitarray (for bitarray's C encoder).
 
     The same assignment as :func:`canonical_codes`, in plain Python: tables are small, and
-    one step per distinct symbol is cheaper than NumPy's call overhead here.
+    one step per distinct symbol is cheaper than NumPy's call overhead here. Remembered for
+    a few tables (a pure function of the table; the encoder only reads it).
     """
     book: dict[int, bitarray] = {}
     code = 0
