@@ -163,8 +163,8 @@ def synthesize(
 def _bounded(header: Header, spectrum: NDArray[np.float64], side: pq.Side | None) -> bool:
     """True when no decoded sample can overflow, so that the N samples need no check.
 
-    The orthonormal inverse DCT gives |x_i| <= sqrt(2/N) sum_k |C_k| (every basis vector is
-    at most sqrt(2/N) in magnitude); the perceptual envelope multiplies by at most
+    The orthonormal inverse DCT gives |x_i| <= sqrt(2/N) sum_k |C_k| <= sqrt(2/N) K max |C_k|
+    (every basis vector is at most sqrt(2/N) in magnitude); the perceptual envelope multiplies by at most
     2^(max(e_j, 0) / 8), and the trend adds at most |offset| + |slope| N / 2. Decided from
     the K components when K is small against N (else the two reductions over the N
     samples cost no more); 1e290 leaves the transform's intermediate sums room.
@@ -175,8 +175,8 @@ def _bounded(header: Header, spectrum: NDArray[np.float64], side: pq.Side | None
     gain = 1.0
     if side is not None and side.has_envelope:
         gain = 2.0 ** (max(int(side.gains.max()), 0) / 8.0)
-    with np.errstate(over="ignore", invalid="ignore"):
-        bound = math.sqrt(2.0 / n) * float(np.sum(np.abs(spectrum))) * gain
+    top = max(float(spectrum.max()), -float(spectrum.min())) if k else 0.0
+    bound = math.sqrt(2.0 / n) * k * top * gain  # Python floats: an overflow is inf, no warning
     bound += abs(header.offset) + abs(header.slope) * n
     return bound < 1e290
 
@@ -211,11 +211,13 @@ def decode(
     """
     header, spectrum, side = decode_parts(data, max_expansion=max_expansion)
     values = synthesize(spectrum, header.n, side)
-    bounded = _bounded(header, spectrum, side)
-    with np.errstate(over="ignore", invalid="ignore"):
-        values = restore_trend(values, header_trend(header), overwrite=True, checked=bounded)
-    if not (bounded or (np.isfinite(values.min()) and np.isfinite(values.max()))):
-        raise CodecError("the decoded signal overflows float64 (implausible spectrum)")
+    if _bounded(header, spectrum, side):  # nothing can overflow: no checks, no warnings
+        values = restore_trend(values, header_trend(header), overwrite=True, checked=True)
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            values = restore_trend(values, header_trend(header), overwrite=True)
+        if not (np.isfinite(values.min()) and np.isfinite(values.max())):
+            raise CodecError("the decoded signal overflows float64 (implausible spectrum)")
     profile = header.kind == "profile"
     texture = Texture._checked_elsewhere(
         values,

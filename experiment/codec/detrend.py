@@ -181,6 +181,8 @@ def restore_trend(
     r = np.asarray(ac, dtype=np.float64)
     if trend.kind == "none":
         return r
+    if checked and trend.slope == 0.0:  # no overflow to ignore: no error-state context
+        return np.add(r, trend.offset, out=r if overwrite else None)
     with np.errstate(over="ignore", invalid="ignore"):
         if trend.slope == 0.0:
             out = np.add(r, trend.offset, out=r if overwrite else None)
