@@ -184,3 +184,21 @@ def test_log_table_dequantization_is_bit_identical_to_the_formula(levels, seed):
         pos = np.exp(qp.base2 + (i - qp.n_neg) * qp.step2)
     formula = np.where(idx < qp.n_neg, neg, pos)
     assert dequantize(idx, qp).tobytes() == formula.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=0, max_size=60),
+    st.sampled_from([0.0, 6.0, 20.0, 60.0, 120.0, 1e4]),
+)
+def test_log_range_mask_matches_its_definition(values, range_db):
+    """|C| >= max_s |C| 10^(-R/20) over the values of C's sign; zeros never (one at a time)."""
+    from experiment.codec.quantize import within_log_range
+
+    ratio = 10.0 ** (-range_db / 20.0)
+    tops = {
+        s: max((abs(v) for v in values if (v > 0) == s and v != 0), default=0.0)
+        for s in (True, False)
+    }
+    expect = [v != 0 and abs(v) >= tops[v > 0] * ratio for v in values]
+    assert within_log_range(np.array(values, dtype=np.float64), range_db).tolist() == expect

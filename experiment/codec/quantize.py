@@ -37,6 +37,7 @@ Log, its floor (:func:`within_log_range`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -212,12 +213,18 @@ def within_log_range(values: NDArray[np.floating], range_db: float) -> NDArray[n
     c = np.asarray(values, dtype=np.float64)
     if not (range_db >= 0.0):  # NaN too
         raise CodecError(f"log range must be a non-negative number of dB, got {range_db!r}")
-    keep = np.zeros(c.shape, dtype=bool)
+    if c.size == 0:
+        return np.zeros(c.shape, dtype=bool)
     ratio = 10.0 ** (-float(range_db) / 20.0)
-    for side in (c > 0, c < 0):
-        if side.any():
-            mag = np.abs(c[side])
-            keep[side] = mag >= float(mag.max()) * ratio
+    # per side, |C| >= top * ratio: for the negative side -C >= top * ratio, that is
+    # C <= -(top * ratio) (negation is exact); two comparisons instead of gathers
+    top_pos, top_neg = float(c.max()), -float(c.min())
+    lim_pos = top_pos * ratio if top_pos > 0 else math.inf
+    lim_neg = top_neg * ratio if top_neg > 0 else math.inf
+    keep = np.greater_equal(c, lim_pos)
+    keep |= c <= -lim_neg
+    if lim_pos == 0.0 or lim_neg == 0.0:
+        keep &= c != 0.0  # a limit that underflowed to 0 must not take the zeros
     return keep
 
 
