@@ -322,12 +322,21 @@ def decode(bits: bitarray, table: HuffmanTable, n: int) -> NDArray[np.int64]:
         else:
             msg = f"corrupt Huffman payload ({exc})"
         raise CodecError(msg) from None
-    used = int(code_lengths(out, table).sum()) if n else 0
+    used = _total_bits(out, table) if n else 0
     if used != len(bits):
         raise CodecError(
             f"Huffman payload has {len(bits) - used} bits beyond the {n} symbols of the header"
         )
     return out
+
+
+def _total_bits(symbols: NDArray[np.int64], table: HuffmanTable) -> int:
+    """sum of the code lengths of ``symbols`` (every one in ``table``): the histogram of the
+    symbols times a length table indexed by symbol, in exact integer arithmetic."""
+    lut = np.zeros(max(table.symbols) + 1, np.int64)
+    lut[list(table.symbols)] = np.repeat(np.arange(len(table.count)), table.count)
+    hist = np.bincount(symbols, minlength=lut.size)
+    return int(np.sum(hist * lut))
 
 
 def code_lengths(symbols: NDArray[np.integer], table: HuffmanTable) -> NDArray[np.int64]:

@@ -167,8 +167,7 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
         return kind, np.packbits(mask).tobytes()
     if form == "list":
         return kind, b"\x01" + marked.astype("<u4").tobytes()
-    gaps = np.diff(marked, prepend=-1) - 1
-    return kind, b"\x00" + huffman_block(gaps, mask.size)
+    return kind, b"\x00" + huffman_block(_gaps(marked), mask.size)
 
 
 def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
@@ -190,11 +189,20 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
             continue
         if (count + 7) // 8 + 16 >= best[1]:
             continue
-        gaps = np.diff(marked, prepend=-1) - 1
-        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        size = 1 + huffman_block_size(np.bincount(_gaps(marked)), k)
         if size < best[1]:
             best = (kind, size, "huffman", marked)
     return best
+
+
+def _gaps(marked: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Run lengths before each marked position: ``np.diff(marked, prepend=-1) - 1``, in
+    two array operations (``np.diff`` with ``prepend`` concatenates and broadcasts)."""
+    gaps = np.empty_like(marked)
+    gaps[0] = marked[0]
+    np.subtract(marked[1:], marked[:-1], out=gaps[1:])
+    gaps[1:] -= 1
+    return gaps
 
 
 def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
