@@ -58,10 +58,7 @@ from experiment.codec.scene import (
 )
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
-from experiment.codec.threshold import (
-    DEFAULT_CURVE,
-    load_curve,
-)
+from experiment.codec.threshold import DEFAULT_CURVE, load_curve
 from experiment.errors import CodecError
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
