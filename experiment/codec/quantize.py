@@ -271,12 +271,33 @@ def dequantize(indices: NDArray[np.integer], params: QuantParams) -> NDArray[np.
 
 def log_levels(params: QuantParams) -> NDArray[np.float64]:
     """The L values of a log quantizer's levels, level i at index i (dequantization is a
-    table lookup; each level is the closed formula, the same arithmetic as elementwise)."""
-    i = np.arange(params.levels, dtype=np.int64)
-    with np.errstate(over="ignore"):
-        negative = -np.exp(params.base + (params.n_neg - 1 - i).astype(np.float64) * params.step)
-        positive = np.exp(params.base2 + (i - params.n_neg).astype(np.float64) * params.step2)
-    return np.where(i < params.n_neg, negative, positive)
+    table lookup; each level is the closed formula, the same arithmetic as elementwise).
+
+    A short table's exponents are Python floats (the same IEEE operations as the arrays'
+    elementwise ones), then one ``np.exp`` (no error-state context unless one may overflow).
+    """
+    n, n_neg = params.levels, params.n_neg
+    if n > _SHORT_TABLE:
+        i = np.arange(n, dtype=np.int64)
+        with np.errstate(over="ignore"):
+            negative = -np.exp(params.base + (n_neg - 1 - i).astype(np.float64) * params.step)
+            positive = np.exp(params.base2 + (i - n_neg).astype(np.float64) * params.step2)
+        return np.where(i < n_neg, negative, positive)
+    b, s, b2, s2 = params.base, params.step, params.base2, params.step2
+    exps = [b + float(n_neg - 1 - i) * s for i in range(n_neg)]
+    exps += [b2 + float(i - n_neg) * s2 for i in range(n_neg, n)]
+    e = np.array(exps)
+    if max(exps) < 709.0:  # exp stays finite: no overflow to silence
+        out = np.exp(e)
+    else:
+        with np.errstate(over="ignore"):
+            out = np.exp(e)
+    np.negative(out[:n_neg], out=out[:n_neg])
+    return out
+
+
+#: Log tables of at most this many levels are built from Python-float exponents.
+_SHORT_TABLE = 256
 
 
 def max_error(params: QuantParams) -> tuple[float, str]:
