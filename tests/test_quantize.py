@@ -202,3 +202,19 @@ def test_log_range_mask_matches_its_definition(values, range_db):
     }
     expect = [v != 0 and abs(v) >= tops[v > 0] * ratio for v in values]
     assert within_log_range(np.array(values, dtype=np.float64), range_db).tolist() == expect
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 64), st.integers(0, 2**32 - 1), st.sampled_from([1025, 3000]))
+def test_long_spectra_take_the_branch_free_path_with_the_same_indices(levels, seed, n):
+    """Above the short-spectrum limit the branch-free quantizer runs: the definition again,
+    and the short path's indices and parameters on the same values."""
+    from experiment.codec.quantize import _log_short
+
+    rng = np.random.default_rng(seed)
+    c = rng.standard_cauchy(n) * 10.0 ** rng.uniform(-3, 3)
+    c = c[c != 0.0]
+    idx, qp = quantize(c, levels, "log")
+    assert idx.tolist() == _log_reference(c, levels)
+    short_idx, short_qp = _log_short(c, levels)
+    assert short_idx.tolist() == idx.tolist() and short_qp == qp

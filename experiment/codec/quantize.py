@@ -143,6 +143,8 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     """
     if (c == 0.0).any():
         raise CodecError("log quantization cannot place exact zeros; code them in the zero map")
+    if c.size <= _LOG_SHORT:
+        return _log_short(c, levels)
     negf = (c < 0).view(np.uint8).astype(np.float64)
     n_negvals = int(negf.sum())
     if n_negvals == 0:
@@ -191,6 +193,47 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     q += float(n_neg)
     q -= negf
     return q.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+def _log_short(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
+    """:func:`_log` for a short spectrum (the default band's few hundred components), where
+    the calls, not the passes, cost: each side's extremes by a gather and the per-side base,
+    step and top index by ``np.where``. The same arithmetic per element as :func:`_log`, so
+    the same indices (``tests/test_quantize.py`` checks both against the definition)."""
+    neg = c < 0
+    n_negvals = int(np.count_nonzero(neg))
+    if n_negvals == 0:
+        n_neg = 0
+    elif n_negvals == c.size:
+        n_neg = levels
+    else:
+        n_neg = levels // 2
+    n_pos = levels - n_neg
+    q = np.abs(c)
+    np.log(q, out=q)
+    base = step = base2 = step2 = 0.0
+    if n_negvals:
+        qn = q[neg]
+        base, step = _log_grid(float(qn.min()), float(qn.max()), n_neg)
+    if n_negvals < c.size:
+        qs = q[~neg]
+        base2, step2 = _log_grid(float(qs.min()), float(qs.max()), n_pos)
+    live_neg = n_neg > 1 and step != 0.0
+    live_pos = n_pos > 1 and step2 != 0.0
+    q -= np.where(neg, base, base2)
+    q /= np.where(neg, step if live_neg else 1.0, step2 if live_pos else 1.0)
+    if not (live_neg and live_pos):
+        q *= np.where(neg, float(live_neg), float(live_pos))
+    q += 0.5
+    np.floor(q, out=q)
+    np.maximum(q, 0.0, out=q)
+    np.minimum(q, np.where(neg, float(max(n_neg - 1, 0)), float(max(n_pos - 1, 0))), out=q)
+    idx = np.where(neg, (n_neg - 1) - q, q + n_neg)
+    return idx.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+#: Spectra up to this many values take :func:`_log_short`.
+_LOG_SHORT = 1024
 
 
 #: Pushes the other side's log-magnitudes (|ln| < 800) out of a per-side min or max.
