@@ -94,3 +94,30 @@ def test_bad_blocks_are_refused():
     if nonzero % 8:
         with pytest.raises(CodecError, match="sign bits"):
             geometric.decode(bytes(signs), 8, z.size)
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    st.integers(1, 2000),
+    st.integers(2, 400),
+    st.floats(0.05, 3.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_shortcut_chooses_as_the_full_comparison(n, levels, spread, seed):
+    """geometric.code skips the other coders only below their size floor: the floor never
+    exceeds what code_indices reaches, and the choice (and bytes) equal choose()'s."""
+    from experiment.codec.entropy import code_indices, size_floor
+
+    rng = np.random.default_rng(seed)
+    p = rng.dirichlet(np.full(levels, spread))
+    z = rng.choice(levels, size=n, p=p).astype(np.int64)
+    levels = max(2, int(z.max()) + 1)
+    full = code_indices(z, np.ones(n, dtype=bool), levels, "auto", zero_level=0)
+    assert size_floor(z, levels, zero_level=0) <= full.nbytes
+    expect = geometric.choose(z, levels, full, "auto")
+    got = geometric.code(z, levels, "auto")
+    assert (got.entropy, got.zblock, got.sym_block) == (
+        expect.entropy,
+        expect.zblock,
+        expect.sym_block,
+    )

@@ -309,6 +309,43 @@ def _lower_bound(c: _Candidate, alphabet: int) -> float:
     return c.zsize + len(c.prefix) + entropy_bits(c.counts) / 8.0
 
 
+def size_floor(idx: NDArray[np.int64], levels: int, zero_level: int | None = None) -> float:
+    """A lower bound on ``code_indices(idx, all True, levels, "auto", zero_level=...).nbytes``
+    for a stream shorter than 2 ``rans.MIN_BAND`` (no banded models), without coding it.
+
+    Per candidate (every index; and, where ``zero_level`` holds half of them, the others
+    with a zero map counted as free), the least of the fixed-length size (exact), the
+    Huffman block's lower bound (:func:`_huffman_lower_bound`) and the rANS block's: its
+    estimate less 16 bytes (the block's symbol list and table are exact in the estimate;
+    the payload, at least the symbols' information content sum -log2 q >= N H0 less the
+    coder's 64-bit state, is at most three words below it). ``inf`` for a longer stream.
+    """
+    from experiment.codec import rans
+
+    n = idx.size
+    if not 0 < n < 2 * rans.MIN_BAND:
+        return math.inf
+    counts = np.bincount(idx, minlength=levels)
+    sets = [counts]
+    if (
+        zero_level is not None
+        and 0 <= zero_level < levels
+        and counts[zero_level] >= _FILL_SHARE * n
+    ):
+        rest = counts.copy()
+        rest[zero_level] = 0
+        sets.append(rest)
+    floor = math.inf
+    for c in sets:
+        m = int(c.sum())
+        if m == 0:
+            return 0.0
+        est, h0 = rans.estimate_size_and_bound(c)
+        huff = _huffman_lower_bound(c, m, levels, h0)
+        floor = min(floor, float(fixed_size(m, levels)), huff, est - 16.0)
+    return floor
+
+
 def code_indices(
     idx: NDArray[np.int64],
     mask: NDArray[np.bool_],

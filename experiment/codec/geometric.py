@@ -40,12 +40,12 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from experiment.codec.entropy import Coded
+from experiment.codec.entropy import Coded, code_indices, size_floor
 from experiment.codec.perceptual import band_edges
 from experiment.codec.rans import read_varints, varints
 from experiment.errors import CodecError
 
-__all__ = ["MAX_MAGNITUDE", "MAX_SYMBOLS", "choose", "decode", "encode", "weights"]
+__all__ = ["MAX_MAGNITUDE", "MAX_SYMBOLS", "choose", "code", "decode", "encode", "weights"]
 
 #: Longest stream, and largest magnitude, this coder takes.
 MAX_SYMBOLS = 4096
@@ -129,7 +129,8 @@ def decode(buf: memoryview | bytes, levels: int, count: int) -> NDArray[np.int64
     if len(view) < nb + 1:
         raise CodecError("truncated geometric-coded block")
     codes = bytes(view[:nb])
-    (nwords,), off = read_varints(view, nb, 1)
+    (count_words,), off = read_varints(view, nb, 1)
+    nwords = int(count_words)  # a Python int: a hostile 9-byte count must not overflow int64
     if off + 4 * nwords > len(view):
         raise CodecError(f"geometric-coded payload of {nwords} words overruns its section")
     words = np.frombuffer(view, "<u4", count=nwords, offset=off).astype(np.uint32)
@@ -159,12 +160,34 @@ def decode(buf: memoryview | bytes, levels: int, count: int) -> NDArray[np.int64
     return z
 
 
-def choose(z: NDArray[np.int64], levels: int, coded: Coded, coder: str) -> Coded:
+def choose(
+    z: NDArray[np.int64], levels: int, coded: Coded, coder: str, block: bytes | None = None
+) -> Coded:
     """``coded`` (the entropy stage's best) or this coder's block of all of ``z``, whichever
-    is smaller; only when the coder is chosen by size (``auto``) and the stream fits."""
-    if coder != "auto" or not 1 <= z.size <= MAX_SYMBOLS or levels // 2 > MAX_MAGNITUDE:
+    is smaller; only when the coder is chosen by size (``auto``) and the stream fits.
+    ``block`` is ``encode(z, levels)`` when the caller has it."""
+    if coder != "auto" or not _fits(z, levels):
         return coded
-    block = encode(z, levels)
+    block = encode(z, levels) if block is None else block
     if len(block) >= coded.nbytes:
         return coded
     return Coded("geometric", "none", b"", block, np.ones(z.size, dtype=bool), z)
+
+
+def _fits(z: NDArray[np.int64], levels: int) -> bool:
+    return 1 <= z.size <= MAX_SYMBOLS and levels // 2 <= MAX_MAGNITUDE
+
+
+def code(z: NDArray[np.int64], levels: int, coder: str) -> Coded:
+    """The entropy stage of the perceptual indices ``z`` (every position listed, the dead
+    zone's 0 the zero level): :func:`choose` of
+    :func:`~experiment.codec.entropy.code_indices` and this coder, the same choice, but the
+    other coders are not run when this block is already below any size they could reach
+    (:func:`~experiment.codec.entropy.size_floor`: their tables alone often are)."""
+    block = None
+    if coder == "auto" and _fits(z, levels):
+        block = encode(z, levels)
+        if len(block) < size_floor(z, levels, zero_level=0):
+            return Coded("geometric", "none", b"", block, np.ones(z.size, dtype=bool), z)
+    coded = code_indices(z, np.ones(z.size, dtype=bool), levels, coder, zero_level=0)
+    return choose(z, levels, coded, coder, block)

@@ -65,6 +65,7 @@ Side section layout (``.vtc`` v2-v4, the quantizer side section)::
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -236,14 +237,22 @@ def _unpack_steps(buf: memoryview, off: int, bands: int) -> NDArray[np.int64]:
 
 def band_edges(k: int) -> NDArray[np.int64]:
     """Half-octave band edges over components 0..K-1: 0, 4, then e' = max(e + 1, 181 e // 128)
-    (181/128 ~ sqrt 2), the last edge K. Integer arithmetic: both ends of the codec agree."""
+    (181/128 ~ sqrt 2), the last edge K. Integer arithmetic: both ends of the codec agree.
+    Remembered per K (read-only: an encoding asks for the same edges several times)."""
+    return _band_edges(int(k))
+
+
+@functools.lru_cache(maxsize=256)
+def _band_edges(k: int) -> NDArray[np.int64]:
     edges = [0]
     e = min(4, k)
     while e < k:
         edges.append(e)
         e = max(e + 1, (181 * e) // 128)
     edges.append(k)
-    return np.array(edges, dtype=np.int64)
+    out = np.array(edges, dtype=np.int64)
+    out.flags.writeable = False
+    return out
 
 
 #: A signal of fewer envelope blocks than this has no envelope (g = 1): too short to vary.

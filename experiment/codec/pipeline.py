@@ -477,8 +477,7 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     kc = plan.q.size  # components K_c..K-1 are zero: not coded (the side section says K_c)
     z = pq.zigzag(plan.q)
     levels = max(2, int(z.max()) + 1)
-    coded = code_indices(z, np.ones(kc, dtype=bool), levels, params.entropy, zero_level=0)
-    coded = geometric.choose(z, levels, coded, params.entropy)  # short streams: no tables
+    coded = geometric.code(z, levels, params.entropy)  # short streams: no tables
     qp = QuantParams("perceptual", levels, base=float(c[0]), step=delta)
     listed, listed_mask = coded.idx, np.zeros(k, dtype=bool)
     listed_mask[:kc] = coded.mask
