@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec.entropy import Coded, code_indices, size_floor
-from experiment.codec.perceptual import band_edges
+from experiment.codec.perceptual import band_edges, band_widths
 from experiment.codec.rans import read_varints, varints
 from experiment.errors import CodecError
 
@@ -73,7 +73,7 @@ def _fit(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np
     """Per band, the code (z << 4) | r of least cost -sum h_m log2 P(m) for the band's
     histogram h of the magnitudes ``m``."""
     nb = edges.size - 1
-    band = np.repeat(np.arange(nb), np.diff(edges))
+    band = np.repeat(np.arange(nb), band_widths(int(edges[-1])))
     hist = np.bincount(band * (top + 1) + m, minlength=nb * (top + 1)).reshape(nb, top + 1)
     return np.argmin(hist.astype(np.float64) @ _log_table(top).T, axis=1)
 

@@ -243,6 +243,14 @@ def band_edges(k: int) -> NDArray[np.int64]:
 
 
 @functools.lru_cache(maxsize=256)
+def band_widths(k: int) -> NDArray[np.int64]:
+    """The number of components in each band of :func:`band_edges` (read-only, remembered)."""
+    out = np.diff(band_edges(k))
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=256)
 def _band_edges(k: int) -> NDArray[np.int64]:
     edges = [0]
     e = min(4, k)
@@ -332,11 +340,10 @@ def multipliers(
 ) -> NDArray[np.float64]:
     """W_k = 10^(s_b / 80) of every component 0..K-1 from the band codes, times the band's
     energy correction G_b = 2^(e_b / 16) where there are energy codes."""
-    edges = band_edges(k)
     w = np.power(10.0, steps.astype(np.float64) / (20.0 * _STEP_CODES_PER_DB))
     if energy is not None:
         w = w * np.exp2(energy.astype(np.float64) / _ENERGY_CODES_PER_OCTAVE)
-    return np.repeat(w, np.diff(edges))
+    return np.repeat(w, band_widths(k))
 
 
 def coded_length(q: NDArray[np.int64]) -> int:
