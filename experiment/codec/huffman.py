@@ -10,7 +10,7 @@ No Python loop runs per coded symbol.
 
 from __future__ import annotations
 
-import heapq
+import functools
 import itertools
 import struct
 from collections.abc import Sequence
@@ -30,6 +30,7 @@ __all__ = [
     "decode",
     "code_lengths",
     "code_lengths_of",
+    "cost_of",
     "entropy_bits",
 ]
 
@@ -113,26 +114,76 @@ def need(buf: memoryview, offset: int, n: int) -> None:
 def _code_lengths(freq: list[int]) -> list[int]:
     """Optimal (Huffman) code length of each symbol with frequency ``freq[i]``.
 
-    The textbook merge of the two lightest trees (Huffman 1952), ties broken by node id so the
-    result is deterministic; one step per distinct symbol, none per coded symbol.
+    The textbook merge of the two lightest trees (Huffman 1952), ties broken by node id (a
+    leaf's id is its index, merged nodes follow in creation order) so the result is
+    deterministic; one step per distinct symbol, none per coded symbol. The lightest trees
+    are found by the two-queue method (van Leeuwen 1976): the leaves sorted by (frequency,
+    index), the merged nodes in a FIFO, whose weights never decrease, so the two fronts hold
+    the two lightest, and a tie between a leaf and a merged node goes to the leaf (the
+    smaller id): the merges of a heap of (weight, id), without the heap.
     """
     n = len(freq)
     if n == 1:
         return [1]
-    heap = [(f, i) for i, f in enumerate(freq)]
-    heapq.heapify(heap)
-    parent = [0] * (2 * n - 1)
-    node = n
-    while len(heap) > 1:
-        fa, a = heapq.heappop(heap)
-        fb, b = heapq.heappop(heap)
-        parent[a] = parent[b] = node
-        heapq.heappush(heap, (fa + fb, node))
-        node += 1
+    order = sorted(range(n), key=freq.__getitem__)  # stable: ties by index
+    lw = [freq[i] for i in order]
+    mw: list[int] = []  # merged weights, in creation order (node n + position)
+    parent = [0] * (2 * n - 1)  # by node: leaves 0..n-1 (as ``order``), merged nodes after
+    i = j = 0
+    for node in range(n, 2 * n - 1):
+        w = 0
+        for _ in range(2):
+            if i < n and (j >= len(mw) or lw[i] <= mw[j]):
+                parent[order[i]] = node
+                w += lw[i]
+                i += 1
+            else:
+                parent[n + j] = node
+                w += mw[j]
+                j += 1
+        mw.append(w)
     depth = [0] * (2 * n - 1)
-    for i in range(2 * n - 3, -1, -1):  # children were created before their parents
-        depth[i] = depth[parent[i]] + 1
+    for k in range(2 * n - 3, -1, -1):  # children were created before their parents
+        depth[k] = depth[parent[k]] + 1
     return depth[:n]
+
+
+def cost_of(freq: list[int]) -> tuple[int, int]:
+    """(sum f_i l_i, max l_i) of the Huffman code of :func:`code_lengths_of`, without it.
+
+    The same merges as the heap of :func:`_code_lengths`, by the two-queue method: leaves
+    sorted by frequency, merged nodes in a FIFO (their weights never decrease, and on equal
+    weight the heap's tie-break by node id takes a leaf first; leaves of equal weight are
+    interchangeable). The cost is the sum of the merged weights, the longest code the
+    height of the tree.
+    """
+    n = len(freq)
+    if n == 1:
+        return freq[0], 1
+    lw = sorted(freq)
+    mw: list[int] = []  # merged weights, in creation order
+    mh: list[int] = []  # their heights
+    i = j = m = 0
+    total = 0
+    for _ in range(n - 1):
+        if i < n and (j >= m or lw[i] <= mw[j]):
+            fa, ha = lw[i], 0
+            i += 1
+        else:
+            fa, ha = mw[j], mh[j]
+            j += 1
+        if i < n and (j >= m or lw[i] <= mw[j]):
+            fb, hb = lw[i], 0
+            i += 1
+        else:
+            fb, hb = mw[j], mh[j]
+            j += 1
+        w = fa + fb
+        total += w
+        mw.append(w)
+        mh.append((ha if ha > hb else hb) + 1)
+        m += 1
+    return total, mh[-1]
 
 
 def code_lengths_of(freq: list[int]) -> list[int]:
@@ -183,11 +234,13 @@ def canonical_codes(table: HuffmanTable) -> tuple[NDArray[np.uint64], NDArray[np
     return codes, lengths
 
 
+@functools.lru_cache(maxsize=64)
 def _codebook(table: HuffmanTable) -> dict[int, bitarray]:
     """The canonical code of each symbol as a bitarray (for bitarray's C encoder).
 
     The same assignment as :func:`canonical_codes`, in plain Python: tables are small, and
-    one step per distinct symbol is cheaper than NumPy's call overhead here.
+    one step per distinct symbol is cheaper than NumPy's call overhead here. Remembered for
+    a few tables (a pure function of the table; the encoder only reads it).
     """
     book: dict[int, bitarray] = {}
     code = 0
@@ -269,12 +322,21 @@ def decode(bits: bitarray, table: HuffmanTable, n: int) -> NDArray[np.int64]:
         else:
             msg = f"corrupt Huffman payload ({exc})"
         raise CodecError(msg) from None
-    used = int(code_lengths(out, table).sum()) if n else 0
+    used = _total_bits(out, table) if n else 0
     if used != len(bits):
         raise CodecError(
             f"Huffman payload has {len(bits) - used} bits beyond the {n} symbols of the header"
         )
     return out
+
+
+def _total_bits(symbols: NDArray[np.int64], table: HuffmanTable) -> int:
+    """sum of the code lengths of ``symbols`` (every one in ``table``): the histogram of the
+    symbols times a length table indexed by symbol, in exact integer arithmetic."""
+    lut = np.zeros(max(table.symbols) + 1, np.int64)
+    lut[list(table.symbols)] = np.repeat(np.arange(len(table.count)), table.count)
+    hist = np.bincount(symbols, minlength=lut.size)
+    return int(np.sum(hist * lut))
 
 
 def code_lengths(symbols: NDArray[np.integer], table: HuffmanTable) -> NDArray[np.int64]:

@@ -65,6 +65,7 @@ Side section layout (``.vtc`` v2-v4, the quantizer side section)::
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -236,14 +237,30 @@ def _unpack_steps(buf: memoryview, off: int, bands: int) -> NDArray[np.int64]:
 
 def band_edges(k: int) -> NDArray[np.int64]:
     """Half-octave band edges over components 0..K-1: 0, 4, then e' = max(e + 1, 181 e // 128)
-    (181/128 ~ sqrt 2), the last edge K. Integer arithmetic: both ends of the codec agree."""
+    (181/128 ~ sqrt 2), the last edge K. Integer arithmetic: both ends of the codec agree.
+    Remembered per K (read-only: an encoding asks for the same edges several times)."""
+    return _band_edges(int(k))
+
+
+@functools.lru_cache(maxsize=256)
+def band_widths(k: int) -> NDArray[np.int64]:
+    """The number of components in each band of :func:`band_edges` (read-only, remembered)."""
+    out = np.diff(band_edges(k))
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=256)
+def _band_edges(k: int) -> NDArray[np.int64]:
     edges = [0]
     e = min(4, k)
     while e < k:
         edges.append(e)
         e = max(e + 1, (181 * e) // 128)
     edges.append(k)
-    return np.array(edges, dtype=np.int64)
+    out = np.array(edges, dtype=np.int64)
+    out.flags.writeable = False
+    return out
 
 
 #: A signal of fewer envelope blocks than this has no envelope (g = 1): too short to vary.
@@ -323,11 +340,10 @@ def multipliers(
 ) -> NDArray[np.float64]:
     """W_k = 10^(s_b / 80) of every component 0..K-1 from the band codes, times the band's
     energy correction G_b = 2^(e_b / 16) where there are energy codes."""
-    edges = band_edges(k)
     w = np.power(10.0, steps.astype(np.float64) / (20.0 * _STEP_CODES_PER_DB))
     if energy is not None:
         w = w * np.exp2(energy.astype(np.float64) / _ENERGY_CODES_PER_OCTAVE)
-    return np.repeat(w, np.diff(edges))
+    return np.repeat(w, band_widths(k))
 
 
 def coded_length(q: NDArray[np.int64]) -> int:

@@ -37,6 +37,7 @@ Log, its floor (:func:`within_log_range`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,6 +143,8 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     """
     if (c == 0.0).any():
         raise CodecError("log quantization cannot place exact zeros; code them in the zero map")
+    if c.size <= _LOG_SHORT:
+        return _log_short(c, levels)
     negf = (c < 0).view(np.uint8).astype(np.float64)
     n_negvals = int(negf.sum())
     if n_negvals == 0:
@@ -192,6 +195,47 @@ def _log(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
     return q.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
 
 
+def _log_short(c: NDArray[np.float64], levels: int) -> tuple[NDArray, QuantParams]:
+    """:func:`_log` for a short spectrum (the default band's few hundred components), where
+    the calls, not the passes, cost: each side's extremes by a gather and the per-side base,
+    step and top index by ``np.where``. The same arithmetic per element as :func:`_log`, so
+    the same indices (``tests/test_quantize.py`` checks both against the definition)."""
+    neg = c < 0
+    n_negvals = int(np.count_nonzero(neg))
+    if n_negvals == 0:
+        n_neg = 0
+    elif n_negvals == c.size:
+        n_neg = levels
+    else:
+        n_neg = levels // 2
+    n_pos = levels - n_neg
+    q = np.abs(c)
+    np.log(q, out=q)
+    base = step = base2 = step2 = 0.0
+    if n_negvals:
+        qn = q[neg]
+        base, step = _log_grid(float(qn.min()), float(qn.max()), n_neg)
+    if n_negvals < c.size:
+        qs = q[~neg]
+        base2, step2 = _log_grid(float(qs.min()), float(qs.max()), n_pos)
+    live_neg = n_neg > 1 and step != 0.0
+    live_pos = n_pos > 1 and step2 != 0.0
+    q -= np.where(neg, base, base2)
+    q /= np.where(neg, step if live_neg else 1.0, step2 if live_pos else 1.0)
+    if not (live_neg and live_pos):
+        q *= np.where(neg, float(live_neg), float(live_pos))
+    q += 0.5
+    np.floor(q, out=q)
+    np.maximum(q, 0.0, out=q)
+    np.minimum(q, np.where(neg, float(max(n_neg - 1, 0)), float(max(n_pos - 1, 0))), out=q)
+    idx = np.where(neg, (n_neg - 1) - q, q + n_neg)
+    return idx.astype(np.int64), QuantParams("log", levels, base, step, base2, step2, n_neg)
+
+
+#: Spectra up to this many values take :func:`_log_short`.
+_LOG_SHORT = 1024
+
+
 #: Pushes the other side's log-magnitudes (|ln| < 800) out of a per-side min or max.
 _FAR = 1e300
 
@@ -212,12 +256,18 @@ def within_log_range(values: NDArray[np.floating], range_db: float) -> NDArray[n
     c = np.asarray(values, dtype=np.float64)
     if not (range_db >= 0.0):  # NaN too
         raise CodecError(f"log range must be a non-negative number of dB, got {range_db!r}")
-    keep = np.zeros(c.shape, dtype=bool)
+    if c.size == 0:
+        return np.zeros(c.shape, dtype=bool)
     ratio = 10.0 ** (-float(range_db) / 20.0)
-    for side in (c > 0, c < 0):
-        if side.any():
-            mag = np.abs(c[side])
-            keep[side] = mag >= float(mag.max()) * ratio
+    # per side, |C| >= top * ratio: for the negative side -C >= top * ratio, that is
+    # C <= -(top * ratio) (negation is exact); two comparisons instead of gathers
+    top_pos, top_neg = float(c.max()), -float(c.min())
+    lim_pos = top_pos * ratio if top_pos > 0 else math.inf
+    lim_neg = top_neg * ratio if top_neg > 0 else math.inf
+    keep = np.greater_equal(c, lim_pos)
+    keep |= c <= -lim_neg
+    if lim_pos == 0.0 or lim_neg == 0.0:
+        keep &= c != 0.0  # a limit that underflowed to 0 must not take the zeros
     return keep
 
 
@@ -264,12 +314,33 @@ def dequantize(indices: NDArray[np.integer], params: QuantParams) -> NDArray[np.
 
 def log_levels(params: QuantParams) -> NDArray[np.float64]:
     """The L values of a log quantizer's levels, level i at index i (dequantization is a
-    table lookup; each level is the closed formula, the same arithmetic as elementwise)."""
-    i = np.arange(params.levels, dtype=np.int64)
-    with np.errstate(over="ignore"):
-        negative = -np.exp(params.base + (params.n_neg - 1 - i).astype(np.float64) * params.step)
-        positive = np.exp(params.base2 + (i - params.n_neg).astype(np.float64) * params.step2)
-    return np.where(i < params.n_neg, negative, positive)
+    table lookup; each level is the closed formula, the same arithmetic as elementwise).
+
+    A short table's exponents are Python floats (the same IEEE operations as the arrays'
+    elementwise ones), then one ``np.exp`` (no error-state context unless one may overflow).
+    """
+    n, n_neg = params.levels, params.n_neg
+    if n > _SHORT_TABLE:
+        i = np.arange(n, dtype=np.int64)
+        with np.errstate(over="ignore"):
+            negative = -np.exp(params.base + (n_neg - 1 - i).astype(np.float64) * params.step)
+            positive = np.exp(params.base2 + (i - n_neg).astype(np.float64) * params.step2)
+        return np.where(i < n_neg, negative, positive)
+    b, s, b2, s2 = params.base, params.step, params.base2, params.step2
+    exps = [b + float(n_neg - 1 - i) * s for i in range(n_neg)]
+    exps += [b2 + float(i - n_neg) * s2 for i in range(n_neg, n)]
+    e = np.array(exps)
+    if max(exps) < 709.0:  # exp stays finite: no overflow to silence
+        out = np.exp(e)
+    else:
+        with np.errstate(over="ignore"):
+            out = np.exp(e)
+    np.negative(out[:n_neg], out=out[:n_neg])
+    return out
+
+
+#: Log tables of at most this many levels are built from Python-float exponents.
+_SHORT_TABLE = 256
 
 
 def max_error(params: QuantParams) -> tuple[float, str]:

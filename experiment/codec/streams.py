@@ -167,8 +167,7 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
         return kind, np.packbits(mask).tobytes()
     if form == "list":
         return kind, b"\x01" + marked.astype("<u4").tobytes()
-    gaps = np.diff(marked, prepend=-1) - 1
-    return kind, b"\x00" + huffman_block(gaps, mask.size)
+    return kind, b"\x00" + huffman_block(_gaps(marked), mask.size)
 
 
 def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
@@ -190,11 +189,20 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
             continue
         if (count + 7) // 8 + 16 >= best[1]:
             continue
-        gaps = np.diff(marked, prepend=-1) - 1
-        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        size = 1 + huffman_block_size(np.bincount(_gaps(marked)), k)
         if size < best[1]:
             best = (kind, size, "huffman", marked)
     return best
+
+
+def _gaps(marked: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Run lengths before each marked position: ``np.diff(marked, prepend=-1) - 1``, in
+    two array operations (``np.diff`` with ``prepend`` concatenates and broadcasts)."""
+    gaps = np.empty_like(marked)
+    gaps[0] = marked[0]
+    np.subtract(marked[1:], marked[:-1], out=gaps[1:])
+    gaps[1:] -= 1
+    return gaps
 
 
 def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
@@ -209,11 +217,10 @@ _POSITION_LIST_MAX = 8
 
 def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
     """Exact size in bytes of :func:`huffman_block` of symbols with histogram ``counts``."""
-    freq = counts[counts > 0]
-    lengths = huffman.code_lengths_of(freq.tolist())
+    freq = [f for f in counts.tolist() if f > 0] if counts.size <= 4096 else counts[counts > 0]
+    nbits, longest = huffman.cost_of(freq if isinstance(freq, list) else freq.tolist())
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    nbits = sum(f * n for f, n in zip(freq.tolist(), lengths, strict=True))
-    return 1 + 1 + 4 * max(lengths) + width * int(freq.size) + 8 + (nbits + 7) // 8
+    return 1 + 1 + 4 * longest + width * len(freq) + 8 + (nbits + 7) // 8
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
