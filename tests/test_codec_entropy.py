@@ -332,3 +332,18 @@ def test_fixed_block_matches_its_definition_bit_for_bit(levels, data):
     block = fixed_block(np.array(indices, dtype=np.int64), levels)
     assert block == _fixed_reference(indices, levels)
     assert read_fixed_block(memoryview(block), levels, len(indices)).tolist() == indices
+
+
+def test_a_rans_payload_that_cannot_end_a_stream_is_a_codec_error() -> None:
+    """constriction refuses a payload whose last word is zero (no stream ends so) with a
+    ValueError while the coder is built; the reader turns it into a one-line CodecError
+    (hypothesis found a crafted file with a valid CRC that escaped as ValueError)."""
+    from experiment.codec.rans import rans_block, read_rans_block
+    from experiment.errors import CodecError
+
+    symbols = np.random.default_rng(3).integers(0, 6, 500)
+    block = bytearray(rans_block(symbols))
+    np.testing.assert_array_equal(read_rans_block(memoryview(bytes(block)), 6, 500), symbols)
+    block[-4:] = b"\x00\x00\x00\x00"  # the last payload word
+    with pytest.raises(CodecError, match="corrupt rANS payload"):
+        read_rans_block(memoryview(bytes(block)), 6, 500)

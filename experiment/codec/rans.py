@@ -535,8 +535,8 @@ def read_rans_block(buf: memoryview, alphabet: int, count: int) -> NDArray[np.in
         raise CodecError(f"rANS payload of {nwords} words does not fill its section")
     words = np.frombuffer(buf, "<u4", count=nwords, offset=off).astype(np.uint32)
     model_mod, stack = _constriction()
-    coder = stack.AnsCoder(words)
     try:
+        coder = stack.AnsCoder(words)  # refuses a payload that cannot end a stream
         if nb == 1:
             out = coder.decode(_model(model_mod, np.array(rows[0], np.float64)), count)
         else:
