@@ -14,7 +14,7 @@ from typing import Any
 
 #: Version of the codec's numerical definition and .vtc layout. Bump it whenever encoded output or
 #: decoded values could change; stimulus caches are keyed by it.
-CODEC_VERSION = "6"
+CODEC_VERSION = "7"
 
 __all__ = ["CODEC_VERSION", "__version__"]
 

@@ -197,6 +197,8 @@ def test_zero_map_runlength_and_bitmap_give_the_same_positions(wood):
     few = np.zeros(3000, bool)
     few[[7, 2999]] = True
     masks += [few, ~few, ~np.eye(1, 3000, 0, dtype=bool)[0]]
+    periodic = np.arange(3000) % 50 == 3  # equal gaps: one Huffman code beats any Rice code
+    masks += [periodic, ~periodic]
     kinds = set()
     for mask in masks:
         kind, block = zeromap_block(mask)
@@ -205,12 +207,15 @@ def test_zero_map_runlength_and_bitmap_give_the_same_positions(wood):
         np.testing.assert_array_equal(pos, np.flatnonzero(mask))
         bitmap_len = (mask.size + 7) // 8
         assert len(block) <= bitmap_len
-    # sparse, nearly full, and a handful of marks (plain position list) all occur
+    # random (geometric gaps: Rice), periodic (Huffman), sparse and nearly full, and a
+    # handful of marks (plain position list) all occur
     assert {
         ("runlength", b"\x00"),
         ("zeroruns", b"\x00"),
         ("runlength", b"\x01"),
         ("zeroruns", b"\x01"),
+        ("runlength", b"\x02"),
+        ("zeroruns", b"\x02"),
     } <= kinds
 
 

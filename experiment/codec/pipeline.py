@@ -319,7 +319,9 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
     log_range: float | None = None
     if params.method == "perceptual":
         ac_texture = replace(texture, values=remove_trend(texture.values, trend))
-        stage, curve_name = _perceptual_stage(ac_texture, params, k), params.curve
+        stage = _perceptual_stage(ac_texture, params, k)
+        # the step table is in the file; the (informative) name only for a non-default curve
+        curve_name = "" if params.curve == DEFAULT_CURVE else params.curve
     else:
         if trend.kind == "none":
             c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 (Texture)

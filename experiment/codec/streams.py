@@ -7,7 +7,7 @@ Writers and their readers, bit for bit inverse (:mod:`experiment.codec.pipeline`
 - **Fixed-length block** (:func:`fixed_block`): the code length b = ceil(log2 L) (u8), then b
   bits an index, most significant first.
 - **Zero map** (:func:`zeromap_block`): which of the K in-band components are stored, as the
-  smallest of a bitmap (K bits), Huffman-coded run lengths of the stored positions
+  smallest of a bitmap (K bits), Huffman- or Rice-coded run lengths of the stored positions
   (``runlength``) or of the zeroed ones (``zeroruns``), or a short list of u32 positions.
 - **Fill level** (:func:`level_to_map`): a dominant quantization level leaves the Huffman
   stream, which cannot go below one bit a symbol; the positions the map leaves out take it
@@ -31,6 +31,7 @@ from experiment.codec import huffman
 from experiment.codec.bitstream import Header
 from experiment.codec.huffman import need
 from experiment.codec.quantize import QuantParams, dequantize, log_levels
+from experiment.codec.rice import read_rice_block, rice_block, rice_parameter
 from experiment.errors import CodecError
 
 __all__ = [
@@ -155,7 +156,8 @@ _FIXED_BLOCK = 1 << 16
 
 def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[str, bytes]:
     """Code which of the K components are stored: the smallest of a bitmap (K bits),
-    Huffman-coded run lengths of the stored positions (``runlength``, for sparse spectra)
+    Huffman- or Rice-coded (:mod:`experiment.codec.rice`) run lengths of the stored positions
+    (``runlength``, for sparse spectra)
     and of the zeroed positions (``zeroruns``, for nearly full ones), or, for a handful of
     marks, a plain list of u32 positions. ``plan`` (from :func:`zeromap_plan`) is the choice
     already made; only the chosen encoding is built.
@@ -167,13 +169,16 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
         return kind, np.packbits(mask).tobytes()
     if form == "list":
         return kind, b"\x01" + marked.astype("<u4").tobytes()
+    if form == "rice":
+        gaps = _gaps(marked)
+        return kind, b"\x02" + rice_block(gaps, rice_parameter(gaps)[0])
     return kind, b"\x00" + huffman_block(_gaps(marked), mask.size)
 
 
 def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
-    """(kind, exact size in bytes, form "list" or "huffman", marked positions) of the
-    smallest zero map of ``mask``; the run lengths' Huffman size comes from their histogram,
-    so nothing is packed. A run-length code costs at least one bit a run plus its table, so
+    """(kind, exact size in bytes, form "list", "huffman" or "rice", marked positions) of the
+    smallest zero map of ``mask``; the run lengths' Huffman and Rice sizes come from their
+    histogram and sums (:mod:`experiment.codec.rice`), so nothing is packed. A run-length code costs at least one bit a run plus its table, so
     it is only sized when that lower bound beats the best so far."""
     if mask.all():
         return "none", 0, "", None
@@ -187,9 +192,15 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
         if count <= _POSITION_LIST_MAX and 1 + 4 * count < best[1]:
             best = (kind, 1 + 4 * count, "list", marked)  # no table beats a handful of u32
             continue
+        if (count + 7) // 8 + 2 >= best[1]:
+            continue
+        gaps = _gaps(marked)
+        size = 1 + rice_parameter(gaps)[1]
+        if size < best[1]:
+            best = (kind, size, "rice", marked)
         if (count + 7) // 8 + 16 >= best[1]:
             continue
-        size = 1 + huffman_block_size(np.bincount(_gaps(marked)), k)
+        size = 1 + huffman_block_size(np.bincount(gaps), k)
         if size < best[1]:
             best = (kind, size, "huffman", marked)
     return best
@@ -249,6 +260,8 @@ def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64
                 raise CodecError("zero-map positions are not increasing")
         elif buf[0] == 0:
             marked = np.cumsum(read_huffman_block(buf[1:], k, count) + 1) - 1
+        elif buf[0] == 2:  # Rice-coded run lengths
+            marked = np.cumsum(read_rice_block(buf[1:], count, k) + 1) - 1
         else:
             raise CodecError(f"unknown zero-map encoding {buf[0]}")
         if marked[-1] >= k:
