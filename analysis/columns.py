@@ -48,6 +48,8 @@ from pathlib import Path
 from typing import Any
 
 from experiment.errors import InputError, VibrotexError
+from experiment.fileio import quote_start
+from experiment.session.records import field_kinds
 
 __all__ = [
     "FIELDS",
@@ -207,15 +209,8 @@ def _schema() -> dict[str, Any]:
     return schemas.load_schema("trial")
 
 
-def _kinds(prop: Mapping[str, Any]) -> set[str]:
-    if "type" in prop:
-        t = prop["type"]
-        return set(t) if isinstance(t, list) else {t}
-    return {"null" if v is None else "string" for v in prop.get("enum", [])}
-
-
 def _typed(name: str, text: str, prop: Mapping[str, Any]) -> Any:
-    kinds = _kinds(prop)
+    kinds = field_kinds(prop)
     nullable = "null" in kinds or name == "pair_order"
     missing = text == "" or (
         "string" not in kinds and text.lower() in ("null", "none", "nan", "na")
@@ -228,22 +223,22 @@ def _typed(name: str, text: str, prop: Mapping[str, Any]) -> Any:
         low = text.lower()
         if low in _TRUE or low in _FALSE:
             return low in _TRUE
-        raise ValueError(f"expected true or false, got {text!r}")
+        raise ValueError(f"expected true or false, got {quote_start(text)}")
     if "integer" in kinds:
         try:
             v = float(text)
         except ValueError:
-            raise ValueError(f"expected an integer, got {text!r}") from None
+            raise ValueError(f"expected an integer, got {quote_start(text)}") from None
         if not (math.isfinite(v) and v == int(v)):
-            raise ValueError(f"expected an integer, got {text!r}")
+            raise ValueError(f"expected an integer, got {quote_start(text)}")
         return int(v)
     if "number" in kinds:
         try:
             v = float(text)
         except ValueError:
-            raise ValueError(f"expected a number, got {text!r}") from None
+            raise ValueError(f"expected a number, got {quote_start(text)}") from None
         if not math.isfinite(v):
-            raise ValueError(f"expected a finite number, got {text!r}")
+            raise ValueError(f"expected a finite number, got {quote_start(text)}")
         return v
     return text
 

@@ -315,3 +315,20 @@ def test_threshold_rows_need_their_data_size(tmp_path, capsys):
         == 2
     )
     assert "needs data_size_ratio" in capsys.readouterr().err
+
+
+def test_a_bad_value_is_quoted_only_by_its_start(records, tmp_path):
+    """Issue 10's rule for every data file: a value that fails to parse is quoted by its
+    first 20 characters, never echoed in full (the --columns reader quoted it whole)."""
+    _psychopy(records, tmp_path / "data")
+    bad = sorted((tmp_path / "data").glob("P03_*.csv"))[0]
+    text = bad.read_text().splitlines()
+    fields = next(csv.reader([text[5]]))
+    fields[11] = "secret" * 50  # rating.response: not a number, 300 characters
+    text[5] = ",".join(fields)
+    bad.write_text("\n".join(text) + "\n")
+    (tmp_path / "map.yaml").write_text(PSYCHOPY_MAP)
+    doc = _json(str(tmp_path / "data"), "--columns", str(tmp_path / "map.yaml"))
+    (err,) = [p for p in doc["problems"] if p["severity"] == "error"]
+    assert "expected an integer, got " + repr(("secret" * 50)[:20]) + "..." in err["reason"]
+    assert "secret" * 5 not in err["reason"]
