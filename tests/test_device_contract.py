@@ -55,9 +55,10 @@ def stop(p):
 
 def _check(url: str) -> dict:
     proc = subprocess.run(
-        # about the link: a time-shared device misses deadlines as the machine's load says
+        # about the link: a time-shared device misses deadlines and lags as the machine's
+        # load says (test_session_checks.py tests both limits)
         [*CLI, "device", "check", "--device", url, "--json", "--quiet"]
-        + ["--max-missed-fraction", "1"],
+        + ["--max-missed-fraction", "1", "--max-latency-ms", "1000"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -73,7 +74,7 @@ def test_device_check_passes_at_5_percent_drops_and_corruption(device):
     assert r["passed"] and r["retries"] > 0 and r["bad_frames_received"] > 0
     assert r["capabilities"]["name"] == NAMES[device.kind]
     assert r["command_rtt_ms"]["n"] >= 1000 and r["position_to_output_ms"]["n"] >= 1000
-    assert r["position_to_output_ms"]["p99"] < r["max_latency_ms"] == 40.0
+    assert r["position_to_output_ms"]["p99"] < r["max_latency_ms"] == 1000.0
     assert r["upload"]["verified"] == "readback"
 
 

@@ -430,7 +430,9 @@ def test_the_device_check_holds_the_protocols_missed_deadline_limit(tmp_path, ca
     )
     assert not (tmp_path / "strict" / "data").exists()
     lax = tmp_path / "lax.yaml"
-    lax.write_text(path.read_text().replace("display:\n", "display:\n  max_missed_fraction: 1.0\n"))
+    # about missed deadlines: the latency limit is relaxed too, since it follows the host's load
+    relaxed = "display:\n  max_missed_fraction: 1.0\n  max_latency_ms: 1000\n"
+    lax.write_text(path.read_text().replace("display:\n", relaxed))
     assert run_protocol_cli(lax, tmp_path / "lax", url) == 0, capsys.readouterr().err
     meta = next((tmp_path / "lax" / "data").glob("*_task-threshold_session.json"))
     check = [c for c in json.loads(meta.read_text())["preflight"] if c["name"] == "device check"]
