@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import itertools
 import json
 import math
 import os
@@ -313,7 +314,49 @@ def write_batch(files: Sequence[tuple[str | os.PathLike[str], bytes]]) -> list[P
         stay (each whole or absent).
     """
     can_sync = _syncfs() is not None or hasattr(os, "sync")
-    out = [atomic_write(p, data, make_parents=True, fsync=not can_sync) for p, data in files]
-    if out and can_sync:
+    if not can_sync:  # pragma: no cover - Windows: an fsync per file
+        return [atomic_write(p, data, make_parents=True) for p, data in files]
+    paths = [Path(p) for p, _ in files]
+    for parent in dict.fromkeys(p.parent if str(p.parent) else Path(".") for p in paths):
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"cannot create folder: {exc.strerror}", path=parent) from None
+    out = [_replace_unsynced(p, data) for p, (_, data) in zip(paths, files, strict=True)]
+    if out:
         sync_filesystem(out[0].parent)
     return out
+
+
+#: Numbers the temporary names of :func:`_replace_unsynced` within this process.
+_TMP_SEQ = itertools.count()
+
+
+def _replace_unsynced(path: Path, data: bytes) -> Path:
+    """:func:`atomic_write` without the fsync, in four system calls (open, write, close,
+    rename): a temporary name of this process (``O_EXCL``: never an existing file, never
+    through a link), the usual file mode (0o666 less the umask), then :func:`os.replace`.
+    A name left by a crashed process of the same id falls back to :func:`atomic_write`."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{next(_TMP_SEQ)}.tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(tmp, flags | getattr(os, "O_NOFOLLOW", 0), 0o666)
+    except FileExistsError:
+        return atomic_write(path, data, make_parents=True, fsync=False)
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", path=path) from None
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+        os.close(fd)
+        fd = -1
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if fd >= 0:
+            os.close(fd)
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write: {exc.strerror or exc}", path=path) from None
+        raise
+    return path

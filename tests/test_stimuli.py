@@ -12,6 +12,7 @@ import pytest
 
 import experiment
 from experiment.cli import main
+from experiment.codec import metrics
 from experiment.codec.pipeline import CodecParams, decode, encode
 from experiment.protocol.model import load_protocol, loads_protocol
 from experiment.session import stimuli
@@ -68,7 +69,36 @@ def test_cache_files_and_decoded_content(prepared, demo):
         table = s.table
         assert table.heights.dtype == np.int16 and table.n > 0
         assert table.n * table.dx_um == pytest.approx(s.texture.n * s.texture.dx_um)
+        # the table and the scores come from the encoder's parts: they are those of the file
+        want = _table_of_file(s.vtc_path.read_bytes(), CodecParams(**s.params), sid)
+        assert table.heights.tobytes() == want.heights.tobytes()
+        assert (table.dx_um, table.um_per_count, table.offset_um, table.name) == (
+            want.dx_um,
+            want.um_per_count,
+            want.offset_um,
+            want.name,
+        )
+        assert table.meta == json.loads(json.dumps(want.meta, default=str))
+        if s.params["method"] != "none" and metrics.available():
+            q = metrics.objective_quality(demo.load_texture(s.texture_id), decode(enc.data).texture)
+            assert (s.stats["stsim"], s.stats["spqi"]) == (q.stsim, q.spqi)
     assert not list(cache.rglob("*.tmp"))
+
+
+def _table_of_file(data: bytes, params: CodecParams, sid: str):
+    from experiment.codec.decoder import decode_parts
+    from experiment.display.table import table_from_parts
+
+    v_min, v_max = params.velocities
+    return table_from_parts(
+        *decode_parts(data),
+        refresh_hz=params.refresh_hz,
+        v_min_mm_s=v_min,
+        v_max_mm_s=v_max,
+        band_hz=params.skin_limit_hz if params.skin_limit_hz is not None else 1000.0,
+        name="decoded",
+        source=sid,
+    )
 
 
 def test_paper_sizes(prepared):

@@ -142,3 +142,28 @@ def test_a_cache_file_replaced_by_a_link_is_not_read_but_rebuilt(demo, tmp_path)
     rebuilt = [k for k, v in again.items() if v.computed]
     assert rebuilt == [next(iter(out))]
     assert not s.vtc_path.is_symlink() and s.vtc_path.read_bytes() == real.read_bytes()
+
+
+def test_write_batch_failed_rename_is_one_line_and_leaves_no_temporary(tmp_path):
+    """A target that is a folder: the rename fails, the temporary goes (no root needed)."""
+    (tmp_path / "d" / "taken").mkdir(parents=True)
+    with pytest.raises(InputError) as exc:
+        fileio.write_batch([(tmp_path / "d" / "ok.bin", b"1"), (tmp_path / "d" / "taken", b"2")])
+    assert "\n" not in exc.value.message and "taken" in str(exc.value)
+    assert (tmp_path / "d" / "ok.bin").read_bytes() == b"1"  # the files before it stay
+    assert not [p for p in tmp_path.rglob("*.tmp")]
+
+
+def test_write_batch_file_mode_and_a_stale_temporary_name(tmp_path, monkeypatch):
+    """Files get 0o666 less the umask, as atomic_write gives; a temporary name that exists
+    (left by a crashed process with the same pid) is not touched and not followed."""
+    import itertools
+
+    monkeypatch.setattr(fileio, "_TMP_SEQ", itertools.count(7))
+    stale = tmp_path / f".x.bin.{os.getpid()}.7.tmp"
+    stale.symlink_to(tmp_path / "elsewhere")
+    (out,) = fileio.write_batch([(tmp_path / "x.bin", b"data")])
+    assert out.read_bytes() == b"data" and not (tmp_path / "elsewhere").exists()
+    assert stale.is_symlink()
+    ref = fileio.atomic_write(tmp_path / "ref.bin", b"")
+    assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(ref.stat().st_mode)

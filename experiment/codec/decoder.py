@@ -41,6 +41,7 @@ __all__ = [
     "Rendered",
     "decode",
     "decode_parts",
+    "decoded_from_parts",
     "decode_spectrum",
     "header_trend",
     "render",
@@ -210,6 +211,29 @@ def decode(
         One-line reason when the file is corrupt, truncated or implausible.
     """
     header, spectrum, side = decode_parts(data, max_expansion=max_expansion)
+    return decoded_from_parts(header, spectrum, side, source=source)
+
+
+def decoded_from_parts(
+    header: Header,
+    spectrum: NDArray[np.float64],
+    side: pq.Side | None,
+    *,
+    source: str | None = None,
+) -> Decoded:
+    """The :class:`Decoded` texture of a file's parts (:func:`decode_parts`): the inverse DCT
+    zero-padded to N, times the perceptual envelope, plus the header's removed trend.
+
+    :func:`decode` is ``decoded_from_parts(*decode_parts(data))``. A file this process has
+    just encoded needs no parsing: :class:`~experiment.codec.pipeline.Encoded` holds the
+    same header, spectrum and side information (``tests/test_decoder_parts.py`` checks
+    that they are the decoder's, bit for bit).
+
+    Raises
+    ------
+    CodecError
+        When the decoded signal overflows float64.
+    """
     values = synthesize(spectrum, header.n, side)
     if _bounded(header, spectrum, side):  # nothing can overflow: no checks, no warnings
         values = restore_trend(values, header_trend(header), overwrite=True, checked=True)

@@ -16,7 +16,9 @@ Resampling (:func:`to_metric_rate`)
     (denominator at most 1000), its default anti-aliasing filter: a Kaiser-windowed sinc
     FIR (``window=("kaiser", 5.0)``) of 2 * 10 * max(up, down) + 1 taps, cut-off at the lower
     of the two Nyquist frequencies, and zero-phase (its delay is compensated), so that the
-    reference and the decoded signal stay aligned sample for sample.
+    reference and the decoded signal stay aligned sample for sample. The samples are
+    ``resample_poly``'s, computed as matrix products (:mod:`experiment.codec.resample`; equal
+    to within 1e-13 of the peak, about 4x faster at 100 kHz).
 Level
     The metrics' spectrum is in dB re full scale. Both signals are divided by the peak
     magnitude of the reference, so the reference spans full scale ([-1, 1]); the mean is
@@ -33,6 +35,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -113,6 +116,7 @@ def scene_rate_hz(texture: Texture, velocity_mm_s: float = 50.0) -> float:
     return 1000.0 * float(velocity_mm_s) / float(texture.dx_um)
 
 
+@cache
 def _ratio(rate_hz: float) -> tuple[int, int]:
     frac = Fraction(METRIC_RATE_HZ / rate_hz).limit_denominator(1000)
     if frac.numerator == 0:
@@ -121,8 +125,10 @@ def _ratio(rate_hz: float) -> tuple[int, int]:
 
 
 def to_metric_rate(x: NDArray[np.floating], rate_hz: float) -> NDArray[np.float64]:
-    """``x`` sampled at ``rate_hz``, resampled to 8 kHz by ``resample_poly`` (module docstring)."""
-    from scipy.signal import resample_poly
+    """``x`` sampled at ``rate_hz``, resampled to 8 kHz: ``resample_poly``'s samples
+    (module docstring), computed by :func:`experiment.codec.resample.resample` with the
+    filter designed once per ratio."""
+    from experiment.codec import resample
 
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"sampling rate must be positive, got {rate_hz!r}")
@@ -130,7 +136,7 @@ def to_metric_rate(x: NDArray[np.floating], rate_hz: float) -> NDArray[np.float6
     x64 = np.asarray(x, dtype=np.float64)
     if up == down:
         return x64.copy()
-    return np.asarray(resample_poly(x64, up, down, window=RESAMPLE_WINDOW), dtype=np.float64)
+    return resample.resample(x64, up, down, resample.design_fir(up, down, RESAMPLE_WINDOW))
 
 
 def _prepared(

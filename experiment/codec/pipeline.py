@@ -33,7 +33,7 @@ the removed trend. :func:`evaluate` measures errors and SNR on the AC part, what
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import Any
 
@@ -44,7 +44,7 @@ from scipy import fft as _sfft
 from experiment.codec import dct as dctmod
 from experiment.codec import geometric, units
 from experiment.codec import perceptual as pq
-from experiment.codec.bitstream import METHODS, Header, pack
+from experiment.codec.bitstream import METHODS, Header, pack, written_version
 from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
 from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
 from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
@@ -186,7 +186,7 @@ class CodecParams:
         return "log" if self.method.endswith("log") else self.quantizer
 
     def as_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}  # flat: no deep copy
         if d["velocity_range_mm_s"] is not None:
             d["velocity_range_mm_s"] = list(d["velocity_range_mm_s"])
         return d
@@ -248,7 +248,7 @@ class CompressionStats:
     entropy_vs_bound: float | None = None
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True)
@@ -268,7 +268,7 @@ class ErrorStats:
     error_basis: str = "ac"  # "ac": on the signal less its removed trend; "signal": all of it
 
     def as_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}  # flat: no deep copy
         for key in ("snr_db", "snr_in_band_db"):
             if d[key] is not None and not math.isfinite(d[key]):
                 d[key] = None  # exact reconstruction: infinite SNR, JSON has no inf
@@ -507,8 +507,7 @@ def _header(
     trend: Trend,
     log_range_db: float | None,
 ) -> Header:
-    """The ``.vtc`` header of an encoding: everything the decoder needs besides the sections,
-    the removed trend (step 0) and the log quantizer's range (step 4) included."""
+    """The ``.vtc`` header of an encoding, the removed trend and the log range included."""
     v_min, v_max = params.velocities
     qp = stage.qp
     return Header(
@@ -541,6 +540,7 @@ def _header(
         offset=trend.offset,
         slope=trend.slope,
         log_range_db=math.nan if log_range_db is None else float(log_range_db),
+        version=written_version(params.quantizer_kind),  # the file's: decode_parts gives it
     )
 
 

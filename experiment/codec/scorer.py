@@ -1,13 +1,13 @@
 """ST-SIM and SPQI of many decodings of one texture, the reference's half computed once.
 
 :func:`experiment.codec.metrics.objective_quality` scores one decoded texture against its
-original: it resamples both to the metrics' 8 kHz (designing the anti-aliasing FIR each time),
-and vibromaf's ST-SIM and SPQI each transform both signals again. A protocol's stimuli are a
-handful of textures each decoded at many levels, so :class:`Scorer` does the original's part
-once per texture and scene velocity: the FIR (:func:`scipy.signal.firwin` with the window and
-length ``resample_poly`` designs, passed to it as coefficients), the original at 8 kHz and
-full scale, its perceptual spectrum, spectral support and normalised blocks. Each decoded
-texture then costs one resampling and its own half of the two metrics.
+original: it resamples both to the metrics' 8 kHz, and vibromaf's ST-SIM and SPQI each
+transform both signals again. A protocol's stimuli are a handful of textures each decoded at
+many levels, so :class:`Scorer` does the original's part once per texture and scene velocity:
+the original at 8 kHz and full scale, its perceptual spectrum, spectral support and
+normalised blocks. Each decoded texture then costs one resampling
+(:func:`~experiment.codec.metrics.to_metric_rate`, whose FIR is designed once per ratio) and
+its own half of the two metrics.
 
 The arithmetic is vibromaf's (0.0.8, ``vibromaf.metrics.stsim.STSIM.calculate`` and
 ``vibromaf.metrics.spqi.SPQI.calculate``), step by step on the same arrays, with one
@@ -57,7 +57,6 @@ class Scorer:
             self.reason = exc.message
 
     def _setup(self) -> None:
-        from scipy.signal import firwin
         from vibromaf.signal.transform import PerceptualSpectrumBuilder
 
         metrics.require_metrics()
@@ -68,13 +67,7 @@ class Scorer:
         rate = metrics.scene_rate_hz(self.original, self.velocity_mm_s)
         if not (math.isfinite(rate) and rate > 0):
             raise InputError(f"sampling rate must be positive, got {rate!r}")
-        self._up, self._down = metrics._ratio(rate)
-        self._fir: NDArray[np.float64] | None = None
-        if self._up != self._down:
-            half_len = 10 * max(self._up, self._down)
-            self._fir = firwin(
-                2 * half_len + 1, 1.0 / max(self._up, self._down), window=metrics.RESAMPLE_WINDOW
-            )
+        self._rate = rate
         ref = self._resample(self.original.values)
         if ref.size < metrics.BLOCK:
             raise InputError(
@@ -94,27 +87,24 @@ class Scorer:
             self._ref_power_sum = np.sum(np.abs(self._ref_power), axis=1)
 
     def _resample(self, x: NDArray[Any]) -> NDArray[np.float64]:
-        """:func:`experiment.codec.metrics.to_metric_rate`, the FIR designed once."""
-        from scipy.signal import resample_poly
-
-        x64 = np.asarray(x, dtype=np.float64)
-        if self._fir is None:
-            return x64.copy()
-        return np.asarray(resample_poly(x64, self._up, self._down, window=self._fir))
+        """:func:`experiment.codec.metrics.to_metric_rate` (its FIR is designed once)."""
+        return metrics.to_metric_rate(x, self._rate)
 
     def _spectrum(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """vibromaf's ``PerceptualSpectrumBuilder.compute_perceptual_spectrum``: its block
-        transform row by row (a loop for its ``apply_along_axis``), its threshold once."""
+        transform of every row at once (a DCT along the last axis, the per-row transform of
+        its ``apply_along_axis``), its threshold once."""
         from vibromaf.signal.transform import compute_block_dct
 
         blocks = self._builder.block_builder.divide(x)
-        return np.array([compute_block_dct(b) for b in blocks]) - self._threshold
+        return np.asarray(compute_block_dct(blocks)) - self._threshold  # each row's own DCT
 
     def _normalised_blocks(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """vibromaf's ``BlockBuilder.divide_and_normalize``, row by row as it does."""
+        """vibromaf's ``BlockBuilder.divide_and_normalize`` (its per-row mean and deviation
+        along the rows: the same sums, ``tests/test_scorer.py`` compares them exactly)."""
         blocks = self._builder.block_builder.divide(x)
-        means = np.array([np.mean(b) for b in blocks]).reshape((blocks.shape[0], 1))
-        stds = np.array([np.std(b) for b in blocks]).reshape((blocks.shape[0], 1))
+        means = np.mean(blocks, axis=1, keepdims=True)  # row by row, as np.mean of each row
+        stds = np.std(blocks, axis=1, keepdims=True)
         return (blocks - means) / (stds + _EPS)
 
     @staticmethod

@@ -16,7 +16,8 @@ is the cache key and the ``stimulus_a``/``stimulus_b`` of trial records.
 Cache layout (``$VIBROTEX_CACHE``, else ``~/.cache/vibrotex/stimuli``)::
 
     <cache>/<id[:2]>/<id>.vtc         the encoded bitstream (experiment.codec.pipeline)
-    <cache>/<id[:2]>/<id>.table.npz   the decoded display table (experiment.display.table)
+    <cache>/<id[:2]>/<id>.table       the decoded display table (experiment.display.table;
+                                      a JSON line and the int16 heights)
     <cache>/<id[:2]>/<id>.json        parameters, compression statistics (with the ST-SIM and
                                       SPQI of the decoded stimulus), provenance
 
@@ -63,7 +64,7 @@ __all__ = [
     "used_conditions",
 ]
 
-ENTRY_FORMAT = "vibrotex-stimulus/1"
+ENTRY_FORMAT = "vibrotex-stimulus/2"  # 2: the display table without the .npz container
 
 
 def default_cache_dir() -> Path:
@@ -207,45 +208,73 @@ class Stimulus:
 # --------------------------------------------------------------------------- cache files
 
 
-def _table_bytes(table: Any) -> bytes:
-    import io
+#: First line of a cached display table: a JSON line with its fields, then the int16
+#: heights, little-endian (no zip container: ``np.savez`` cost about a DCT of the texture).
+TABLE_MAGIC = b"vibrotex-table/1\n"
+_TABLE_FIELDS = {"n": int, "dx_um": float, "um_per_count": float, "offset_um": float, "name": str}
 
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        heights=np.asarray(table.heights, dtype="<i2"),
-        dx_um=np.float64(table.dx_um),
-        um_per_count=np.float64(table.um_per_count),
-        offset_um=np.float64(table.offset_um),
-        name=np.str_(table.name),
-        meta=np.str_(json.dumps(table.meta, default=str)),
+
+def _table_bytes(table: Any) -> bytes:
+    """The cache file of a display table: :data:`TABLE_MAGIC`, one JSON line (the sample
+    count, grid, scale, offset, name and derivation; floats as their shortest exact repr)
+    and the heights as ``<i2``."""
+    head = {
+        "n": int(table.n),
+        "dx_um": float(table.dx_um),
+        "um_per_count": float(table.um_per_count),
+        "offset_um": float(table.offset_um),
+        "name": str(table.name),
+        "meta": table.meta,
+    }
+    line = json.dumps(head, default=_json_default, separators=(",", ":"))
+    heights = np.ascontiguousarray(table.heights, dtype="<i2").tobytes()
+    return b"".join((TABLE_MAGIC, line.encode("utf-8"), b"\n", heights))
+
+
+def _parse_table(data: bytes) -> Any:
+    """The :class:`~experiment.display.table.DisplayTable` of a cache file
+    (:func:`_table_bytes`); ValueError naming what is wrong."""
+    from experiment.display.table import DisplayTable
+
+    if not data.startswith(TABLE_MAGIC):
+        raise ValueError("not a vibrotex display table")
+    end = data.find(b"\n", len(TABLE_MAGIC), len(TABLE_MAGIC) + MAX_ENTRY_JSON_BYTES)
+    if end < 0:
+        raise ValueError("no header line")
+    head = json.loads(data[len(TABLE_MAGIC) : end])
+    if not isinstance(head, dict) or not isinstance(head.get("meta"), dict):
+        raise ValueError("header is not a table's")
+    for key, kind in _TABLE_FIELDS.items():
+        value = head.get(key)
+        if isinstance(value, bool) or not isinstance(
+            value, (int, float) if kind is float else kind
+        ):
+            raise ValueError(f"header field {key!r} is missing or not a {kind.__name__}")
+    body = memoryview(data)[end + 1 :]
+    if len(body) != 2 * head["n"]:
+        raise ValueError(f"{len(body)} bytes of heights for n={head['n']}")
+    return DisplayTable(
+        heights=np.frombuffer(body, "<i2").astype(np.int16),
+        dx_um=float(head["dx_um"]),
+        um_per_count=float(head["um_per_count"]),
+        offset_um=float(head["offset_um"]),
+        name=head["name"],
+        meta=head["meta"],
     )
-    return buf.getvalue()
 
 
 def _load_table(path: Path) -> Any:
-    import io
-
-    from experiment.display.table import DisplayTable
-
     data = read_bounded(path, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            return DisplayTable(
-                heights=z["heights"].astype(np.int16),
-                dx_um=float(z["dx_um"]),
-                um_per_count=float(z["um_per_count"]),
-                offset_um=float(z["offset_um"]),
-                name=str(z["name"]),
-                meta=json.loads(str(z["meta"])),
-            )
-    except (OSError, ValueError, KeyError) as exc:
-        raise VibrotexError(f"corrupt cached display table ({exc}); delete it", path=path) from None
+        return _parse_table(data)
+    except (ValueError, VibrotexError) as exc:
+        why = exc.message if isinstance(exc, VibrotexError) else str(exc)
+        raise VibrotexError(f"corrupt cached display table ({why}); delete it", path=path) from None
 
 
 def _entry_paths(cache: Path, sid: str) -> tuple[Path, Path, Path]:
     d = cache / sid[:2]
-    return d / f"{sid}.vtc", d / f"{sid}.table.npz", d / f"{sid}.json"
+    return d / f"{sid}.vtc", d / f"{sid}.table", d / f"{sid}.json"
 
 
 #: Largest cache file read back (a display table of a long texture is a few MB; the
@@ -329,7 +358,7 @@ def _build_entry(
     protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
 ) -> _Built:
     """Encode and tabulate one stimulus; nothing is written."""
-    from experiment.codec.decoder import decode, decode_parts
+    from experiment.codec.decoder import decoded_from_parts
     from experiment.codec.pipeline import CodecParams, encode
     from experiment.display.table import table_from_parts
 
@@ -338,14 +367,13 @@ def _build_entry(
     texture = protocol.load_texture(texture_id)
     enc = encode(texture, params)
     v_min, v_max = params.velocities
-    # the file parsed once: the decoded profile for the quality metrics (a compressed
-    # stimulus) and the in-band spectrum for the table
+    # the file's parts as the encoder holds them: the header, the in-band spectrum and the
+    # side information that decode_parts(enc.data) gives bit for bit (tests/test_stimuli_batch
+    # checks the cached table against the one of the decoded file), so nothing is parsed
+    parts = (enc.header, enc.spectrum, enc.side)
     decoded = None
-    if params.method != "none" and _scored():
-        decoded = decode(enc.data, max_expansion=None)
-        parts = (decoded.header, decoded.spectrum, decoded.side)
-    else:
-        parts = decode_parts(enc.data, max_expansion=None)
+    if params.method != "none" and _scored():  # the decoded profile, for the quality metrics
+        decoded = decoded_from_parts(*parts)
     # straight from the spectrum to the display's grid: one inverse DCT of the table's size
     table = table_from_parts(
         *parts,
@@ -382,7 +410,7 @@ def _build_entry(
 
 def _write_entries(cache: Path, built: list[_Built]) -> None:
     """Write a batch of entries and make it durable with one sync
-    (:func:`experiment.fileio.write_batch`): every ``.vtc`` and ``.table.npz`` first, then
+    (:func:`experiment.fileio.write_batch`): every ``.vtc`` and ``.table`` first, then
     the ``.json`` files that name their SHA-256. Until the sync a crash may leave an entry
     whose files did not all reach the disk; :func:`_read_entry` then finds a checksum that
     does not match (or no ``.json``) and the entry is encoded again."""
