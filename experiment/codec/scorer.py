@@ -61,9 +61,7 @@ class Scorer:
 
         metrics.require_metrics()
         self._builder = PerceptualSpectrumBuilder()
-        self._threshold = self._builder.perceptual_threshold.calculate(
-            self._builder.block_builder.block_length
-        )
+        self._threshold = _threshold(self._builder)
         rate = metrics.scene_rate_hz(self.original, self.velocity_mm_s)
         if not (math.isfinite(rate) and rate > 0):
             raise InputError(f"sampling rate must be positive, got {rate!r}")
@@ -147,6 +145,20 @@ class Scorer:
         blocks = (1 - np.tanh(_SPQI_ETA * normalised - _SPQI_THRESHOLD)) / 2
         value = float(np.mean(blocks))
         return value if math.isfinite(value) else None
+
+
+_THRESHOLDS: dict[int, NDArray[np.float64]] = {}
+
+
+def _threshold(builder: Any) -> NDArray[np.float64]:
+    """vibromaf's perceptual threshold of a block (``PerceptualThreshold.calculate`` of the
+    block length: a constant of the metric), computed once per block length, read-only."""
+    length = int(builder.block_builder.block_length)
+    if length not in _THRESHOLDS:
+        value = np.array(builder.perceptual_threshold.calculate(length), dtype=np.float64)
+        value.setflags(write=False)
+        _THRESHOLDS[length] = value
+    return _THRESHOLDS[length]
 
 
 def _db2pow(decibel: NDArray[np.float64]) -> NDArray[np.float64]:

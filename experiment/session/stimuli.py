@@ -107,14 +107,22 @@ def stimulus_id(tex_digest: str, codec_kwargs: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
-def stimulus_ids(protocol: Protocol) -> dict[str, tuple[str, str]]:
-    """Condition id -> (reference id, compressed id); loads each texture once."""
-    digests = {t.id: texture_digest(protocol.load_texture(t.id)) for t in protocol.textures}
+def stimulus_ids(
+    protocol: Protocol, digests: Mapping[str, str] | None = None
+) -> dict[str, tuple[str, str]]:
+    """Condition id -> (reference id, compressed id); loads each texture once (``digests``:
+    texture id -> :func:`texture_digest`, when the caller has them already)."""
+    if digests is None:
+        digests = _digests(protocol)
     out = {}
     for c in protocol.conditions:
         d = digests[c.texture]
         out[c.id] = (stimulus_id(d, c.reference_codec), stimulus_id(d, c.codec))
     return out
+
+
+def _digests(protocol: Protocol) -> dict[str, str]:
+    return {t.id: texture_digest(protocol.load_texture(t.id)) for t in protocol.textures}
 
 
 def provenance(protocol: Protocol) -> dict[str, Any]:
@@ -335,9 +343,9 @@ class _Shared:
     and, per texture and scene velocity, the reference half of the quality metrics
     (:class:`experiment.codec.scorer.Scorer`)."""
 
-    def __init__(self, protocol: Protocol) -> None:
+    def __init__(self, protocol: Protocol, digests: Mapping[str, str] | None = None) -> None:
         self.protocol = protocol
-        self._digests: dict[str, str] = {}
+        self._digests: dict[str, str] = dict(digests or {})
         self._scorers: dict[tuple[str, float], Any] = {}
 
     def digest(self, texture_id: str) -> str:
@@ -419,7 +427,8 @@ def _write_entries(cache: Path, built: list[_Built]) -> None:
     for b in built:
         vtc, table_path, meta = _entry_paths(cache, b.sid)
         data += [(vtc, b.vtc), (table_path, b.table)]
-        text = json.dumps(b.entry, indent=1, default=_json_default) + "\n"
+        # one line: json's C encoder (an indent makes it encode in Python, ~0.3 ms an entry)
+        text = json.dumps(b.entry, default=_json_default) + "\n"
         metas.append((meta, text.encode("utf-8")))
     try:
         write_batch(data + metas)
@@ -498,7 +507,8 @@ def prepare(
         if conditions_used is not None
         else [c.id for c in protocol.conditions]
     )
-    ids = stimulus_ids(protocol)
+    digests = _digests(protocol)  # each texture hashed once: for the ids and the entries
+    ids = stimulus_ids(protocol, digests)
     jobs: dict[str, tuple[str, dict[str, Any]]] = {}
     for cid in wanted:
         cond: Condition = protocol.condition(cid)
@@ -507,7 +517,7 @@ def prepare(
         jobs.setdefault(comp, (cond.texture, cond.codec))
     out: dict[str, Stimulus] = {}
     pending: list[_Built] = []
-    shared = _Shared(protocol)
+    shared = _Shared(protocol, digests)
     try:
         for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
             entry = _read_entry(cache, sid)
