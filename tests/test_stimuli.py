@@ -87,18 +87,8 @@ def test_cache_files_and_decoded_content(prepared, demo):
 
 def _table_of_file(data: bytes, params: CodecParams, sid: str):
     from experiment.codec.decoder import decode_parts
-    from experiment.display.table import table_from_parts
 
-    v_min, v_max = params.velocities
-    return table_from_parts(
-        *decode_parts(data),
-        refresh_hz=params.refresh_hz,
-        v_min_mm_s=v_min,
-        v_max_mm_s=v_max,
-        band_hz=params.skin_limit_hz if params.skin_limit_hz is not None else 1000.0,
-        name="decoded",
-        source=sid,
-    )
+    return stimuli.table_of_parts(decode_parts(data), params, sid)
 
 
 def test_paper_sizes(prepared):

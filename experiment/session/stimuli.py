@@ -362,28 +362,14 @@ class _Shared:
         return self._scorers[key]
 
 
-def _build_entry(
-    protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
-) -> _Built:
-    """Encode and tabulate one stimulus; nothing is written."""
-    from experiment.codec.decoder import decoded_from_parts
-    from experiment.codec.pipeline import CodecParams, encode
+def table_of_parts(parts: tuple[Any, Any, Any], params: Any, sid: str) -> Any:
+    """The display table of stimulus ``sid``: straight from its in-band spectrum to the
+    display's grid for the scene of its codec parameters (one inverse DCT of the table's
+    size, :func:`experiment.display.table.table_from_parts`)."""
     from experiment.display.table import table_from_parts
 
-    shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
-    params = CodecParams(**kwargs)
-    texture = protocol.load_texture(texture_id)
-    enc = encode(texture, params)
     v_min, v_max = params.velocities
-    # the file's parts as the encoder holds them: the header, the in-band spectrum and the
-    # side information that decode_parts(enc.data) gives bit for bit (tests/test_stimuli_batch
-    # checks the cached table against the one of the decoded file), so nothing is parsed
-    parts = (enc.header, enc.spectrum, enc.side)
-    decoded = None
-    if params.method != "none" and _scored():  # the decoded profile, for the quality metrics
-        decoded = decoded_from_parts(*parts)
-    # straight from the spectrum to the display's grid: one inverse DCT of the table's size
-    table = table_from_parts(
+    return table_from_parts(
         *parts,
         refresh_hz=params.refresh_hz,
         v_min_mm_s=v_min,
@@ -392,6 +378,28 @@ def _build_entry(
         name="decoded",
         source=sid,
     )
+
+
+def _build_entry(
+    protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
+) -> _Built:
+    """Encode and tabulate one stimulus; nothing is written."""
+    from experiment.codec.decoder import decoded_from_parts
+    from experiment.codec.pipeline import CodecParams, encode
+
+    shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
+    params = CodecParams(**kwargs)
+    texture = protocol.load_texture(texture_id)
+    enc = encode(texture, params)
+    # the file's parts as the encoder holds them: the header, the in-band spectrum and the
+    # side information that decode_parts(enc.data) gives bit for bit (tests/test_decoder_parts;
+    # tests/test_stimuli checks the cached tables against those of the decoded files), so
+    # nothing is parsed
+    parts = (enc.header, enc.spectrum, enc.side)
+    decoded = None
+    if params.method != "none" and _scored():  # the decoded profile, for the quality metrics
+        decoded = decoded_from_parts(*parts)
+    table = table_of_parts(parts, params, sid)
     stats = enc.stats.as_dict() | _quality(shared, texture_id, decoded, params)
     table_data = _table_bytes(table)
     from experiment import __version__
