@@ -167,3 +167,59 @@ def test_write_batch_file_mode_and_a_stale_temporary_name(tmp_path, monkeypatch)
     assert stale.is_symlink()
     ref = fileio.atomic_write(tmp_path / "ref.bin", b"")
     assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(ref.stat().st_mode)
+
+
+def _table_file(**change) -> bytes:
+    import json
+
+    head = {"n": 2, "dx_um": 5.0, "um_per_count": 0.01, "offset_um": 0.0, "name": "t", "meta": {}}
+    head.update(change)
+    return stimuli.TABLE_MAGIC + json.dumps(head).encode() + b"\n" + b"\x01\x00\xff\xff"
+
+
+def test_cached_table_round_trip_is_exact():
+    import numpy as np
+
+    from experiment.display.table import DisplayTable
+
+    t = DisplayTable(
+        heights=np.array([-32768, 0, 7, 32767], dtype=np.int16),
+        dx_um=0.1 + 0.2,  # not a short decimal: the JSON repr must give it back exactly
+        um_per_count=1 / 3,
+        offset_um=-2.5e-17,
+        name="wood",
+        meta={"band_hz": 1000.0, "source": "x"},
+    )
+    back = stimuli._parse_table(stimuli._table_bytes(t))
+    assert back.heights.tobytes() == t.heights.tobytes() and back.heights.flags.writeable
+    assert (back.dx_um, back.um_per_count, back.offset_um, back.name, back.meta) == (
+        t.dx_um,
+        t.um_per_count,
+        t.offset_um,
+        t.name,
+        t.meta,
+    )
+    assert stimuli._parse_table(_table_file()).heights.tolist() == [1, -1]
+
+
+@pytest.mark.parametrize(
+    ("data", "why"),
+    [
+        (b"PK\x03\x04 an old .npz", "not a vibrotex display table"),
+        (stimuli.TABLE_MAGIC + b'{"n": 2', "no header line"),
+        (stimuli.TABLE_MAGIC + b"[1, 2]\n", "not a table's"),
+        (_table_file(n=3), "bytes of heights for n=3"),
+        (_table_file(n=True), "'n'"),
+        (_table_file(dx_um="5"), "'dx_um'"),
+        (_table_file(offset_um=float("nan")), "not finite"),
+        (_table_file(um_per_count=0.0), "um_per_count must be positive"),
+        (_table_file(meta=[]), "not a table's"),
+    ],
+)
+def test_a_hostile_cached_table_is_one_line(tmp_path, data, why):
+    path = tmp_path / "x.table"
+    path.write_bytes(data)
+    with pytest.raises(VibrotexError) as exc:
+        stimuli._load_table(path)
+    assert why in exc.value.message and "\n" not in exc.value.message
+    assert "corrupt cached display table" in exc.value.message

@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -258,6 +259,8 @@ def _parse_table(data: bytes) -> Any:
             value, (int, float) if kind is float else kind
         ):
             raise ValueError(f"header field {key!r} is missing or not a {kind.__name__}")
+    if not math.isfinite(head["offset_um"]):
+        raise ValueError("header field 'offset_um' is not finite")
     body = memoryview(data)[end + 1 :]
     if len(body) != 2 * head["n"]:
         raise ValueError(f"{len(body)} bytes of heights for n={head['n']}")
