@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import special, stats
 
 __all__ = ["RMAnova", "rm_anova", "gg_epsilon"]
 
@@ -65,6 +65,15 @@ def gg_epsilon(wide: np.ndarray) -> float:
     m = c @ s @ c
     den = (k - 1) * float(np.trace(m @ m))
     return float(np.trace(m) ** 2 / den) if den > 0 else math.nan
+
+
+def _f_sf(f: float, dfn: float, dfd: float) -> float:
+    """``scipy.stats.f.sf(f, dfn, dfd)``: inside the open support with valid degrees of
+    freedom that is :func:`scipy.special.fdtrc`, called here without the distribution's
+    per-call argument handling; anything else goes to scipy."""
+    if 0.0 < f < math.inf and dfn > 0 and dfd > 0:
+        return float(special.fdtrc(dfn, dfd, f))
+    return float(stats.f.sf(f, dfn, dfd))
 
 
 def rm_anova(wide: pd.DataFrame) -> RMAnova:
@@ -127,7 +136,7 @@ def rm_anova(wide: pd.DataFrame) -> RMAnova:
     ss_levels = n * float(np.sum((values.mean(axis=0) - values.mean()) ** 2))
     ss_error = float(np.sum(resid**2))
     f = (ss_levels / df_num) / (ss_error / df_den)
-    p = float(stats.f.sf(f, df_num, df_den))
+    p = _f_sf(f, df_num, df_den)
     eps = gg_epsilon(values)
-    p_gg = float(stats.f.sf(f, eps * df_num, eps * df_den)) if math.isfinite(eps) else nan
+    p_gg = _f_sf(f, eps * df_num, eps * df_den) if math.isfinite(eps) else nan
     return RMAnova(k, n, excl, f, df_num, df_den, p, eps, p_gg, dropped.rstrip("; "))

@@ -51,7 +51,8 @@ def completed_rows(df: pd.DataFrame) -> pd.DataFrame:
 
 def rated_rows(df: pd.DataFrame) -> np.ndarray:
     """Which rows are rated presentations (status ``completed`` with a rating)."""
-    return (df["status"].eq("completed") & df["rating"].notna()).to_numpy(bool)
+    status = df["status"].to_numpy(dtype=object)  # numpy's compare: no per-call string array
+    return (status == "completed") & df["rating"].notna().to_numpy(bool)
 
 
 def completed_positions(df: pd.DataFrame, rated: np.ndarray) -> np.ndarray:

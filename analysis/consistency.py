@@ -151,7 +151,10 @@ def flagged_sessions(frames: Mapping[Any, pd.DataFrame]) -> set[Any]:
     try:
         sizes = np.array([len(frames[k]) for k in keys])
         owner = np.repeat(np.arange(len(keys)), sizes)
-        rows = pd.concat([frames[k][_ROW_CHECK_COLUMNS] for k in keys], ignore_index=True)
+        if any(c not in frames[k].columns for k in keys for c in _ROW_CHECK_COLUMNS):
+            raise KeyError("a frame without a checked column")
+        # the whole frames, then the columns (no copy of the columns per frame)
+        rows = pd.concat([frames[k] for k in keys], ignore_index=True)[_ROW_CHECK_COLUMNS]
         codes, combos = _combos(rows)
         combo_ok = np.array([c["condition"] == expected_condition(c) for c in combos])
         bad = ~combo_ok[codes]

@@ -85,12 +85,15 @@ def tost_paired(x: np.ndarray, y: np.ndarray, margin: float) -> Tost:
             max(p_lo, p_up),
             "zero variance of the differences",
         )
-    from scipy import stats
+    from scipy import special, stats
 
     se = float(np.std(d, ddof=1)) / math.sqrt(n)
     mean = float(d.mean())
     t_lower = (mean + margin) / se
     t_upper = (mean - margin) / se
-    p_lower = float(stats.t.sf(t_lower, n - 1))
-    p_upper = float(stats.t.cdf(t_upper, n - 1))
+    # scipy.stats.t.sf(t, df) and .cdf evaluate special.stdtr(df, -t) and stdtr(df, t) for
+    # a finite t: the same values without the distribution's per-call argument handling
+    finite = math.isfinite(t_lower) and math.isfinite(t_upper)
+    p_lower = float(special.stdtr(n - 1, -t_lower) if finite else stats.t.sf(t_lower, n - 1))
+    p_upper = float(special.stdtr(n - 1, t_upper) if finite else stats.t.cdf(t_upper, n - 1))
     return Tost(margin, t_lower, p_lower, t_upper, p_upper, n - 1, max(p_lower, p_upper))

@@ -630,9 +630,10 @@ def load_dataset(
 def _kept_rows(parts: Sequence[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]]) -> pd.DataFrame:
     """The analysed rows of every session in one frame: :data:`_KEEP` and ``status`` of the
     rows at each session's positions, ``rated`` and ``file``, as the sessions' frames
-    concatenated (one concatenation and one take, not one per session)."""
+    concatenated (one concatenation of the whole frames, then the columns: the same frame as
+    concatenating the columns of each, without a copy per session; and one take)."""
     cols = [*_KEEP, "status"]
-    allrows = pd.concat([df[cols] for df, _, _, _ in parts], ignore_index=True)
+    allrows = pd.concat([df for df, _, _, _ in parts], ignore_index=True)[cols]
     offsets = np.cumsum([0] + [len(df) for df, _, _, _ in parts[:-1]])
     take = np.concatenate([pos + off for (_, pos, _, _), off in zip(parts, offsets, strict=True)])
     out = allrows.iloc[take].reset_index(drop=True)

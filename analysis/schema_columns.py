@@ -35,6 +35,7 @@ parsed and validated by the per-row path.
 
 from __future__ import annotations
 
+import io
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -56,6 +57,8 @@ __all__ = [
     "compile_rules",
     "trial_rules",
     "parse_columns",
+    "parse_plain_csv",
+    "join_columns",
     "bad_rows",
     "identity_ok",
     "identity_by_group",
@@ -405,6 +408,43 @@ def parse_columns(header: Sequence[str], rows: Sequence[Sequence[str]]) -> dict[
     if table.shape != (len(rows), len(header)):  # pragma: no cover - read_rows checks widths
         raise ValueError("rows of unequal width")
     return {c: _parse_column(c, np.ascontiguousarray(table[:, index[c]])) for c in TRIAL_COLUMNS}
+
+
+def parse_plain_csv(body: bytes) -> dict[str, Column]:
+    """:func:`parse_columns` of data lines in :data:`TRIAL_COLUMNS` order that need no CSV
+    quoting rules (each line its fields joined by commas, every line as wide as the header:
+    :func:`analysis.trialfiles.read_rows` decides), tokenised in C by
+    :func:`pandas.read_csv` as text (``dtype=object``, no NA parsing: each field's text as
+    written, equal texts one object)."""
+    if not body:
+        return parse_columns(TRIAL_COLUMNS, ())
+    table = pd.read_csv(
+        io.BytesIO(body),
+        header=None,
+        names=list(TRIAL_COLUMNS),
+        dtype=object,
+        na_filter=False,
+        engine="c",
+        low_memory=False,
+        encoding="utf-8",
+    )
+    return {c: _parse_column(c, table[c].to_numpy(dtype=object)) for c in TRIAL_COLUMNS}
+
+
+def join_columns(parts: Sequence[Mapping[str, Column]]) -> dict[str, Column]:
+    """The columns of consecutive row blocks as one (a value may be listed more than once)."""
+    if len(parts) == 1:
+        return dict(parts[0])
+    out = {}
+    for c in TRIAL_COLUMNS:
+        cols = [p[c] for p in parts]
+        offsets = np.cumsum([0] + [len(col.values) for col in cols[:-1]])
+        out[c] = Column(
+            np.concatenate([col.codes + off for col, off in zip(cols, offsets, strict=True)]),
+            [v for col in cols for v in col.values],
+            np.concatenate([col.bad for col in cols]),
+        )
+    return out
 
 
 def _satisfied(rules: Mapping[str, ValueRule], cols: Mapping[str, Column], n: int) -> np.ndarray:

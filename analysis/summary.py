@@ -321,6 +321,7 @@ def summarize(
                 f"{tex}: no rated control pair, so no reference score; its levels cannot be tested"
             )
     methods: list[MethodResult] = []
+    families = []
     comp = ds.conditions[ds.conditions["method"] != "none"]
     for (tex, method), grp in sorted(
         comp.groupby(["texture", "method"]), key=lambda kv: (kv[0][0], _method_key(kv[0][1]))
@@ -351,8 +352,11 @@ def summarize(
             if x.size >= 2 and np.ptp(np.concatenate([x, y])) == 0:
                 note = f"all ratings identical ({x[0]:g}); {note}".rstrip("; ")
             tests.append((c._asdict(), test, tost, cond_means.to_numpy(float), note))
-        cis = with_dz_cis([t for _, t, _, _, _ in tests])  # one vectorised call per family
-        tests = [(c, t, tost, s, n) for (c, _, tost, s, n), t in zip(tests, cis, strict=True)]
+        families.append((tex, method, tests, wide))
+    # the d_z CIs of every level of every family in one vectorised call
+    cis = iter(with_dz_cis([t for _, _, tests, _ in families for _, t, _, _, _ in tests]))
+    for tex, method, tests, wide in families:
+        tests = [(c, next(cis), tost, s, n) for c, _, tost, s, n in tests]
         p_adj = adjust([t.p for _, t, _, _, _ in tests], st.correction)
         p2_adj = adjust([t.p_two_sided for _, t, _, _, _ in tests], st.correction)
         w_adj = adjust([t.wilcoxon_p for _, t, _, _, _ in tests], st.correction)

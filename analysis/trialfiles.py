@@ -43,15 +43,40 @@ MAX_FILE_BYTES = 256 * 1024 * 1024
 
 @dataclass
 class Rows:
-    """One data file read and split into CSV rows (:func:`read_rows`), before typing."""
+    """One data file read and split into CSV rows (:func:`read_rows`), before typing.
+
+    A *plain* file (:func:`_plain_body`: no quote, carriage return or NUL, every data line
+    exactly as wide as the header) keeps its data lines as bytes (``body``): splitting them
+    on commas and newlines is the CSV, so :func:`typed_frames` parses them in C, and
+    :attr:`rows` and :attr:`lines` (by :mod:`csv`, as for any other file) are made only when
+    asked for.
+    """
 
     header: list[str]
-    rows: list[list[str]]
-    lines: list[int]
     digest: str
     version: int
     v1_responder: str | None
     warnings: list[str]  # messages about the file that do not leave it out
+    count: int  # data rows
+    body: bytes | None = None  # the data lines of a plain file (None: not plain)
+    split: tuple[list[list[str]], list[int]] | None = None  # (rows, lines), once made
+
+    @property
+    def rows(self) -> list[list[str]]:
+        """The data rows (lists of field texts, each as long as :attr:`header`)."""
+        return self._split()[0]
+
+    @property
+    def lines(self) -> list[int]:
+        """The physical line number of each row (the header is line 1)."""
+        return self._split()[1]
+
+    def _split(self) -> tuple[list[list[str]], list[int]]:
+        if self.split is None:  # a plain file: its header is line 1, its rows one line each
+            assert self.body is not None
+            reader = csv.reader(io.StringIO(self.body.decode("utf-8"), newline=""))
+            self.split = _data_rows(reader, len(self.header), first_line=1)
+        return self.split
 
 
 def read_rows(path: Path, v1_responder: str | None = None) -> Rows:
@@ -104,20 +129,54 @@ def read_rows(path: Path, v1_responder: str | None = None) -> Rows:
                 "trial format 1 without session metadata: who answered is unknown "
                 "(format 1 has no responder column)"
             )
+    body = _plain_body(raw, text, len(header))
+    if body is not None:
+        return Rows(header, digest, version, responder, warnings, body.count(b"\n"), body)
+    rows, lines = _data_rows(reader, len(header))
+    return Rows(header, digest, version, responder, warnings, len(rows), split=(rows, lines))
+
+
+def _data_rows(reader: Any, width: int, first_line: int = 0) -> tuple[list[list[str]], list[int]]:
+    """The rest of ``reader``'s rows and their physical line numbers (plus ``first_line``:
+    the lines read before the reader started); InputError at a row not ``width`` wide or
+    not CSV."""
     lines: list[int] = []
     rows: list[list[str]] = []
-    width = len(header)
     try:
         for fields in reader:
             if not fields:
                 continue
             if len(fields) != width:
-                raise InputError(f"line {reader.line_num}: {len(fields)} fields, expected {width}")
+                line = reader.line_num + first_line
+                raise InputError(f"line {line}: {len(fields)} fields, expected {width}")
             rows.append(fields)
-            lines.append(reader.line_num)  # physical line (a quoted field may span lines)
+            lines.append(reader.line_num + first_line)  # physical (a quoted field may span lines)
     except csv.Error as exc:
-        raise InputError(f"line {reader.line_num}: not valid CSV ({exc})") from None
-    return Rows(header, rows, lines, digest, version, responder, warnings)
+        raise InputError(f"line {reader.line_num + first_line}: not valid CSV ({exc})") from None
+    return rows, lines
+
+
+def _plain_body(raw: bytes, text: str, width: int) -> bytes | None:
+    """The data lines of a file whose CSV is its text split on commas and newlines, as
+    bytes; None when any rule of :mod:`csv` could apply: a quote, a carriage return or a NUL
+    anywhere, an empty line, a line longer than :func:`csv.field_size_limit`, or a data line
+    without exactly ``width - 1`` commas. ``text`` is ``raw`` decoded (and cut after its last
+    complete line); commas and newlines are single bytes in UTF-8, so their positions in
+    ``raw`` are the text's lines."""
+    if '"' in text or "\r" in text or "\x00" in text:
+        return None
+    data = np.frombuffer(raw, dtype=np.uint8)
+    newlines = np.flatnonzero(data == 10)
+    if newlines.size < 2:
+        return None
+    ends = newlines  # every line of the text ends in a newline (a torn tail was cut)
+    lengths = np.diff(ends)  # of each data line, with its newline
+    if lengths.min() < 2 or lengths.max() > csv.field_size_limit():
+        return None
+    commas = np.searchsorted(np.flatnonzero(data == 44), ends)
+    if (np.diff(commas) != width - 1).any():
+        return None
+    return raw[int(ends[0]) + 1 : int(ends[-1]) + 1]
 
 
 def _parse_records(rows: Rows) -> list[dict[str, Any]]:
@@ -161,15 +220,20 @@ def typed_frames(files: dict[int, Rows]) -> dict[int, pd.DataFrame | VibrotexErr
     format 1, and every file when the schema does not compile, row by row."""
     out: dict[int, pd.DataFrame | VibrotexError] = {}
     rules = schema_columns.trial_rules()
-    batch = {i: r for i, r in files.items() if r.version != 1 and r.rows}
+    batch = {i: r for i, r in files.items() if r.version != 1 and r.count}
     if batch and rules is not None and _BATCH:
-        ids = list(batch)
-        in_order = [_in_order(batch[i]) for i in ids]
-        sizes = np.array([len(r) for r in in_order])
+        # plain files in TRIAL_COLUMNS order first, tokenised together in C; the rest by csv
+        plain = [i for i, r in batch.items() if r.body is not None and r.header == _COLUMNS]
+        ids = plain + sorted(set(batch) - set(plain))
+        sizes = np.array([batch[i].count for i in ids])
         starts = np.concatenate([[0], np.cumsum(sizes)])
-        cols = schema_columns.parse_columns(
-            list(TRIAL_COLUMNS), [row for rs in in_order for row in rs]
-        )
+        blocks = []
+        if plain:
+            blocks.append(schema_columns.parse_plain_csv(b"".join(_bodies(batch, plain))))
+        if len(plain) < len(ids):
+            rest = [row for i in ids[len(plain) :] for row in _in_order(batch[i])]
+            blocks.append(schema_columns.parse_columns(_COLUMNS, rest))
+        cols = schema_columns.join_columns(blocks)
         flagged = schema_columns.bad_rows(rules, cols, int(starts[-1]))
         owner = np.repeat(np.arange(len(ids)), sizes)
         bad = np.bincount(owner[flagged], minlength=len(ids)) > 0
@@ -187,7 +251,14 @@ def typed_frames(files: dict[int, Rows]) -> dict[int, pd.DataFrame | VibrotexErr
     for i, r in files.items():
         if i not in out:
             out[i] = _guard(partial(_row_by_row, r))
-    return out
+    return {i: out[i] for i in files}
+
+
+_COLUMNS = list(TRIAL_COLUMNS)
+
+
+def _bodies(files: dict[int, Rows], ids: list[int]) -> list[bytes]:
+    return [files[i].body or b"" for i in ids]
 
 
 #: Check format-2 files column by column (False: row by row, the reference the tests use).

@@ -333,7 +333,14 @@ def signed_rank_exact_p(nz: np.ndarray, alternative: str = "two-sided") -> float
     """
     check_alternative(alternative)
     a = np.asarray(nz, float)
-    r2 = np.rint(2.0 * midranks(np.abs(a))).astype(np.int64)
+    r2, dist = _signed_rank_distribution(midranks(np.abs(a)))
+    return _signed_rank_p(r2, dist, int(r2[a > 0].sum()), alternative)
+
+
+def _signed_rank_distribution(ranks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The doubled midranks (integers) and the null distribution of ``2 W+`` over them
+    (:func:`signed_rank_exact_p`'s convolution), index = ``2 W+``."""
+    r2 = np.rint(2.0 * ranks).astype(np.int64)
     total = int(r2.sum())
     dist = np.zeros(total + 1)
     dist[0] = 1.0
@@ -343,12 +350,17 @@ def signed_rank_exact_p(nz: np.ndarray, alternative: str = "two-sided") -> float
         nxt = 0.5 * dist
         nxt[r : top + r + 1] += 0.5 * dist[: top + 1]
         dist, top = nxt, top + r
-    w_plus = int(r2[a > 0].sum())
+    return r2, dist
+
+
+def _signed_rank_p(r2: np.ndarray, dist: np.ndarray, w_plus: int, alternative: str) -> float:
+    """The exact p of doubled statistic ``w_plus`` under ``dist``
+    (:func:`_signed_rank_distribution`)."""
     if alternative == "greater":
         return float(min(1.0, dist[w_plus:].sum()))
     if alternative == "less":
         return float(min(1.0, dist[: w_plus + 1].sum()))
-    w = min(w_plus, total - w_plus)
+    w = min(w_plus, int(r2.sum()) - w_plus)
     return float(min(1.0, 2.0 * dist[: w + 1].sum()))
 
 
@@ -368,19 +380,39 @@ def wilcoxon_paired(
     Deterministic: never a random permutation.
     """
     check_alternative(alternative)
+    return _wilcoxon(x, y, alternative, two_sided_too=False)[:2]
+
+
+def _wilcoxon(
+    x: np.ndarray, y: np.ndarray, alternative: str, two_sided_too: bool = True
+) -> tuple[float, float, float]:
+    """:func:`wilcoxon_paired` as ``(w, p, p_two_sided)``: the exact two-sided p from the
+    same null distribution as the one-sided one (built once); NaN when not asked for."""
     d = np.asarray(x, float) - np.asarray(y, float)
     if np.count_nonzero(d) == 0:
-        return (math.nan, math.nan)
+        return (math.nan, math.nan, math.nan)
     nz = d[d != 0]
     if nz.size <= WILCOXON_EXACT_MAX_N:
         ranks = midranks(np.abs(nz))
         w_plus = float(ranks[nz > 0].sum())
         w = w_plus if alternative != "two-sided" else min(w_plus, float(ranks.sum()) - w_plus)
-        return (w, signed_rank_exact_p(nz, alternative))
+        r2, dist = _signed_rank_distribution(ranks)
+        w2 = int(r2[nz > 0].sum())
+        p = _signed_rank_p(r2, dist, w2, alternative)
+        if alternative == "two-sided" or not two_sided_too:
+            return (w, p, p if two_sided_too else math.nan)
+        return (w, p, _signed_rank_p(r2, dist, w2, "two-sided"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = stats.wilcoxon(nz, method="approx", alternative=alternative)
-    return (float(res.statistic), float(res.pvalue))
+        p2 = math.nan
+        if two_sided_too:
+            p2 = (
+                float(res.pvalue)
+                if alternative == "two-sided"
+                else float(stats.wilcoxon(nz, method="approx").pvalue)
+            )
+    return (float(res.statistic), float(res.pvalue), p2)
 
 
 def midranks(a: np.ndarray) -> np.ndarray:
@@ -519,8 +551,7 @@ def paired_ttest(
             note=f"n = {n} < 2: no test",
         )
     if signed_rank:
-        w, wp = wilcoxon_paired(xa, ya, alternative)
-        wp2 = wp if alternative == "two-sided" else wilcoxon_paired(xa, ya)[1]
+        w, wp, wp2 = _wilcoxon(xa, ya, alternative)
     else:
         w = wp = wp2 = nan
     # Exact zero variance (ratings on a 4-point scale often tie exactly). Round-off

@@ -19,12 +19,15 @@
 Functions whose ratio is quoted run in interleaved rounds (:func:`benchmarks.common.interleaved`,
 or one process of each per round), and each ratio is the median over the rounds of the
 ratio within a round, so the load of the shared machine cancels out as far as it can.
-``--quick`` takes fewer rounds (the same study and protocols). Run
-``python -m benchmarks.bench_speed [--quick] [--json] [--out FILE]``.
+``--quick`` takes fewer rounds (the same study and protocols); ``--cases PARTS`` runs
+only the named parts (comma-separated shell patterns over ``startup``, ``stimuli``,
+``analysis``), for timing one while working on it. Run
+``python -m benchmarks.bench_speed [--quick] [--json] [--out FILE] [--cases PARTS]``.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import os
 import statistics
 import subprocess
@@ -303,17 +306,35 @@ def startup_part(rounds: int, vibrotex: list[str]) -> tuple[dict[str, Any], list
     return part, goals
 
 
-def run(quick: bool, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Every part; the result object (``goals``: one entry per measured goal)."""
+#: The parts of the benchmark, in the order they run (``--cases`` picks some of them).
+PARTS = ("startup", "stimuli", "analysis")
+
+
+def run(
+    quick: bool,
+    progress: Callable[[str], None] | None = None,
+    parts: Sequence[str] = PARTS,
+) -> dict[str, Any]:
+    """The ``parts`` (every one by default); the result object (``goals``: one entry per
+    measured goal; a part not run is None, or no rows for ``stimuli``)."""
     rounds = 3 if quick else 7
     say = progress or (lambda _msg: None)
     vibrotex = vibrotex_command()
-    say("start-up")
-    startup, g3 = startup_part(rounds, vibrotex)
-    say("stimuli")
-    stim, g1 = stimuli_part(rounds)
-    say("analysis")
-    analysis, g2 = analysis_part(max(3, rounds // 2), vibrotex)
+    startup: dict[str, Any] | None = None
+    analysis: dict[str, Any] | None = None
+    stim: list[dict[str, Any]] = []
+    g1: list[dict[str, Any]] = []
+    g2: list[dict[str, Any]] = []
+    g3: list[dict[str, Any]] = []
+    if "startup" in parts:
+        say("start-up")
+        startup, g3 = startup_part(rounds, vibrotex)
+    if "stimuli" in parts:
+        say("stimuli")
+        stim, g1 = stimuli_part(rounds)
+    if "analysis" in parts:
+        say("analysis")
+        analysis, g2 = analysis_part(max(3, rounds // 2), vibrotex)
     goals = g1 + g2 + g3
     return {
         "benchmark": "speed",
@@ -361,11 +382,16 @@ def report_markdown(r: dict[str, Any]) -> str:
     ]
     a, s = r["analysis"], r["startup"]
     met = sum(g["met"] for g in r["goals"])
-    return (
+    head = (
         "# Speed benchmark (issue 14)\n\n"
         f"{met} of {len(r['goals'])} goals met; ratios are medians over {r['rounds']} "
         "interleaved rounds of the ratio within a round.\n\n"
         + markdown_table(["measured", "against", "value", "goal", ""], goals, align="llrrl")
+    )
+    if a is None or s is None or not r["stimuli"]:  # a run of some parts only (--cases)
+        return head + "\n\n" + "\n".join(_part_lines(r)) + "\n"
+    return (
+        head
         + "\n\n## Stimulus preparation (seconds)\n\n"
         + markdown_table(
             [
@@ -390,14 +416,49 @@ def report_markdown(r: dict[str, Any]) -> str:
     )
 
 
+def _part_lines(r: dict[str, Any]) -> list[str]:
+    """One line of figures per part that ran (the report of a ``--cases`` run)."""
+    out = [
+        f"- stimuli, {p['protocol']}: cold {fmt(p['cold_s'])} s, warm {fmt(p['warm_s'])} s"
+        for p in r["stimuli"]
+    ]
+    if r["analysis"] is not None:
+        a = r["analysis"]
+        out.append(
+            f"- analysis: read_csv {fmt(a['read_csv_s'])} s, load + summarize "
+            f"{fmt(a['load_summarize_s'])} s (best {fmt(a['load_summarize_min_s'])} s), "
+            f"plain script {fmt(a['plain_script_s'])} s, analyze {fmt(a['analyze_s'])} s"
+        )
+    if r["startup"] is not None:
+        out.append("- start-up: " + ", ".join(f"{k} {fmt(v)}" for k, v in r["startup"].items()))
+    return out
+
+
+def _parts(patterns: str | None) -> tuple[str, ...]:
+    """The parts whose names match one of the comma-separated shell ``patterns`` (all
+    without ``--cases``); ValueError for a pattern that matches none."""
+    if patterns is None:
+        return PARTS
+    wanted = [p.strip() for p in patterns.split(",") if p.strip()]
+    bad = [w for w in wanted if not any(fnmatch.fnmatchcase(name, w) for name in PARTS)]
+    if bad or not wanted:
+        raise ValueError(f"--cases {patterns!r}: the parts are {', '.join(PARTS)}")
+    return tuple(n for n in PARTS if any(fnmatch.fnmatchcase(n, w) for w in wanted))
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = bench_parser("bench_speed", __doc__.splitlines()[0]).parse_args(argv)
+    parser = bench_parser("bench_speed", __doc__.splitlines()[0])
+    args = parser.parse_args(argv)
+    try:
+        parts = _parts(args.cases)
+    except ValueError as exc:
+        parser.error(str(exc))  # one line, exit 2
 
     def say(msg: str) -> None:
         if sys.stderr.isatty():
             print(f"bench_speed: {msg} ...", file=sys.stderr, flush=True)
 
-    r = run(args.quick, say)
+    r = run(args.quick, say, parts)
     emit(r, report_markdown(r), as_json=args.json, out=args.out)
     return 0
 
