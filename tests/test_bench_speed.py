@@ -102,3 +102,26 @@ def test_goals_and_report():
         "validate_vs_import_numpy",
     }
     assert all(math.isfinite(v) and v > 0 for v in speed.GOALS.values())
+
+
+def test_cases_pick_parts_and_a_partial_report(capsys):
+    assert speed._parts(None) == speed.PARTS
+    assert speed._parts("analysis") == ("analysis",)
+    assert speed._parts("st*") == ("startup", "stimuli")
+    with pytest.raises(ValueError, match="the parts are"):
+        speed._parts("analysis,nothing")
+    with pytest.raises(SystemExit) as exc:  # a usage error: one line, exit 2
+        speed.main(["--cases", "nothing"])
+    assert exc.value.code == 2
+    assert "--cases 'nothing': the parts are startup, stimuli, analysis" in capsys.readouterr().err
+    goals = [speed._goal("load_summarize_s", 0.8, "load + summarize", "1 s")]
+    analysis = {
+        "read_csv_s": 0.1,
+        "load_summarize_s": 0.8,
+        "load_summarize_min_s": 0.7,
+        "plain_script_s": 2.0,
+        "analyze_s": 2.5,
+    }
+    result = {"rounds": 3, "goals": goals, "stimuli": [], "analysis": analysis, "startup": None}
+    text = speed.report_markdown(result)
+    assert "1 of 1 goals met" in text and "load + summarize 0.8 s (best 0.7 s)" in text
