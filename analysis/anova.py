@@ -92,14 +92,16 @@ def rm_anova(wide: pd.DataFrame) -> RMAnova:
         NaN figures and a ``note`` for degenerate designs (fewer than 2 cells or 2 complete
         participants, or no within-participant variance at all).
     """
-    sparse = [str(c) for c in wide.columns if int(wide[c].notna().sum()) < 2]
-    wide = wide.drop(columns=sparse) if sparse else wide
+    table = wide.to_numpy(dtype=float)  # one array: the cells' counts and complete rows
+    present = ~np.isnan(table)
+    dense = present.sum(axis=0) >= 2
+    sparse = [str(c) for c, ok in zip(wide.columns, dense.tolist(), strict=True) if not ok]
     dropped = (
         f"cells with fewer than 2 participants left out: {', '.join(sparse)}; " if sparse else ""
     )
-    k = int(wide.shape[1])
-    complete = wide.dropna(axis=0, how="any")
-    n = int(complete.shape[0])
+    k = int(dense.sum())
+    complete = present[:, dense].all(axis=1)
+    n = int(complete.sum())
     excl = int(wide.shape[0] - n)
     nan = math.nan
     if k < 2:
@@ -117,7 +119,9 @@ def rm_anova(wide: pd.DataFrame) -> RMAnova:
             nan,
             f"{dropped}{n} participant(s) with every cell: no test",
         )
-    values = complete.to_numpy(dtype=float)
+    # column-major, as DataFrame.to_numpy gives a frame's float columns (the sums below
+    # follow the memory order)
+    values = np.asfortranarray(table[complete][:, dense])
     resid = values - values.mean(axis=1, keepdims=True) - values.mean(axis=0) + values.mean()
     df_num, df_den = float(k - 1), float((k - 1) * (n - 1))
     if float(np.sum(resid**2)) <= 1e-24 * max(1.0, float(np.sum(values**2))):

@@ -482,7 +482,13 @@ def _values(col: Column, keep: np.ndarray | None = None) -> pd.Series:
     the typed records, since that dtype depends only on which kinds of value occur; it is
     inferred on the distinct values the rows use, then gathered."""
     codes = col.codes if keep is None else col.codes[keep]
-    used, codes = np.unique(codes, return_inverse=True)
+    # the distinct values used, ascending, and each row's rank among them: np.unique's
+    # (used, inverse) by a count and a lookup table instead of a sort
+    used = np.flatnonzero(np.bincount(codes, minlength=len(col.values)))
+    if used.size < len(col.values):
+        rank = np.zeros(len(col.values), dtype=np.intp)
+        rank[used] = np.arange(used.size)
+        codes = rank[codes]
     objects = np.empty(used.size, dtype=object)
     objects[:] = [col.values[j] for j in used]
     distinct = pd.Series(objects).infer_objects()
@@ -526,11 +532,14 @@ def frames_by_group(
     kept_group = group[keep]
     starts = np.concatenate([[0], np.cumsum(np.bincount(kept_group, minlength=groups))])
     redo: dict[int, list[str]] = {}
+    every = bool(keep.all())
+    width = _K_OTHER + 1
     for name in TRIAL_COLUMNS:
         col = cols[name]
         kinds = np.array([_value_kind(v) for v in col.values], dtype=np.intp)
-        present = np.zeros((groups, _K_OTHER + 1), dtype=bool)
-        present[kept_group, kinds[col.codes[keep]]] = True
+        # which kinds of value each group holds: one count of (group, kind) pairs
+        pairs = kept_group * width + kinds[col.codes if every else col.codes[keep]]
+        present = (np.bincount(pairs, minlength=groups * width) > 0).reshape(groups, width)
         overall = present.any(axis=0)
         for differs in np.flatnonzero(wanted & (present != overall).any(axis=1)).tolist():
             redo.setdefault(differs, []).append(name)
@@ -539,7 +548,8 @@ def frames_by_group(
         if not wanted[g]:
             out.append(None)
             continue
-        part = table.iloc[starts[g] : starts[g + 1]].reset_index(drop=True)
+        part = table.iloc[starts[g] : starts[g + 1]]
+        part.index = pd.RangeIndex(starts[g + 1] - starts[g])  # as reset_index(drop=True)
         if g in redo:
             part = part.assign(**{c: _values(cols[c], group == g) for c in redo[g]})
         out.append(part)
