@@ -4,6 +4,8 @@ Small functions over one session's records (a :class:`pandas.DataFrame` of typed
 records) or over the loaded sessions (:class:`analysis.load.SessionFile`):
 
 * :func:`completed_rows`: each trial by its completed row (or its last presentation);
+* :func:`session_rows`: what the loader takes of each session (the rated rows, each trial's
+  row, the skip counts, the responders), for many sessions at once;
 * :func:`not_completed_counts` and :func:`skip_notes`: presentations that were skipped, timed
   out, faulted or aborted, counted per participant for the notes;
 * :func:`session_origin` and :func:`check_responders`: a session is ``people``, ``simulated``
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -31,6 +33,8 @@ __all__ = [
     "completed_positions",
     "rated_rows",
     "not_completed_counts",
+    "SessionRows",
+    "session_rows",
     "skip_notes",
     "session_origin",
     "check_responders",
@@ -74,6 +78,52 @@ def not_completed_counts(df: pd.DataFrame) -> dict[str, int]:
         return {}
     counts = Counter(str(v) for v in status[mask] if isinstance(v, str))
     return {k: counts[k] for k in sorted(counts)}
+
+
+class SessionRows(NamedTuple):
+    """What the loader takes of one session's frame (:func:`session_rows`)."""
+
+    rated: np.ndarray  # rated_rows of the frame
+    picked: np.ndarray  # completed_positions of the frame
+    not_completed: dict[str, int]  # not_completed_counts of the frame
+    responders: set[Any]  # the distinct values of its responder column
+    practice: np.ndarray  # its is_practice column as booleans
+
+
+def session_rows(rows: pd.DataFrame, sizes: Sequence[int]) -> list[SessionRows]:
+    """:func:`rated_rows`, :func:`completed_positions`, :func:`not_completed_counts` and
+    the responders of each of the non-empty session frames whose concatenation, in order,
+    is ``rows`` (``sizes``: their lengths), from whole columns: one sort of
+    ``(session, trial, rated, position)`` picks every session's trials (the trial codes
+    number the whole dataset's values, so equal values within a session share a code, as
+    each session's own codes would have it), then the columns are cut per session."""
+    bounds = np.concatenate([[0], np.cumsum(np.asarray(sizes, dtype=np.intp))])
+    owner = np.repeat(np.arange(len(sizes)), sizes)
+    rated = rated_rows(rows)
+    trial = pd.factorize(rows["trial"], use_na_sentinel=False)[0]
+    order = np.lexsort((np.arange(trial.size), rated, trial, owner))
+    last = np.ones(order.size, dtype=bool)  # the last row of each (session, trial)
+    last[:-1] = (trial[order][1:] != trial[order][:-1]) | (owner[order][1:] != owner[order][:-1])
+    picked = np.sort(order[last])
+    cut = np.searchsorted(picked, bounds)
+    status = rows["status"].to_numpy(dtype=object)
+    practice = rows["is_practice"].astype(bool).to_numpy()
+    skipped = np.flatnonzero(~practice & (status != "completed"))
+    counts: list[Counter[str]] = [Counter() for _ in sizes]
+    for k, v in zip(owner[skipped].tolist(), status[skipped].tolist(), strict=True):
+        if isinstance(v, str):
+            counts[k][v] += 1
+    responders = rows["responder"].to_numpy(dtype=object)
+    return [
+        SessionRows(
+            rated[a:b],
+            picked[cut[k] : cut[k + 1]] - a,
+            {s: counts[k][s] for s in sorted(counts[k])},
+            set(pd.unique(responders[a:b])),
+            practice[a:b],
+        )
+        for k, (a, b) in enumerate(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
+    ]
 
 
 def skip_notes(sessions: Sequence[SessionFile]) -> list[str]:

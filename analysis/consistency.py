@@ -136,8 +136,11 @@ def check_rows(df: pd.DataFrame) -> None:
 _ROW_CHECK_COLUMNS = [*_COMBO, "is_control", "is_practice", "status", "repetition"]
 
 
-def flagged_sessions(frames: Mapping[Any, pd.DataFrame]) -> set[Any]:
-    """The keys of the frames :func:`check_rows` may reject, found for all of them at once.
+def flagged_sessions(
+    frames: Mapping[Any, pd.DataFrame], together: pd.DataFrame | None = None
+) -> set[Any]:
+    """The keys of the frames :func:`check_rows` may reject, found for all of them at once
+    (``together``: the non-empty frames already concatenated in order, if the caller has it).
 
     The same checks as :func:`check_rows` on the concatenation of the frames (the
     combinations of the whole dataset checked once, the duplicate presentations keyed by
@@ -154,7 +157,9 @@ def flagged_sessions(frames: Mapping[Any, pd.DataFrame]) -> set[Any]:
         if any(c not in frames[k].columns for k in keys for c in _ROW_CHECK_COLUMNS):
             raise KeyError("a frame without a checked column")
         # the whole frames, then the columns (no copy of the columns per frame)
-        rows = pd.concat([frames[k] for k in keys], ignore_index=True)[_ROW_CHECK_COLUMNS]
+        if together is None:
+            together = pd.concat([frames[k] for k in keys], ignore_index=True)
+        rows = together[_ROW_CHECK_COLUMNS]
         codes, combos = _combos(rows)
         combo_ok = np.array([c["condition"] == expected_condition(c) for c in combos])
         bad = ~combo_ok[codes]

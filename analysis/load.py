@@ -57,10 +57,8 @@ from analysis.acceptable import RULES
 from analysis.checks import (
     case_clashes,
     check_responders,
-    completed_positions,
-    not_completed_counts,
-    rated_rows,
     session_origin,
+    session_rows,
     skip_notes,
     v1_notes,
 )
@@ -512,7 +510,11 @@ def load_dataset(
             unread[i] = (Problem(str(path), f"cannot read ({exc.strerror})"), False)
     typed = typed_frames(read)
     # the row checks over every typed file at once; check_rows explains a flagged one
-    flagged = flagged_sessions({i: f for i, f in typed.items() if isinstance(f, pd.DataFrame)})
+    frames = {i: f for i, f in typed.items() if isinstance(f, pd.DataFrame) and not f.empty}
+    together = pd.concat(frames.values(), ignore_index=True) if frames else None
+    flagged = flagged_sessions(frames, together)
+    sizes = [len(f) for f in frames.values()]
+    taken = dict(zip(frames, session_rows(together, sizes), strict=True)) if frames else {}
     for i, path in enumerate(files):
         meta_path, doc = docs[i]
         if i in unread:
@@ -564,13 +566,12 @@ def load_dataset(
         session_settings, status = _read_metadata(meta_path, problems)
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
-        responders = set(df["responder"].unique()) | metadata_responders(doc)
-        not_done = not_completed_counts(df)
-        # each trial by its completed row (checks.completed_rows), as positions: the rows
-        # of every session are taken at once, after the loop
-        rated_all = rated_rows(df)
-        picked = completed_positions(df, rated_all)
-        practice = df["is_practice"].astype(bool).to_numpy()[picked]
+        responders = taken[i].responders | metadata_responders(doc)
+        not_done = taken[i].not_completed
+        # each trial by its completed row (checks.completed_rows), as positions (found for
+        # every session at once, checks.session_rows); the rows are taken after the loop
+        rated_all, picked = taken[i].rated, taken[i].picked
+        practice = taken[i].practice[picked]
         rated = rated_all[picked]
         never = int((~practice & ~rated).sum())
         excl_practice += int(practice.sum())

@@ -25,6 +25,7 @@ from scipy import stats
 
 import analysis.trialfiles as trialfiles
 from analysis.anova import _f_sf
+from analysis.checks import completed_positions, not_completed_counts, rated_rows, session_rows
 from analysis.consistency import _ROW_CHECK_COLUMNS, check_rows, flagged_sessions
 from analysis.equivalence import tost_paired
 from analysis.load import _KEEP, _kept_rows
@@ -292,3 +293,25 @@ def test_row_check_columns_of_whole_frames_concatenated():
     # a frame without a checked column: every frame flagged, as before
     short = {0: frames[0], 1: frames[1].drop(columns=["repetition"])}
     assert flagged_sessions(short) == {0, 1}
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_session_rows_equal_each_sessions_own_checks(tmp_path, seed):
+    """For many sessions at once, what the per-session functions give each session."""
+    from test_fast_analysis import _messy_records  # skipped, timed-out and repeated trials
+
+    write_dataset(tmp_path, _messy_records(seed))
+    files = sorted((tmp_path / "data").glob("*_data.csv"))
+    frames = [f for f in typed_frames({i: read_rows(p) for i, p in enumerate(files)}).values()]
+    frames += _mixed_frames()  # trial and attempt columns of other dtypes
+    frames[0] = frames[0].iloc[::-1].reset_index(drop=True)  # trials out of file order
+    together = pd.concat(frames, ignore_index=True)
+    got = session_rows(together, [len(f) for f in frames])
+    assert sum(len(g.not_completed) for g in got) > 0  # the case the test is about
+    for df, g in zip(frames, got, strict=True):
+        rated = rated_rows(df)
+        assert np.array_equal(g.rated, rated)
+        assert np.array_equal(g.picked, completed_positions(df, rated))
+        assert g.not_completed == not_completed_counts(df)
+        assert g.responders == set(df["responder"].unique())
+        assert np.array_equal(g.practice, df["is_practice"].astype(bool).to_numpy())
