@@ -45,7 +45,7 @@ MAX_FILE_BYTES = 256 * 1024 * 1024
 class Rows:
     """One data file read and split into CSV rows (:func:`read_rows`), before typing.
 
-    A *plain* file (:func:`_plain_body`: no quote, carriage return or NUL, every data line
+    A *plain* file (:func:`_plain_body`: no quote, carriage return, NUL or U+FEFF, every line
     exactly as wide as the header) keeps its data lines as bytes (``body``): splitting them
     on commas and newlines is the CSV, so :func:`typed_frames` parses them in C, and
     :attr:`rows` and :attr:`lines` (by :mod:`csv`, as for any other file) are made only when
@@ -158,13 +158,14 @@ def _data_rows(reader: Any, width: int, first_line: int = 0) -> tuple[list[list[
 
 def _plain_body(raw: bytes, text: str, width: int) -> bytes | None:
     """The data lines of a file whose CSV is its text split on commas and newlines, as
-    bytes; None when any rule of :mod:`csv` could apply: a quote, a carriage return or a NUL
-    anywhere, an empty line, a line longer than :func:`csv.field_size_limit`, or a data line
-    without exactly ``width - 1`` commas. ``text`` is ``raw`` decoded (and cut after its last
-    complete line); commas and newlines are single bytes in UTF-8, so their positions in
-    ``raw`` are the text's lines."""
-    if '"' in text or "\r" in text or "\x00" in text:
-        return None
+    bytes; None when a rule of :mod:`csv` or of pandas' C reader could apply: a quote, a
+    carriage return, a NUL or a U+FEFF (past a leading byte-order mark) anywhere, an empty
+    line, a line longer than :func:`csv.field_size_limit`, or a data line without exactly
+    ``width - 1`` commas. ``text`` is ``raw`` decoded (and cut after its last complete
+    line); commas and newlines are single bytes in UTF-8, so their positions in ``raw`` are
+    the text's lines."""
+    if '"' in text or "\r" in text or "\x00" in text or "\ufeff" in text:
+        return None  # (pandas' reader drops a byte-order mark that opens its input)
     data = np.frombuffer(raw, dtype=np.uint8)
     newlines = np.flatnonzero(data == 10)
     if newlines.size < 2:

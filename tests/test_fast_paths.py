@@ -103,6 +103,8 @@ def _edit(text: str, kind: str) -> str:
         lines[2] = lines[2].replace("simulated", "simu\x00lated", 1)
     elif kind == "bom":
         lines[0] = "\ufeff" + lines[0]
+    elif kind == "bom in a cell":  # U+FEFF opening the first data line: a character, kept
+        lines[1] = "\ufeff" + lines[1]
     elif kind == "torn":
         lines[-1] = lines[-1][:10]
     elif kind == "bad cell":
@@ -120,6 +122,7 @@ PLAIN = {"as written", "bom", "torn", "bad cell"}
     sorted(
         PLAIN
         | {
+            "bom in a cell",
             "quoted",
             "quoted comma",
             "crlf",
@@ -145,7 +148,10 @@ def test_plain_files_read_as_the_csv_module_reads_them(trial_csv, tmp_path, monk
         assert isinstance(frame, VibrotexError) and frame.message == want.value.message
 
 
-CELLS = st.sampled_from(["", "1", " 1", "x", "a,b", 'say "hi"', "two\nlines", "cr\r", "é", "0.5"])
+CELLS = st.sampled_from(
+    ["", "1", " 1", "x", "a,b", 'say "hi"', "two\nlines", "cr\r", "é", "0.5"]
+    + ["\ufeffx", "\x0c", "\x1a", "\u2028", "#", "\\", "\t1", "1 "]
+)
 
 
 @settings(
