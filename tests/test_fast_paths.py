@@ -107,6 +107,8 @@ def _edit(text: str, kind: str) -> str:
         lines[1] = "\ufeff" + lines[1]
     elif kind == "torn":
         lines[-1] = lines[-1][:10]
+    elif kind == "leading blanks":  # pandas' reader looks for a blank line here: kept as text
+        lines[2] = " \t " + lines[2]
     elif kind == "bad cell":
         lines[2] = lines[2].replace(",completed,", ",bogus,", 1)
     elif kind == "header only":
@@ -114,7 +116,7 @@ def _edit(text: str, kind: str) -> str:
     return "".join(lines)
 
 
-PLAIN = {"as written", "bom", "torn", "bad cell"}
+PLAIN = {"as written", "bom", "torn", "bad cell", "leading blanks"}
 
 
 @pytest.mark.parametrize(
