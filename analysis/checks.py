@@ -5,7 +5,7 @@ records) or over the loaded sessions (:class:`analysis.load.SessionFile`):
 
 * :func:`completed_rows`: each trial by its completed row (or its last presentation);
 * :func:`session_rows`: what the loader takes of each session (the rated rows, each trial's
-  row, the skip counts, the responders), for many sessions at once;
+  row, the skip counts, the responders, the practice flags), for many sessions at once;
 * :func:`not_completed_counts` and :func:`skip_notes`: presentations that were skipped, timed
   out, faulted or aborted, counted per participant for the notes;
 * :func:`session_origin` and :func:`check_responders`: a session is ``people``, ``simulated``
@@ -91,9 +91,9 @@ class SessionRows(NamedTuple):
 
 
 def session_rows(rows: pd.DataFrame, sizes: Sequence[int]) -> list[SessionRows]:
-    """:func:`rated_rows`, :func:`completed_positions`, :func:`not_completed_counts` and
-    the responders of each of the non-empty session frames whose concatenation, in order,
-    is ``rows`` (``sizes``: their lengths), from whole columns: one sort of
+    """:func:`rated_rows`, :func:`completed_positions`, :func:`not_completed_counts`, the
+    responders and the practice flags of each of the non-empty session frames whose
+    concatenation, in order, is ``rows`` (``sizes``: their lengths), from whole columns: one sort of
     ``(session, trial, rated, position)`` picks every session's trials (the trial codes
     number the whole dataset's values, so equal values within a session share a code, as
     each session's own codes would have it), then the columns are cut per session."""

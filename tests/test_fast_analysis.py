@@ -139,7 +139,7 @@ def test_order_effects_equal_per_condition_pivot_tables(messy_dataset):
 def test_load_and_summary_equal_the_per_session_checks(messy_dataset, monkeypatch):
     """Every session through check_rows (the previous path) gives the same result."""
     fast = load_dataset(messy_dataset, include_simulated=True)
-    monkeypatch.setattr(load_mod, "flagged_sessions", lambda frames: set(frames))
+    monkeypatch.setattr(load_mod, "flagged_sessions", lambda frames, *_: set(frames))
     slow = load_dataset(messy_dataset, include_simulated=True)
     pd.testing.assert_frame_equal(fast.trials, slow.trials)
     pd.testing.assert_frame_equal(fast.conditions, slow.conditions)
