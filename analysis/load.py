@@ -611,7 +611,11 @@ def load_dataset(
         raise InputError(f"no usable session data under {root / 'data'}{why}")
     origin, simulated = check_responders(sessions, include_simulated)
     problems.extend(Problem("(dataset)", why, "warning") for why in case_clashes(sessions))
-    conditions, trials = condition_catalogue([_kept_rows(parts)], problems)
+    every = len(parts) == len(frames) and all(
+        p[0] is f for p, f in zip(parts, frames.values(), strict=True)
+    )  # every typed frame analysed, in order: `together` is their concatenation
+    kept = _kept_rows(parts, together if every else None)
+    conditions, trials = condition_catalogue([kept], problems)
     settings = resolve_settings(per_session_settings, overrides, problems)
     return Dataset(
         str(root),
@@ -628,13 +632,19 @@ def load_dataset(
     )
 
 
-def _kept_rows(parts: Sequence[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]]) -> pd.DataFrame:
+def _kept_rows(
+    parts: Sequence[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]],
+    together: pd.DataFrame | None = None,
+) -> pd.DataFrame:
     """The analysed rows of every session in one frame: :data:`_KEEP` and ``status`` of the
     rows at each session's positions, ``rated`` and ``file``, as the sessions' frames
     concatenated (one concatenation of the whole frames, then the columns: the same frame as
-    concatenating the columns of each, without a copy per session; and one take)."""
+    concatenating the columns of each, without a copy per session; and one take).
+    ``together``: that concatenation, if the caller has it."""
     cols = [*_KEEP, "status"]
-    allrows = pd.concat([df for df, _, _, _ in parts], ignore_index=True)[cols]
+    if together is None:
+        together = pd.concat([df for df, _, _, _ in parts], ignore_index=True)
+    allrows = together[cols]
     offsets = np.cumsum([0] + [len(df) for df, _, _, _ in parts[:-1]])
     take = np.concatenate([pos + off for (_, pos, _, _), off in zip(parts, offsets, strict=True)])
     out = allrows.iloc[take].reset_index(drop=True)
