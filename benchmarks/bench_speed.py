@@ -217,7 +217,9 @@ def stimuli_part(rounds: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]
 
 # --------------------------------------------------------------------------- analysis
 def analysis_part(rounds: int, vibrotex: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The large study: load + summarize in process, and analyze against the plain script."""
+    """The large study: load + summarize in process (``rounds`` rounds: the absolute goal's
+    median wants them), and analyze against the plain script (half as many, at least 3:
+    each is two fresh processes of seconds)."""
     import pandas as pd
 
     from analysis.load import load_dataset
@@ -244,7 +246,7 @@ def analysis_part(rounds: int, vibrotex: list[str]) -> tuple[dict[str, Any], lis
                 "plain_script": [sys.executable, "-c", PLAIN_SCRIPT, str(root)],
                 "analyze": [*vibrotex, "analyze", str(root), "--format", "json", "-q"],
             },
-            rounds,
+            max(3, rounds // 2),
         )
     in_process = r.timing("load_summarize").median_s
     vs_script = round_ratio(procs, "analyze", "plain_script")
@@ -334,7 +336,7 @@ def run(
         stim, g1 = stimuli_part(rounds)
     if "analysis" in parts:
         say("analysis")
-        analysis, g2 = analysis_part(max(3, rounds // 2), vibrotex)
+        analysis, g2 = analysis_part(rounds, vibrotex)
     goals = g1 + g2 + g3
     return {
         "benchmark": "speed",
