@@ -60,7 +60,11 @@ def test_cache_files_and_decoded_content(prepared, demo):
     cache, _, out = prepared
     for sid, s in out.items():
         assert s.vtc_path == cache / sid[:2] / f"{sid}.vtc"
-        meta = json.loads((cache / sid[:2] / f"{sid}.json").read_text())
+        entry_file = (cache / sid[:2] / f"{sid}.stimulus").read_bytes()
+        assert s.table_path == cache / sid[:2] / f"{sid}.stimulus"
+        magic, line, _ = entry_file.split(b"\n", 2)
+        assert magic == b"vibrotex-stimulus/3"
+        meta = json.loads(line)
         assert meta["id"] == sid and meta["codec_version"] == experiment.CODEC_VERSION
         # independent re-encoding gives the same bytes and the same decoded profile
         enc = encode(demo.load_texture(s.texture_id), CodecParams(**s.params))

@@ -62,26 +62,27 @@ def test_batch_is_bounded_by_bytes(demo, tmp_path, counted, monkeypatch):
 
 @pytest.mark.parametrize(
     "damage",
-    ["truncate vtc", "truncate table", "empty json", "no json", "torn json"],
+    ["truncate vtc", "truncate heights", "empty entry", "no entry", "torn entry line"],
 )
 def test_entry_torn_before_the_sync_is_rebuilt(demo, tmp_path, damage):
     first = stimuli.prepare(demo, None, tmp_path)
     sid = sorted(first)[1]
-    vtc, table, meta = stimuli._entry_paths(tmp_path, sid)
+    vtc, entry = stimuli._entry_paths(tmp_path, sid)
     if damage == "truncate vtc":
         vtc.write_bytes(vtc.read_bytes()[:-3])
-    elif damage == "truncate table":
-        table.write_bytes(b"")
-    elif damage == "empty json":
-        meta.write_bytes(b"")
-    elif damage == "no json":
-        meta.unlink()
+    elif damage == "truncate heights":  # the line whole, the heights not
+        entry.write_bytes(entry.read_bytes()[:-1])
+    elif damage == "empty entry":
+        entry.write_bytes(b"")
+    elif damage == "no entry":
+        entry.unlink()
     else:
-        meta.write_bytes(meta.read_bytes()[:40])
+        entry.write_bytes(entry.read_bytes()[:40])
     again = stimuli.prepare(demo, None, tmp_path)
     assert [k for k, s in again.items() if s.computed] == [sid]
     assert again[sid].stats == first[sid].stats
     assert vtc.read_bytes() == first[sid].vtc_path.read_bytes()
+    assert again[sid].table.heights.tobytes() == first[sid].table.heights.tobytes()
 
 
 def test_failure_midway_keeps_what_was_built(demo, tmp_path, monkeypatch):
@@ -169,12 +170,13 @@ def test_write_batch_file_mode_and_a_stale_temporary_name(tmp_path, monkeypatch)
     assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(ref.stat().st_mode)
 
 
-def _table_file(**change) -> bytes:
+def _entry_file(**change) -> bytes:
     import json
 
     head = {"n": 2, "dx_um": 5.0, "um_per_count": 0.01, "offset_um": 0.0, "name": "t", "meta": {}}
     head.update(change)
-    return stimuli.TABLE_MAGIC + json.dumps(head).encode() + b"\n" + b"\x01\x00\xff\xff"
+    line = json.dumps({"format": stimuli.ENTRY_FORMAT, "table": head}).encode()
+    return stimuli.ENTRY_MAGIC + line + b"\n" + b"\x01\x00\xff\xff"
 
 
 def test_cached_table_round_trip_is_exact():
@@ -190,7 +192,11 @@ def test_cached_table_round_trip_is_exact():
         name="wood",
         meta={"band_hz": 1000.0, "source": "x"},
     )
-    back = stimuli._parse_table(stimuli._table_bytes(t))
+    heights = t.heights.astype("<i2").tobytes()
+    data = stimuli._entry_bytes({"id": "x", "table": stimuli._table_head(t)}, heights)
+    entry, body = stimuli._split_entry(data)
+    assert entry["id"] == "x" and bytes(body) == heights
+    back = stimuli._table_of_entry(entry, body)
     assert back.heights.tobytes() == t.heights.tobytes() and back.heights.flags.writeable
     assert (back.dx_um, back.um_per_count, back.offset_um, back.name, back.meta) == (
         t.dx_um,
@@ -199,25 +205,26 @@ def test_cached_table_round_trip_is_exact():
         t.name,
         t.meta,
     )
-    assert stimuli._parse_table(_table_file()).heights.tolist() == [1, -1]
+    assert stimuli._table_of_entry(*stimuli._split_entry(_entry_file())).heights.tolist() == [1, -1]
 
 
 @pytest.mark.parametrize(
     ("data", "why"),
     [
-        (b"PK\x03\x04 an old .npz", "not a vibrotex display table"),
-        (stimuli.TABLE_MAGIC + b'{"n": 2', "no header line"),
-        (stimuli.TABLE_MAGIC + b"[1, 2]\n", "not a table's"),
-        (_table_file(n=3), "bytes of heights for n=3"),
-        (_table_file(n=True), "'n'"),
-        (_table_file(dx_um="5"), "'dx_um'"),
-        (_table_file(offset_um=float("nan")), "not finite"),
-        (_table_file(um_per_count=0.0), "um_per_count must be positive"),
-        (_table_file(meta=[]), "not a table's"),
+        (b"PK\x03\x04 an old .npz", "not a vibrotex-stimulus/3 entry"),
+        (stimuli.ENTRY_MAGIC + b'{"n": 2', "no entry line"),
+        (stimuli.ENTRY_MAGIC + b"[1, 2]\n", "not an object"),
+        (stimuli.ENTRY_MAGIC + b"{}\n", "no table object"),
+        (_entry_file(n=3), "bytes of heights for n=3"),
+        (_entry_file(n=True), "'n'"),
+        (_entry_file(dx_um="5"), "'dx_um'"),
+        (_entry_file(offset_um=float("nan")), "not finite"),
+        (_entry_file(um_per_count=0.0), "um_per_count must be positive"),
+        (_entry_file(meta=[]), "no table object"),
     ],
 )
 def test_a_hostile_cached_table_is_one_line(tmp_path, data, why):
-    path = tmp_path / "x.table"
+    path = tmp_path / "x.stimulus"
     path.write_bytes(data)
     with pytest.raises(VibrotexError) as exc:
         stimuli._load_table(path)

@@ -16,14 +16,17 @@ is the cache key and the ``stimulus_a``/``stimulus_b`` of trial records.
 Cache layout (``$VIBROTEX_CACHE``, else ``~/.cache/vibrotex/stimuli``)::
 
     <cache>/<id[:2]>/<id>.vtc         the encoded bitstream (experiment.codec.pipeline)
-    <cache>/<id[:2]>/<id>.table       the decoded display table (experiment.display.table;
-                                      a JSON line and the int16 heights)
-    <cache>/<id[:2]>/<id>.json        parameters, compression statistics (with the ST-SIM and
-                                      SPQI of the decoded stimulus), provenance
+    <cache>/<id[:2]>/<id>.stimulus    a first line "vibrotex-stimulus/3"; the entry as one
+                                      JSON line: parameters, compression statistics (with the
+                                      ST-SIM and SPQI of the decoded stimulus), provenance, the
+                                      display table's fields (experiment.display.table) and the
+                                      SHA-256 of the .vtc and of the heights; then the table's
+                                      int16 heights, little-endian
 
-Each file is written to a temporary name and renamed into place, the ``.json`` last; the
-``.json`` records the SHA-256 of the other two, and an entry that does not match (or has no
-``.json``) is encoded again, so a crash never leaves an entry that is used half-written.
+Each file is written to a temporary name and renamed into place, the ``.stimulus`` last; an
+entry whose checksums do not match (or that has no ``.stimulus``) is encoded again, so a
+crash never leaves an entry that is used half-written. Two files an entry, not three: a file
+created on ext4 costs about a fifth of the DCT of a 20,000-sample texture.
 New entries are written in batches (up to :data:`BATCH_ENTRIES` entries or
 :data:`BATCH_BYTES` bytes) made durable by one filesystem sync per batch
 (:func:`experiment.fileio.write_batch`) rather than one fsync per file: the fsyncs were most
@@ -65,7 +68,7 @@ __all__ = [
     "used_conditions",
 ]
 
-ENTRY_FORMAT = "vibrotex-stimulus/2"  # 2: the display table without the .npz container
+ENTRY_FORMAT = "vibrotex-stimulus/3"  # 3: the entry and its display table in one file
 
 
 def default_cache_dir() -> Path:
@@ -173,7 +176,8 @@ class Stimulus:
     stats : dict
         ``CompressionStats.as_dict()`` of the encoding (``paper_ratio``, bytes ...).
     vtc_path, table_path : Path
-        The cached ``.vtc`` bitstream and display table.
+        The cached ``.vtc`` bitstream, and the ``.stimulus`` file that holds the entry and
+        its display table.
     computed : bool
         True if this call encoded it, False if it came from the cache.
     """
@@ -217,17 +221,16 @@ class Stimulus:
 # --------------------------------------------------------------------------- cache files
 
 
-#: First line of a cached display table: a JSON line with its fields, then the int16
-#: heights, little-endian (no zip container: ``np.savez`` cost about a DCT of the texture).
-TABLE_MAGIC = b"vibrotex-table/1\n"
+#: The fields of a display table in its entry's ``"table"`` object, and their types.
 _TABLE_FIELDS = {"n": int, "dx_um": float, "um_per_count": float, "offset_um": float, "name": str}
+#: First line of a ``.stimulus`` file (the entry format, then a newline).
+ENTRY_MAGIC = (ENTRY_FORMAT + "\n").encode("ascii")
 
 
-def _table_bytes(table: Any) -> bytes:
-    """The cache file of a display table: :data:`TABLE_MAGIC`, one JSON line (the sample
-    count, grid, scale, offset, name and derivation; floats as their shortest exact repr)
-    and the heights as ``<i2``."""
-    head = {
+def _table_head(table: Any) -> dict[str, Any]:
+    """A display table's fields but its heights: sample count, grid, scale, offset, name and
+    derivation (floats as JSON numbers: their shortest exact repr)."""
+    return {
         "n": int(table.n),
         "dx_um": float(table.dx_um),
         "um_per_count": float(table.um_per_count),
@@ -235,33 +238,47 @@ def _table_bytes(table: Any) -> bytes:
         "name": str(table.name),
         "meta": table.meta,
     }
-    line = json.dumps(head, default=_json_default, separators=(",", ":"))
-    heights = np.ascontiguousarray(table.heights, dtype="<i2").tobytes()
-    return b"".join((TABLE_MAGIC, line.encode("utf-8"), b"\n", heights))
 
 
-def _parse_table(data: bytes) -> Any:
-    """The :class:`~experiment.display.table.DisplayTable` of a cache file
-    (:func:`_table_bytes`); ValueError naming what is wrong."""
+def _entry_bytes(entry: dict[str, Any], heights: bytes) -> bytes:
+    """The ``.stimulus`` file of an entry: :data:`ENTRY_MAGIC`, the entry as one JSON line
+    (the display table's fields under ``"table"``, the SHA-256 of the heights and of the
+    ``.vtc``), then the table's int16 heights, little-endian."""
+    line = json.dumps(entry, default=_json_default)  # one line: json's C encoder
+    return b"".join((ENTRY_MAGIC, line.encode("utf-8"), b"\n", heights))
+
+
+def _split_entry(data: bytes) -> tuple[dict[str, Any], memoryview]:
+    """The entry and the heights' bytes of a ``.stimulus`` file; ValueError naming what is
+    wrong (the JSON line is read within :data:`MAX_ENTRY_JSON_BYTES`)."""
+    if not data.startswith(ENTRY_MAGIC):
+        raise ValueError(f"not a {ENTRY_FORMAT} entry")
+    start = len(ENTRY_MAGIC)
+    end = data.find(b"\n", start, start + MAX_ENTRY_JSON_BYTES)
+    if end < 0:
+        raise ValueError("no entry line")
+    entry = json.loads(data[start:end])
+    if not isinstance(entry, dict):
+        raise ValueError("the entry line is not an object")
+    return entry, memoryview(data)[end + 1 :]
+
+
+def _table_of_entry(entry: dict[str, Any], body: memoryview) -> Any:
+    """The :class:`~experiment.display.table.DisplayTable` of an entry and its heights;
+    ValueError (or InputError from the table's own checks) naming what is wrong."""
     from experiment.display.table import DisplayTable
 
-    if not data.startswith(TABLE_MAGIC):
-        raise ValueError("not a vibrotex display table")
-    end = data.find(b"\n", len(TABLE_MAGIC), len(TABLE_MAGIC) + MAX_ENTRY_JSON_BYTES)
-    if end < 0:
-        raise ValueError("no header line")
-    head = json.loads(data[len(TABLE_MAGIC) : end])
+    head = entry.get("table")
     if not isinstance(head, dict) or not isinstance(head.get("meta"), dict):
-        raise ValueError("header is not a table's")
+        raise ValueError("the entry has no table object")
     for key, kind in _TABLE_FIELDS.items():
         value = head.get(key)
         if isinstance(value, bool) or not isinstance(
             value, (int, float) if kind is float else kind
         ):
-            raise ValueError(f"header field {key!r} is missing or not a {kind.__name__}")
+            raise ValueError(f"table field {key!r} is missing or not a {kind.__name__}")
     if not math.isfinite(head["offset_um"]):
-        raise ValueError("header field 'offset_um' is not finite")
-    body = memoryview(data)[end + 1 :]
+        raise ValueError("table field 'offset_um' is not finite")
     if len(body) != 2 * head["n"]:
         raise ValueError(f"{len(body)} bytes of heights for n={head['n']}")
     return DisplayTable(
@@ -277,19 +294,19 @@ def _parse_table(data: bytes) -> Any:
 def _load_table(path: Path) -> Any:
     data = read_bounded(path, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
     try:
-        return _parse_table(data)
+        return _table_of_entry(*_split_entry(data))
     except (ValueError, VibrotexError) as exc:
         why = exc.message if isinstance(exc, VibrotexError) else str(exc)
         raise VibrotexError(f"corrupt cached display table ({why}); delete it", path=path) from None
 
 
-def _entry_paths(cache: Path, sid: str) -> tuple[Path, Path, Path]:
+def _entry_paths(cache: Path, sid: str) -> tuple[Path, Path]:
     d = cache / sid[:2]
-    return d / f"{sid}.vtc", d / f"{sid}.table", d / f"{sid}.json"
+    return d / f"{sid}.vtc", d / f"{sid}.stimulus"
 
 
-#: Largest cache file read back (a display table of a long texture is a few MB; the
-#: ``.json`` of an entry a few kB). A larger one is not ours: the entry is built again.
+#: Largest cache file read back (a display table of a long texture is a few MB; an entry's
+#: line a few kB). A larger one is not ours: the entry is built again.
 MAX_CACHE_FILE_BYTES = 1 << 30
 MAX_ENTRY_JSON_BYTES = 1 << 20
 
@@ -300,29 +317,27 @@ def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
     Each file is read as the analysis reads data files (:func:`experiment.fileio.read_bounded`:
     no symbolic links, regular files only, never more than a bound): the ``.vtc`` no larger
     than the entry records, so a cache folder someone else can write cannot make a session
-    read a FIFO, a device or a file elsewhere."""
-    vtc, table, meta = _entry_paths(cache, sid)
-    if not (meta.is_file() and vtc.is_file() and table.is_file()):
+    read a FIFO, a device or a file elsewhere. The heights must match the SHA-256 the entry
+    line records, and the ``.vtc`` its own."""
+    vtc, path = _entry_paths(cache, sid)
+    if not (path.is_file() and vtc.is_file()):
         return None
     try:
-        entry = json.loads(read_bounded(meta, MAX_ENTRY_JSON_BYTES, follow_symlinks=False))
+        entry, body = _split_entry(read_bounded(path, MAX_CACHE_FILE_BYTES, follow_symlinks=False))
     except (VibrotexError, ValueError):
         return None
-    if not isinstance(entry, dict):
-        return None
     if entry.get("format") != ENTRY_FORMAT or entry.get("id") != sid:
+        return None
+    if hashlib.sha256(body).hexdigest() != entry.get("table_sha256"):
         return None
     n_vtc = entry.get("vtc_bytes")
     if not isinstance(n_vtc, int) or isinstance(n_vtc, bool) or not 0 <= n_vtc:
         return None
     try:
         data = read_bounded(vtc, min(n_vtc, MAX_CACHE_FILE_BYTES), follow_symlinks=False)
-        if hashlib.sha256(data).hexdigest() != entry.get("vtc_sha256"):
-            return None
-        data = read_bounded(table, MAX_CACHE_FILE_BYTES, follow_symlinks=False)
-        if hashlib.sha256(data).hexdigest() != entry.get("table_sha256"):
-            return None
     except VibrotexError:
+        return None
+    if hashlib.sha256(data).hexdigest() != entry.get("vtc_sha256"):
         return None
     return entry
 
@@ -334,11 +349,11 @@ class _Built:
     sid: str
     entry: dict[str, Any]
     vtc: bytes
-    table: bytes
+    heights: bytes  # the display table's, little-endian int16
 
     @property
     def nbytes(self) -> int:
-        return len(self.vtc) + len(self.table)
+        return len(self.vtc) + len(self.heights)
 
 
 class _Shared:
@@ -404,7 +419,7 @@ def _build_entry(
         decoded = decoded_from_parts(*parts)
     table = table_of_parts(parts, params, sid)
     stats = enc.stats.as_dict() | _quality(shared, texture_id, decoded, params)
-    table_data = _table_bytes(table)
+    heights = np.ascontiguousarray(table.heights, dtype="<i2").tobytes()
     from experiment import __version__
 
     entry = {
@@ -419,30 +434,29 @@ def _build_entry(
         "stats": stats,
         "vtc_bytes": len(enc.data),
         "vtc_sha256": hashlib.sha256(enc.data).hexdigest(),
-        "table_sha256": hashlib.sha256(table_data).hexdigest(),
+        "table_sha256": hashlib.sha256(heights).hexdigest(),
         "table_samples": table.n,
         "table_bytes": table.nbytes,
+        "table": _table_head(table),
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
-    return _Built(sid, entry, enc.data, table_data)
+    return _Built(sid, entry, enc.data, heights)
 
 
 def _write_entries(cache: Path, built: list[_Built]) -> None:
     """Write a batch of entries and make it durable with one sync
-    (:func:`experiment.fileio.write_batch`): every ``.vtc`` and ``.table`` first, then
-    the ``.json`` files that name their SHA-256. Until the sync a crash may leave an entry
+    (:func:`experiment.fileio.write_batch`): every ``.vtc`` first, then the ``.stimulus``
+    files whose entry line names their SHA-256. Until the sync a crash may leave an entry
     whose files did not all reach the disk; :func:`_read_entry` then finds a checksum that
-    does not match (or no ``.json``) and the entry is encoded again."""
-    data: list[tuple[Path, bytes]] = []
-    metas: list[tuple[Path, bytes]] = []
+    does not match (or no ``.stimulus``) and the entry is encoded again."""
+    vtcs: list[tuple[Path, bytes]] = []
+    entries: list[tuple[Path, bytes]] = []
     for b in built:
-        vtc, table_path, meta = _entry_paths(cache, b.sid)
-        data += [(vtc, b.vtc), (table_path, b.table)]
-        # one line: json's C encoder (an indent makes it encode in Python, ~0.3 ms an entry)
-        text = json.dumps(b.entry, default=_json_default) + "\n"
-        metas.append((meta, text.encode("utf-8")))
+        vtc, path = _entry_paths(cache, b.sid)
+        vtcs.append((vtc, b.vtc))
+        entries.append((path, _entry_bytes(b.entry, b.heights)))
     try:
-        write_batch(data + metas)
+        write_batch(vtcs + entries)
     except VibrotexError as exc:
         raise VibrotexError(f"cannot write the stimulus cache: {exc.message}", path=cache) from None
 
@@ -539,7 +553,7 @@ def prepare(
                 if len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES:
                     batch, pending = pending, []
                     _write_entries(cache, batch)
-            vtc, table, _ = _entry_paths(cache, sid)
+            vtc, table = _entry_paths(cache, sid)
             out[sid] = Stimulus(sid, tex, dict(kwargs), dict(entry["stats"]), vtc, table, computed)
             if progress is not None:
                 progress(i, len(jobs), sid)
