@@ -215,6 +215,8 @@ def test_cached_table_round_trip_is_exact():
         (stimuli.ENTRY_MAGIC + b'{"n": 2', "no entry line"),
         (stimuli.ENTRY_MAGIC + b"[1, 2]\n", "not an object"),
         (stimuli.ENTRY_MAGIC + b"{}\n", "no table object"),
+        (stimuli.ENTRY_MAGIC + b"[" * 200_000 + b"\n", "nests too deeply"),
+        (stimuli.ENTRY_MAGIC + b'{"a": "\xff"}\n', "utf-8"),
         (_entry_file(n=3), "bytes of heights for n=3"),
         (_entry_file(n=True), "'n'"),
         (_entry_file(dx_um="5"), "'dx_um'"),

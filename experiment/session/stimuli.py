@@ -257,7 +257,10 @@ def _split_entry(data: bytes) -> tuple[dict[str, Any], memoryview]:
     end = data.find(b"\n", start, start + MAX_ENTRY_JSON_BYTES)
     if end < 0:
         raise ValueError("no entry line")
-    entry = json.loads(data[start:end])
+    try:
+        entry = json.loads(data[start:end])
+    except RecursionError:  # "[[[[..." a megabyte deep: not ours
+        raise ValueError("the entry line nests too deeply") from None
     if not isinstance(entry, dict):
         raise ValueError("the entry line is not an object")
     return entry, memoryview(data)[end + 1 :]
