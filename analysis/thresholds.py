@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
+import os
 import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -51,6 +51,7 @@ from scipy import stats
 from analysis.load import Problem
 from experiment import schemas
 from experiment.errors import InputError, VibrotexError
+from experiment.fileio import loads_json, read_bounded
 from experiment.psychophysics.fit import fit_threshold
 from experiment.psychophysics.tracks import Track, TrackSpec
 from experiment.session.threshold_records import THRESHOLD_COLUMNS, parse_threshold_row
@@ -149,11 +150,10 @@ class CurveResult:
 
 def _read_rows(path: Path, problems: list[Problem]) -> list[dict[str, Any]]:
     """Typed rows of one file; raises InputError when the file is unusable."""
-    size = path.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise InputError(f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
+    # as the rating loader reads data files: no symbolic link, a regular file, bounded
+    data = read_bounded(path, MAX_FILE_BYTES, follow_symlinks=False)
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text (byte {exc.start})") from None
     if text and not text.endswith("\n"):
@@ -219,12 +219,14 @@ def _check_rows(path: Path, rows: list[dict[str, Any]]) -> tuple[str, str, int]:
 
 def _read_meta(path: Path) -> dict[str, Any]:
     meta = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
-    if not meta.is_file():
+    if not os.path.lexists(meta):  # a link or a FIFO in its place: refused below, by name
         raise InputError(f"no session metadata ({meta.name}): the procedure is unknown")
-    if meta.stat().st_size > MAX_METADATA_BYTES:
-        raise InputError(f"{meta.name} is over {MAX_METADATA_BYTES} bytes")
     try:
-        doc = json.loads(meta.read_text(encoding="utf-8"))
+        raw = read_bounded(meta, MAX_METADATA_BYTES, follow_symlinks=False)
+    except InputError as exc:
+        raise InputError(f"{meta.name}: {exc.message}") from None
+    try:
+        doc = loads_json(raw)  # strict, and no nesting deep enough to recurse out
     except (UnicodeDecodeError, ValueError) as exc:
         raise InputError(f"{meta.name}: not valid JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("task") != "threshold":

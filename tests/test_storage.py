@@ -262,3 +262,13 @@ def test_ensure_idle_refuses_a_session_held_by_another_process(tmp_path):
     st.ensure_idle("unit-study", "P01", 1)  # free again, and the probe does not keep it
     w2, _, _ = st.open_for_resume("unit-study", "P01", 1)
     w2.close()
+
+
+def test_a_journal_line_nested_too_deeply_is_cut_as_torn(tmp_path):
+    """json's RecursionError is not a ValueError: a last line of a megabyte of "[" is torn
+    (it cannot be ours), not a traceback."""
+    p = tmp_path / "x.jsonl"
+    p.write_bytes(b'{"a": 1}\n' + b"[" * 200_000 + b"\n")
+    note = repair_torn_tail(p, kind="jsonl")
+    assert note is not None and "torn last line" in note
+    assert p.read_bytes() == b'{"a": 1}\n'

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.thresholds import fit_dataset, median_interval
+from analysis.thresholds import fit_dataset, load_threshold_sessions, median_interval
 from experiment import schemas
 from experiment.cli import main
 from experiment.codec.threshold import curve_sha256, load_curve, parse_curve
@@ -282,3 +282,38 @@ def test_preview_counts_the_components_the_encoder_keeps(capsys) -> None:
     )
     out = capsys.readouterr().out
     assert "threshold truncation" in out and f"b0=0: {kept[0]}/{rows[0]['in_band']}" in out
+
+
+@pytest.mark.parametrize("damage", ["data link", "metadata link", "metadata deep", "metadata fifo"])
+def test_hostile_threshold_files_are_named_and_left_out(dataset, tmp_path, damage) -> None:
+    """As the rating loader (issue 10): no symbolic link is followed in a data folder, no FIFO
+    is read, and metadata nested deep enough to recurse out is one line, not a traceback."""
+    import os
+    import shutil
+
+    data = tmp_path / "ds"
+    shutil.copytree(dataset["questplus"], data)
+    (victim,) = (data / "data").glob("*subject-A3_*_data.csv")
+    meta = victim.with_name(victim.name.replace("_data.csv", "_session.json"))
+    elsewhere = tmp_path / "elsewhere"
+    if damage == "data link":
+        shutil.move(victim, elsewhere)
+        victim.symlink_to(elsewhere)
+        why = "symbolic link"
+    elif damage == "metadata link":
+        shutil.move(meta, elsewhere)
+        meta.symlink_to(elsewhere)
+        why = "symbolic link"
+    elif damage == "metadata deep":
+        meta.write_text("[" * 200_000)
+        why = "nested too deeply"
+    else:
+        meta.unlink()
+        os.mkfifo(meta)
+        why = "not a regular file"
+    sessions, problems = load_threshold_sessions(data)
+    assert sorted(s.subject for s in sessions) == ["A1", "A2"]
+    (p,) = problems
+    assert p.path == str(victim) and why in p.reason and "\n" not in p.reason
+    if damage.startswith("metadata"):
+        assert meta.name in p.reason

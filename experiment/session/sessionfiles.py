@@ -120,7 +120,7 @@ def _line_ok(line: bytes, kind: str, n_fields: int) -> bool:
     if kind == "jsonl":
         try:
             return isinstance(json.loads(text), dict)
-        except ValueError:
+        except (ValueError, RecursionError):  # "[[[[..." deep enough to recurse out
             return False
     fields = next(csv.reader([text.rstrip("\n")]), [])
     return len(fields) == n_fields
