@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 from experiment.errors import InputError, VibrotexError
-from experiment.fileio import quote_start
+from experiment.fileio import quote_start, read_bounded
 from experiment.session.records import field_kinds
 
 __all__ = [
@@ -169,6 +169,8 @@ def load_map(path: str | Path) -> ColumnMap:
         raise InputError(
             f"--columns: not valid YAML ({str(exc).splitlines()[0]})", path=p
         ) from None
+    except RecursionError:
+        raise InputError("--columns: not valid YAML (nested too deeply)", path=p) from None
     if not isinstance(doc, dict):
         raise InputError("--columns: a column map is a YAML mapping", path=p)
     extra = sorted(set(doc) - {"columns", "values", "constants", "where"})
@@ -365,11 +367,12 @@ def map_rows(
     return out, skipped
 
 
-def _read_export(path: Path, cmap: ColumnMap) -> tuple[list[dict[str, Any]], int, str, int]:
-    size = path.stat().st_size
-    if size > MAX_EXPORT_BYTES:
-        raise InputError(f"file is {size} bytes, over the {MAX_EXPORT_BYTES}-byte limit")
-    raw = path.read_bytes()
+def _read_export(
+    path: Path, cmap: ColumnMap, *, follow_symlinks: bool = False
+) -> tuple[list[dict[str, Any]], int, str, int]:
+    # a file inside the data folder is read as every data file is (issue 10): not through a
+    # symbolic link, a regular file only, bounded; the one file named itself may be a link
+    raw = read_bounded(path, MAX_EXPORT_BYTES, follow_symlinks=follow_symlinks)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -399,8 +402,10 @@ def _export_files(root: Path) -> list[Path]:
         raise InputError("no such file or directory", path=root)
     if root.is_file():
         return [root]
-    files = sorted(
-        p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".csv", ".tsv")
+    files = sorted(  # links and FIFOs too, so that they are named and left out (_read_export)
+        p
+        for p in root.rglob("*")
+        if (p.is_symlink() or not p.is_dir()) and p.suffix.lower() in (".csv", ".tsv")
     )
     if len(files) > MAX_EXPORT_FILES:
         raise InputError(f"{len(files)} files, over the limit of {MAX_EXPORT_FILES}", path=root)
@@ -431,7 +436,7 @@ def load_export(
     files = _export_files(root)
     for i, path in enumerate(files, start=1):
         try:
-            recs, non_trials, digest, rows = _read_export(path, cmap)
+            recs, non_trials, digest, rows = _read_export(path, cmap, follow_symlinks=path == root)
         except VibrotexError as exc:
             problems.append(Problem(str(path), exc.message))
             continue

@@ -90,6 +90,8 @@ def _load(path: Path, load_protocol: ProtocolLoader | None) -> dict[str, Any]:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InputError(f"not valid YAML ({str(exc).splitlines()[0]})", path=path) from None
+    except RecursionError:
+        raise InputError("not valid YAML (nested too deeply)", path=path) from None
     if not isinstance(doc, dict):
         raise InputError("a protocol is a YAML mapping", path=path)
     return doc

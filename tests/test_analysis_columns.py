@@ -332,3 +332,42 @@ def test_a_bad_value_is_quoted_only_by_its_start(records, tmp_path):
     (err,) = [p for p in doc["problems"] if p["severity"] == "error"]
     assert "expected an integer, got " + repr(("secret" * 50)[:20]) + "..." in err["reason"]
     assert "secret" * 5 not in err["reason"]
+
+
+def test_a_map_nested_too_deeply_is_one_line(tmp_path):
+    (tmp_path / "deep.yaml").write_text("[" * 50_000)
+    with pytest.raises(InputError, match="not valid YAML") as exc:
+        column_map(str(tmp_path / "deep.yaml"))
+    assert "\n" not in exc.value.message
+
+
+@pytest.mark.slow
+def test_a_linked_or_fifo_export_in_the_folder_is_named_and_left_out(records, tmp_path):
+    """Files inside a data folder are read as every data file is (issue 10): a symbolic link is
+    not followed, a FIFO is not read (no hang); the rest of the folder is analysed."""
+    import os
+    import shutil
+
+    _psychopy(records, tmp_path / "data")
+    (tmp_path / "map.yaml").write_text(PSYCHOPY_MAP)
+    first, second = sorted((tmp_path / "data").glob("*.csv"))[:2]
+    shutil.move(first, tmp_path / "elsewhere.csv")
+    first.symlink_to(tmp_path / "elsewhere.csv")
+    second.unlink()
+    os.mkfifo(second)
+    got = _json(str(tmp_path / "data"), "--columns", str(tmp_path / "map.yaml"))
+    errors = {p["path"]: p["reason"] for p in got["problems"] if p["severity"] == "error"}
+    assert "symbolic link" in errors[str(first)]
+    assert "not a regular file" in errors.get(str(second), ""), got["problems"]
+    assert set(errors) == {str(first), str(second)}  # the other files are analysed
+    assert max(r["raters"] for r in got["rows"]) == len(records) - 2
+
+
+def test_a_power_protocol_nested_too_deeply_is_one_line(tmp_path):
+    """The power command's plain-YAML path (no protocol loader) refuses it in one line."""
+    from analysis.power_cli import _load
+
+    (tmp_path / "deep.yaml").write_text("[" * 50_000)
+    with pytest.raises(InputError, match="nested too deeply") as exc:
+        _load(tmp_path / "deep.yaml", None)
+    assert "\n" not in exc.value.message
