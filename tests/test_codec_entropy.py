@@ -347,3 +347,32 @@ def test_a_rans_payload_that_cannot_end_a_stream_is_a_codec_error() -> None:
     block[-4:] = b"\x00\x00\x00\x00"  # the last payload word
     with pytest.raises(CodecError, match="corrupt rANS payload"):
         read_rans_block(memoryview(bytes(block)), 6, 500)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(0, 6),
+    st.integers(1, 600),
+    st.floats(0.05, 400.0),
+    st.floats(0.0, 1.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_vectorised_static_search_is_the_loop(log_bands, width, scale, density, seed):
+    """rans._static_search_np gives the loop's cost (exactly: the band count depends on
+    it), band count and table, trailing zero columns and sparse rows included."""
+    rng = np.random.default_rng(seed)
+    shape = (1 << log_bands, width)
+    table = np.floor(rng.exponential(scale, shape) * (rng.random(shape) < density))
+    table = table.astype(np.int64)
+    table[:, width - width // 4 :] = 0
+    if int(table.sum()) >= rans._XLOGX_MAX:
+        table //= int(table.sum()) // rans._XLOGX_MAX + 1
+    loop = rans._SEARCH_VECTOR_MIN
+    try:
+        rans._SEARCH_VECTOR_MIN = 1 << 62  # the loop: the reference
+        cost, bands, rows = rans._static_search(table.copy())
+    finally:
+        rans._SEARCH_VECTOR_MIN = loop
+    got = rans._static_search_np(table.copy())
+    assert got[0] == cost and got[1] == bands
+    assert got[2].shape == rows.shape and np.array_equal(got[2], rows)

@@ -164,7 +164,10 @@ def _static_search(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int
     """(estimated bytes, B, B x A table) of the best static split, from the finest table:
     every coarser split halves it (bands nest). Each split costs its bands' entropy plus
     their trimmed rows (:func:`_row_bytes`). Plain Python: the table has at most
-    ``MAX_BANDS`` rows of a few symbols, where NumPy's per-call cost would dominate."""
+    ``MAX_BANDS`` rows of a few symbols, where NumPy's per-call cost would dominate; a
+    larger table goes to :func:`_static_search_np` (the same figures)."""
+    if table.size > _SEARCH_VECTOR_MIN and int(table.sum()) < _XLOGX_MAX:
+        return _static_search_np(table)
     rows = table.tolist()
     log2 = math.log2
     best: tuple[float, int, list[list[int]]] | None = None
@@ -195,6 +198,66 @@ def _static_search(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int
         ]
     cost, nb, rows = best
     return cost, nb, np.array(rows, dtype=np.int64).reshape(nb, table.shape[1])
+
+
+#: Tables of more entries than this are searched by :func:`_static_search_np` (measured:
+#: about where the loop's cost per entry passes NumPy's per call).
+_SEARCH_VECTOR_MIN = 512
+
+
+def _static_search_np(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int64]]:
+    """:func:`_static_search` by array operations: the same byte counts, and the same bits,
+    added in the same order (``np.add.accumulate`` adds left to right, as the loop does; an
+    entry the loop skips adds an exact 0.0) from terms computed by ``math.log2`` as in the
+    loop (a table of the distinct counts). The tests compare the two."""
+    best: tuple[float, int, NDArray[np.int64]] | None = None
+    while True:
+        nb, width = table.shape
+        nz = table > 0
+        t = np.where(nz.any(axis=1), width - np.argmax(nz[:, ::-1], axis=1), 0)
+        inside = np.arange(width)[None, :] < t[:, None]
+        nbytes = int(_vlens(t).sum()) + int(_vlens(table[inside]).sum())
+        totals = table.sum(axis=1)
+        lut = _xlogx(int(totals.max()))
+        terms = np.empty((nb, width + 1))
+        np.negative(lut[table], out=terms[:, :width])
+        terms[:, :width][table <= 1] = 0.0
+        terms[:, width] = lut[totals]
+        bits = float(np.add.accumulate(terms.ravel())[-1])
+        cost = bits / 8.0 + nbytes
+        if best is None or cost < best[0]:
+            best = (cost, nb, table)
+        if nb == 1:
+            break
+        table = table[0::2] + table[1::2]
+    cost, nb, rows = best
+    return cost, nb, np.ascontiguousarray(rows, dtype=np.int64)
+
+
+def _xlogx(top: int) -> NDArray[np.float64]:
+    """x log2 x by ``math.log2`` (as the loop computes it) for x = 0..top at least (0 for
+    x <= 1), read-only: one table for the process that grows as asked (top < :data:`_XLOGX_MAX`)."""
+    global _XLOGX
+    if top < _XLOGX.size:
+        return _XLOGX
+    log2 = math.log2
+    size = min(max(top + 1, 2 * _XLOGX.size), _XLOGX_MAX)
+    grown = np.empty(size)
+    grown[: _XLOGX.size] = _XLOGX
+    grown[_XLOGX.size :] = [x * log2(x) if x > 1 else 0.0 for x in range(_XLOGX.size, size)]
+    grown.flags.writeable = False
+    _XLOGX = grown
+    return grown
+
+
+#: Most entries of the x log2 x table (1 MiB).
+_XLOGX_MAX = 1 << 17
+_XLOGX: NDArray[np.float64] = np.zeros(2)
+
+
+def _vlens(v: NDArray[np.int64]) -> NDArray[np.int64]:
+    """:func:`_vlen` of each entry."""
+    return 1 + (v >= 128).astype(np.int64) + (v >= 16384) + (v >= 2097152)
 
 
 def _vlen(v: int) -> int:
