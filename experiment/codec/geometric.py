@@ -142,7 +142,7 @@ def _split_tables(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """A_z (the reference table's own -log2 P(0), exact: P(0) = (2z + 1)/32 for every r),
     B_z, and T_r(m) for m = 0..top (column 0 unused) of :func:`_fit`."""
-    a = _log_table(top)[:: _CODES, 0].copy()
+    a = _log_table(top)[::_CODES, 0].copy()
     b = -np.log2((31.0 - 2.0 * np.arange(_CODES)) / 32.0)
     tails = np.array([weights(0, r, top)[1:] for r in range(_CODES)])  # (2z + 1) = 1: z = 0
     tails /= 31.0  # w_m = 31 g_m for z = 0: back to g_m (exact: integers below 2^53)
