@@ -35,7 +35,6 @@ H0 on long streams).
 
 from __future__ import annotations
 
-from fractions import Fraction
 from functools import lru_cache
 
 import numpy as np
@@ -119,11 +118,15 @@ _FIT_GAP = 1e-9
 def _reference_cost(hist: NDArray[np.int64], code: int, top: int) -> float:
     """sum_m h_m L(code, m) as the reference's matrix product computes it: one fused
     multiply-add per term in order of m from 0.0 (a term h_m = 0 leaves the sum as it is),
-    each rounded once, here in exact rational arithmetic."""
-    row = _log_table(top)[code]
+    each rounded once, here in exact integer arithmetic (a float is an integer over a power
+    of two; CPython rounds the quotient of two integers correctly)."""
+    row = _log_table(top)[code].tolist()
     acc = 0.0
     for mag in np.flatnonzero(hist).tolist():
-        acc = float(Fraction(int(hist[mag])) * Fraction(float(row[mag])) + Fraction(acc))
+        xn, xd = row[mag].as_integer_ratio()
+        an, ad = acc.as_integer_ratio()
+        d = max(xd, ad)
+        acc = (int(hist[mag]) * xn * (d // xd) + an * (d // ad)) / d
     return acc
 
 
