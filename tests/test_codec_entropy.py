@@ -376,3 +376,19 @@ def test_the_vectorised_static_search_is_the_loop(log_bands, width, scale, densi
     got = rans._static_search_np(table.copy())
     assert got[0] == cost and got[1] == bands
     assert got[2].shape == rows.shape and np.array_equal(got[2], rows)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(rans._ESTIMATE_BOUND_VECTOR_MIN + 1, rans._ESTIMATE_VECTOR_MIN),
+    st.floats(0.01, 500.0),
+    st.floats(0.0, 1.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_vectorised_estimate_and_bound_are_the_loops(size, scale, density, seed):
+    """Between the two thresholds estimate_size_and_bound takes _estimate_np: both figures
+    exactly the loop's (a list takes the loop), zero, one and many used symbols."""
+    rng = np.random.default_rng(seed)
+    counts = np.floor(rng.exponential(scale, size) * (rng.random(size) < density))
+    counts = counts.astype(np.int64)
+    assert rans.estimate_size_and_bound(counts) == rans.estimate_size_and_bound(counts.tolist())

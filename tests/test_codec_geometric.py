@@ -1,5 +1,7 @@
 """The two-parameter band model of short perceptual streams (experiment.codec.geometric)."""
 
+from collections import Counter
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -171,6 +173,7 @@ def test_the_band_fit_resolves_exact_ties_as_the_reference_sums():
         code = int(geometric._fit(m, edges, top)[2])
         hist = np.bincount(m[5:7], minlength=top + 1)
         costs = [_fma_sum_cost(hist, c, top) for c in range(256)]
+        assert geometric._reference_cost(Counter(m[5:7].tolist()), code, top) == min(costs)
         assert code == costs.index(min(costs))
         decided += code >> 4 >= 8  # the second of the tied pair won
     assert decided  # some magnitudes round in favour of z >= 8

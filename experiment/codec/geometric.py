@@ -35,6 +35,7 @@ H0 on long streams).
 
 from __future__ import annotations
 
+from collections import Counter
 from functools import lru_cache
 
 import numpy as np
@@ -84,28 +85,28 @@ def _fit(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np
     the least cost winning, as ``argmin`` does. A band of zeros alone is exact (every r
     ties at n_0 A_z in both; r = 0 wins).
     """
-    nb = edges.size - 1
-    widths = band_widths(int(edges[-1]))
-    band = np.repeat(np.arange(nb), widths)
-    nonzero = m > 0
-    n1 = np.bincount(band[nonzero], minlength=nb)
-    n0 = widths - n1
+    starts = edges[:-1]
+    n1 = np.add.reduceat(m > 0, starts, dtype=np.int64)
+    n0 = band_widths(int(edges[-1])) - n1
     a, b, t = _split_tables(top)
-    s = np.bincount(
-        (np.arange(_CODES)[:, None] * nb + band[nonzero]).ravel(),
-        weights=t[:, m[nonzero]].ravel(),
-        minlength=_CODES * nb,
-    ).reshape(_CODES, nb)
-    cost = (n0[:, None] * a + n1[:, None] * b)[:, :, None] + s.T[:, None, :]  # (band, z, r)
-    cost = cost.reshape(nb, _CODES * _CODES)
-    best = np.argmin(cost, axis=1)
-    low = cost[np.arange(nb), best]
-    near = (cost <= (low * (1.0 + _FIT_GAP))[:, None]).sum(axis=1)
-    for band_no in np.flatnonzero((near > 1) & (n1 > 0)).tolist():
-        lo, hi = int(edges[band_no]), int(edges[band_no + 1])
-        hist = np.bincount(m[lo:hi], minlength=top + 1)
-        candidates = np.flatnonzero(cost[band_no] <= low[band_no] * (1.0 + _FIT_GAP))
-        costs = [_reference_cost(hist, code, top) for code in candidates.tolist()]
+    f = n0[:, None] * a + n1[:, None] * b  # (band, z)
+    g = np.add.reduceat(t[:, m], starts, axis=1)  # (r, band); T_r(0) = 0 adds nothing
+    z = np.argmin(f, axis=1)
+    r = np.argmin(g, axis=0)
+    bands = np.arange(starts.size)
+    fmin, gmin = f[bands, z], g[r, bands]
+    slack = (fmin + gmin) * _FIT_GAP
+    zs = f - fmin[:, None] <= slack[:, None]
+    rs = g - gmin <= slack
+    best = z * _CODES + r
+    for band_no in np.flatnonzero((zs.sum(axis=1) * rs.sum(axis=0) > 1) & (n1 > 0)).tolist():
+        hist = Counter(m[int(edges[band_no]) : int(edges[band_no + 1])].tolist())
+        candidates = [
+            zc * _CODES + rc
+            for zc in np.flatnonzero(zs[band_no]).tolist()
+            for rc in np.flatnonzero(rs[:, band_no]).tolist()
+        ]
+        costs = [_reference_cost(hist, code, top) for code in candidates]
         best[band_no] = candidates[costs.index(min(costs))]
     return best
 
@@ -115,18 +116,18 @@ def _fit(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np
 _FIT_GAP = 1e-9
 
 
-def _reference_cost(hist: NDArray[np.int64], code: int, top: int) -> float:
-    """sum_m h_m L(code, m) as the reference's matrix product computes it: one fused
+def _reference_cost(hist: Counter[int], code: int, top: int) -> float:
+    """sum_m h_m L(code, m) (``hist``: the band's non-zero counts h_m by m) as the reference's matrix product computes it: one fused
     multiply-add per term in order of m from 0.0 (a term h_m = 0 leaves the sum as it is),
     each rounded once, here in exact integer arithmetic (a float is an integer over a power
     of two; CPython rounds the quotient of two integers correctly)."""
-    row = _log_table(top)[code].tolist()
+    row = _log_table(top)[code]
     acc = 0.0
-    for mag in np.flatnonzero(hist).tolist():
-        xn, xd = row[mag].as_integer_ratio()
+    for mag, count in sorted(hist.items()):
+        xn, xd = float(row[mag]).as_integer_ratio()
         an, ad = acc.as_integer_ratio()
         d = max(xd, ad)
-        acc = (int(hist[mag]) * xn * (d // xd) + an * (d // ad)) / d
+        acc = (count * xn * (d // xd) + an * (d // ad)) / d
     return acc
 
 

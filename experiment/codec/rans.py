@@ -333,6 +333,8 @@ def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
     is built on (:func:`entropy_bits`, up to rounding), from one pass over the histogram."""
     if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_VECTOR_MIN:
         return _estimate_size_np(counts), entropy_bits(counts)
+    if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_BOUND_VECTOR_MIN:
+        return _estimate_np(counts)  # the loop's figures, both of them
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
     log2 = math.log2
     used = n = xlx = table = 0
@@ -364,6 +366,9 @@ def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
 #: Histograms longer than this are sized by :func:`_estimate_size_np` (measured: a loop over a
 #: larger alphabet costs more in Python than the array operations; below, the loop wins).
 _ESTIMATE_VECTOR_MIN = 1024
+#: From this size to :data:`_ESTIMATE_VECTOR_MIN`, :func:`_estimate_np` gives both of the
+#: loop's figures exactly (measured: past about 500 entries the loop costs more).
+_ESTIMATE_BOUND_VECTOR_MIN = 512
 
 
 def _varint_lens(v: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -381,15 +386,20 @@ def _estimate_size_np(counts: NDArray[np.integer]) -> float:
     """:func:`estimate_size` by array operations: the same integer byte counts, and the same
     sum c log2 c, added in the same order (``np.add.accumulate`` adds left to right, as the
     loop does) from terms computed by ``math.log2`` as in the loop (exact: the tests compare)."""
+    return _estimate_np(counts)[0]
+
+
+def _estimate_np(counts: NDArray[np.integer]) -> tuple[float, float]:
+    """:func:`_estimate_size_np`, and the loop's bound n log2 n - sum c log2 c (exactly)."""
     c = np.asarray(counts, dtype=np.int64).ravel()
     used_at = np.flatnonzero(c > 0)
     used = int(used_at.size)
     if used == 0:
-        return 0.0
+        return 0.0, 0.0
     v = c[used_at]
     head = _varint_len(int(used_at[0])) + _varint_len(used)
     if used == 1:
-        return float(head + 3)
+        return float(head + 3), 0.0
     head += int(_varint_lens(np.diff(used_at) - 1).sum())
     table = int(_varint_lens(v).sum())
     n = int(v.sum())
@@ -400,8 +410,10 @@ def _estimate_size_np(counts: NDArray[np.integer]) -> float:
     lut[distinct] = [x * log2(x) for x in distinct.tolist()]
     terms = lut[v]
     xlx = float(np.add.accumulate(terms)[-1])
-    words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
-    return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+    bits = n * log2(n) - xlx
+    words = math.ceil(bits / 32.0) + 1
+    size = float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+    return size, max(bits, 0.0)
 
 
 def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:
