@@ -1,7 +1,5 @@
 """The two-parameter band model of short perceptual streams (experiment.codec.geometric)."""
 
-from collections import Counter
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -123,57 +121,3 @@ def test_the_shortcut_chooses_as_the_full_comparison(n, levels, spread, seed):
         expect.zblock,
         expect.sym_block,
     )
-
-
-def _fma_sum_cost(hist, code, top):
-    """The reference's cost of one code, independently: the dot product in exact rational
-    arithmetic, one rounding per fused multiply-add (a zero count leaves the sum as it is)."""
-    from fractions import Fraction
-
-    row = geometric._log_table(top)[code]
-    acc = 0.0
-    for h, lv in zip(hist.tolist(), row.tolist(), strict=True):
-        if h:
-            acc = float(Fraction(h) * Fraction(lv) + Fraction(acc))
-    return acc
-
-
-@settings(max_examples=150, deadline=None)
-@given(
-    st.integers(1, geometric.MAX_SYMBOLS),
-    st.integers(1, 400),
-    st.floats(0.01, 60.0),
-    st.floats(0.0, 1.0),
-    st.integers(0, 2**32 - 1),
-)
-def test_the_band_fit_chooses_the_reference_codes(n, top, scale, zeros, seed):
-    """_fit (separated costs, no BLAS) picks exactly the codes of the matrix product of
-    _fit_reference, ties and near ties included (small bands with as many zeros as
-    non-zeros tie z against 15 - z in exact arithmetic)."""
-    rng = np.random.default_rng(seed)
-    m = np.floor(rng.exponential(scale, n)).astype(np.int64)
-    m[rng.random(n) < zeros] = 0
-    m = np.minimum(m, top)
-    edges = band_edges(n)
-    got = geometric._fit(m, edges, top)
-    assert np.array_equal(got, geometric._fit_reference(m, edges, top))
-
-
-def test_the_band_fit_resolves_exact_ties_as_the_reference_sums():
-    """A band of one zero and one non-zero: z and 15 - z cost the same in exact arithmetic,
-    and the code chosen is the one whose rounded sum (one fused multiply-add per term, as
-    the reference's dot product) is least, the first on a tie. Fails if the separated costs
-    alone decide (they pick the first of the pair whatever the rounding)."""
-    top = 320
-    decided = 0
-    edges = band_edges(7)
-    assert edges.tolist() == [0, 4, 5, 7]  # band 2: components 5 and 6
-    for mag in range(1, top + 1, 3):
-        m = np.array([0, 0, 0, 0, 0, 0, mag], dtype=np.int64)
-        code = int(geometric._fit(m, edges, top)[2])
-        hist = np.bincount(m[5:7], minlength=top + 1)
-        costs = [_fma_sum_cost(hist, c, top) for c in range(256)]
-        assert geometric._reference_cost(Counter(m[5:7].tolist()), code, top) == min(costs)
-        assert code == costs.index(min(costs))
-        decided += code >> 4 >= 8  # the second of the tied pair won
-    assert decided  # some magnitudes round in favour of z >= 8

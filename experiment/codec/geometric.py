@@ -35,7 +35,6 @@ H0 on long streams).
 
 from __future__ import annotations
 
-from collections import Counter
 from functools import lru_cache
 
 import numpy as np
@@ -71,90 +70,12 @@ def weights(z: int, r: int, top: int) -> NDArray[np.float64]:
 
 
 def _fit(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np.int64]:
-    """Per band, the code (z << 4) | r of least cost -sum_m h_m log2 P(m) for the band's
-    histogram h of the magnitudes ``m``: :func:`_fit_reference`'s choice, without its
-    matrix product (a BLAS call, whose helper threads cost milliseconds on a busy machine).
-
-    The cost separates: -log2 P(0) = A_z and -log2 P(m) = B_z + T_r(m) for m >= 1, with
-    A_z = -log2((2z + 1)/32), B_z = -log2((31 - 2z)/32), T_r(m) = -log2(g_m / G), so that
-    cost(z, r) = n_0 A_z + n_1 B_z + S_r with n_0, n_1 the band's zeros and non-zeros and
-    S_r = sum over its non-zeros of T_r(m). Its rounding differs from the reference's by a
-    few units in the last place, and bands tie exactly in exact arithmetic (n_0 = n_1 makes
-    z and 15 - z cost the same): where codes lie within :data:`_FIT_GAP` (relative) of a
-    band's best, their reference costs decide (:func:`_reference_cost`), the first code of
-    the least cost winning, as ``argmin`` does. A band of zeros alone is exact (every r
-    ties at n_0 A_z in both; r = 0 wins).
-    """
-    starts = edges[:-1]
-    n1 = np.add.reduceat(m > 0, starts, dtype=np.int64)
-    n0 = band_widths(int(edges[-1])) - n1
-    a, b, t = _split_tables(top)
-    f = n0[:, None] * a + n1[:, None] * b  # (band, z)
-    g = np.add.reduceat(t[:, m], starts, axis=1)  # (r, band); T_r(0) = 0 adds nothing
-    z = np.argmin(f, axis=1)
-    r = np.argmin(g, axis=0)
-    bands = np.arange(starts.size)
-    fmin, gmin = f[bands, z], g[r, bands]
-    slack = (fmin + gmin) * _FIT_GAP
-    zs = f - fmin[:, None] <= slack[:, None]
-    rs = g - gmin <= slack
-    best = z * _CODES + r
-    for band_no in np.flatnonzero((zs.sum(axis=1) * rs.sum(axis=0) > 1) & (n1 > 0)).tolist():
-        hist = Counter(m[int(edges[band_no]) : int(edges[band_no + 1])].tolist())
-        candidates = [
-            zc * _CODES + rc
-            for zc in np.flatnonzero(zs[band_no]).tolist()
-            for rc in np.flatnonzero(rs[:, band_no]).tolist()
-        ]
-        costs = [_reference_cost(hist, code, top) for code in candidates]
-        best[band_no] = candidates[costs.index(min(costs))]
-    return best
-
-
-#: Relative distance from a band's least (separated) cost within which :func:`_fit` asks
-#: the reference sums: the two ways of summing differ by at most a few thousand ulps.
-_FIT_GAP = 1e-9
-
-
-def _reference_cost(hist: Counter[int], code: int, top: int) -> float:
-    """sum_m h_m L(code, m) (``hist``: the band's non-zero counts h_m by m) as the reference's matrix product computes it: one fused
-    multiply-add per term in order of m from 0.0 (a term h_m = 0 leaves the sum as it is),
-    each rounded once, here in exact integer arithmetic (a float is an integer over a power
-    of two; CPython rounds the quotient of two integers correctly)."""
-    row = _log_table(top)[code]
-    acc = 0.0
-    for mag, count in sorted(hist.items()):
-        xn, xd = float(row[mag]).as_integer_ratio()
-        an, ad = acc.as_integer_ratio()
-        d = max(xd, ad)
-        acc = (count * xn * (d // xd) + an * (d // ad)) / d
-    return acc
-
-
-def _fit_reference(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np.int64]:
-    """:func:`_fit` as the histogram times the table of -log2 P(m) of every code (one
-    matrix product; the tests compare the two)."""
+    """Per band, the code (z << 4) | r of least cost -sum h_m log2 P(m) for the band's
+    histogram h of the magnitudes ``m``."""
     nb = edges.size - 1
     band = np.repeat(np.arange(nb), band_widths(int(edges[-1])))
     hist = np.bincount(band * (top + 1) + m, minlength=nb * (top + 1)).reshape(nb, top + 1)
     return np.argmin(hist.astype(np.float64) @ _log_table(top).T, axis=1)
-
-
-@lru_cache(maxsize=64)
-def _split_tables(
-    top: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """A_z (the reference table's own -log2 P(0), exact: P(0) = (2z + 1)/32 for every r),
-    B_z, and T_r(m) for m = 0..top (column 0 unused) of :func:`_fit`."""
-    a = _log_table(top)[::_CODES, 0].copy()
-    b = -np.log2((31.0 - 2.0 * np.arange(_CODES)) / 32.0)
-    tails = np.array([weights(0, r, top)[1:] for r in range(_CODES)])  # (2z + 1) = 1: z = 0
-    tails /= 31.0  # w_m = 31 g_m for z = 0: back to g_m (exact: integers below 2^53)
-    t = np.zeros((_CODES, top + 1))
-    t[:, 1:] = -np.log2(tails / tails.sum(axis=1, keepdims=True))
-    for arr in (a, b, t):
-        arr.flags.writeable = False
-    return a, b, t
 
 
 @lru_cache(maxsize=64)
