@@ -367,8 +367,8 @@ def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
 #: larger alphabet costs more in Python than the array operations; below, the loop wins).
 _ESTIMATE_VECTOR_MIN = 1024
 #: From this size to :data:`_ESTIMATE_VECTOR_MIN`, :func:`_estimate_np` gives both of the
-#: loop's figures exactly (measured: past about 500 entries the loop costs more).
-_ESTIMATE_BOUND_VECTOR_MIN = 512
+#: loop's figures exactly (measured: past about 250 entries the loop costs more).
+_ESTIMATE_BOUND_VECTOR_MIN = 256
 
 
 def _varint_lens(v: NDArray[np.int64]) -> NDArray[np.int64]:
