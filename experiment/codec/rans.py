@@ -164,7 +164,10 @@ def _static_search(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int
     """(estimated bytes, B, B x A table) of the best static split, from the finest table:
     every coarser split halves it (bands nest). Each split costs its bands' entropy plus
     their trimmed rows (:func:`_row_bytes`). Plain Python: the table has at most
-    ``MAX_BANDS`` rows of a few symbols, where NumPy's per-call cost would dominate."""
+    ``MAX_BANDS`` rows of a few symbols, where NumPy's per-call cost would dominate; a
+    larger table goes to :func:`_static_search_np` (the same figures)."""
+    if table.size > _SEARCH_VECTOR_MIN and int(table.sum()) < _XLOGX_MAX:
+        return _static_search_np(table)
     rows = table.tolist()
     log2 = math.log2
     best: tuple[float, int, list[list[int]]] | None = None
@@ -195,6 +198,66 @@ def _static_search(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int
         ]
     cost, nb, rows = best
     return cost, nb, np.array(rows, dtype=np.int64).reshape(nb, table.shape[1])
+
+
+#: Tables of more entries than this are searched by :func:`_static_search_np` (measured:
+#: about where the loop's cost per entry passes NumPy's per call).
+_SEARCH_VECTOR_MIN = 512
+
+
+def _static_search_np(table: NDArray[np.int64]) -> tuple[float, int, NDArray[np.int64]]:
+    """:func:`_static_search` by array operations: the same byte counts, and the same bits,
+    added in the same order (``np.add.accumulate`` adds left to right, as the loop does; an
+    entry the loop skips adds an exact 0.0) from terms computed by ``math.log2`` as in the
+    loop (a table of the distinct counts). The tests compare the two."""
+    best: tuple[float, int, NDArray[np.int64]] | None = None
+    while True:
+        nb, width = table.shape
+        nz = table > 0
+        t = np.where(nz.any(axis=1), width - np.argmax(nz[:, ::-1], axis=1), 0)
+        inside = np.arange(width)[None, :] < t[:, None]
+        nbytes = int(_vlens(t).sum()) + int(_vlens(table[inside]).sum())
+        totals = table.sum(axis=1)
+        lut = _xlogx(int(totals.max()))
+        terms = np.empty((nb, width + 1))
+        np.negative(lut[table], out=terms[:, :width])
+        terms[:, :width][table <= 1] = 0.0
+        terms[:, width] = lut[totals]
+        bits = float(np.add.accumulate(terms.ravel())[-1])
+        cost = bits / 8.0 + nbytes
+        if best is None or cost < best[0]:
+            best = (cost, nb, table)
+        if nb == 1:
+            break
+        table = table[0::2] + table[1::2]
+    cost, nb, rows = best
+    return cost, nb, np.ascontiguousarray(rows, dtype=np.int64)
+
+
+def _xlogx(top: int) -> NDArray[np.float64]:
+    """x log2 x by ``math.log2`` (as the loop computes it) for x = 0..top at least (0 for
+    x <= 1), read-only: one table for the process that grows as asked (top < :data:`_XLOGX_MAX`)."""
+    global _XLOGX
+    if top < _XLOGX.size:
+        return _XLOGX
+    log2 = math.log2
+    size = min(max(top + 1, 2 * _XLOGX.size), _XLOGX_MAX)
+    grown = np.empty(size)
+    grown[: _XLOGX.size] = _XLOGX
+    grown[_XLOGX.size :] = [x * log2(x) if x > 1 else 0.0 for x in range(_XLOGX.size, size)]
+    grown.flags.writeable = False
+    _XLOGX = grown
+    return grown
+
+
+#: Most entries of the x log2 x table (1 MiB).
+_XLOGX_MAX = 1 << 17
+_XLOGX: NDArray[np.float64] = np.zeros(2)
+
+
+def _vlens(v: NDArray[np.int64]) -> NDArray[np.int64]:
+    """:func:`_vlen` of each entry."""
+    return 1 + (v >= 128).astype(np.int64) + (v >= 16384) + (v >= 2097152)
 
 
 def _vlen(v: int) -> int:
@@ -270,6 +333,8 @@ def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
     is built on (:func:`entropy_bits`, up to rounding), from one pass over the histogram."""
     if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_VECTOR_MIN:
         return _estimate_size_np(counts), entropy_bits(counts)
+    if isinstance(counts, np.ndarray) and counts.size > _ESTIMATE_BOUND_VECTOR_MIN:
+        return _estimate_np(counts)  # the loop's figures, both of them
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
     log2 = math.log2
     used = n = xlx = table = 0
@@ -301,6 +366,9 @@ def estimate_size_and_bound(counts: NDArray[np.integer]) -> tuple[float, float]:
 #: Histograms longer than this are sized by :func:`_estimate_size_np` (measured: a loop over a
 #: larger alphabet costs more in Python than the array operations; below, the loop wins).
 _ESTIMATE_VECTOR_MIN = 1024
+#: From this size to :data:`_ESTIMATE_VECTOR_MIN`, :func:`_estimate_np` gives both of the
+#: loop's figures exactly (measured: past about 250 entries the loop costs more).
+_ESTIMATE_BOUND_VECTOR_MIN = 256
 
 
 def _varint_lens(v: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -318,15 +386,20 @@ def _estimate_size_np(counts: NDArray[np.integer]) -> float:
     """:func:`estimate_size` by array operations: the same integer byte counts, and the same
     sum c log2 c, added in the same order (``np.add.accumulate`` adds left to right, as the
     loop does) from terms computed by ``math.log2`` as in the loop (exact: the tests compare)."""
+    return _estimate_np(counts)[0]
+
+
+def _estimate_np(counts: NDArray[np.integer]) -> tuple[float, float]:
+    """:func:`_estimate_size_np`, and the loop's bound n log2 n - sum c log2 c (exactly)."""
     c = np.asarray(counts, dtype=np.int64).ravel()
     used_at = np.flatnonzero(c > 0)
     used = int(used_at.size)
     if used == 0:
-        return 0.0
+        return 0.0, 0.0
     v = c[used_at]
     head = _varint_len(int(used_at[0])) + _varint_len(used)
     if used == 1:
-        return float(head + 3)
+        return float(head + 3), 0.0
     head += int(_varint_lens(np.diff(used_at) - 1).sum())
     table = int(_varint_lens(v).sum())
     n = int(v.sum())
@@ -337,8 +410,10 @@ def _estimate_size_np(counts: NDArray[np.integer]) -> float:
     lut[distinct] = [x * log2(x) for x in distinct.tolist()]
     terms = lut[v]
     xlx = float(np.add.accumulate(terms)[-1])
-    words = math.ceil((n * log2(n) - xlx) / 32.0) + 1
-    return float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+    bits = n * log2(n) - xlx
+    words = math.ceil(bits / 32.0) + 1
+    size = float(head + 2 + _varint_len(used) + table + _varint_len(words) + 4 * words)
+    return size, max(bits, 0.0)
 
 
 def best_band_count(codes: NDArray[np.int64], used: int) -> tuple[int, NDArray[np.int64]]:
