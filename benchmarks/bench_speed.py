@@ -217,9 +217,10 @@ def stimuli_part(rounds: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]
 
 # --------------------------------------------------------------------------- analysis
 def analysis_part(rounds: int, vibrotex: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The large study: load + summarize in process (``rounds`` rounds: the absolute goal's
-    median wants them), and analyze against the plain script (half as many, at least 3:
-    each is two fresh processes of seconds)."""
+    """The large study: load + summarize in process, and analyze against the plain script
+    (two fresh processes of seconds a round), ``rounds`` rounds each: the medians of an
+    absolute goal and of a ratio near its target want them (with 3 rounds the ratio moved
+    between 1.15 and 1.50 in quiet runs)."""
     import pandas as pd
 
     from analysis.load import load_dataset
@@ -246,7 +247,7 @@ def analysis_part(rounds: int, vibrotex: list[str]) -> tuple[dict[str, Any], lis
                 "plain_script": [sys.executable, "-c", PLAIN_SCRIPT, str(root)],
                 "analyze": [*vibrotex, "analyze", str(root), "--format", "json", "-q"],
             },
-            max(3, rounds // 2),
+            rounds,
         )
     in_process = r.timing("load_summarize").median_s
     vs_script = round_ratio(procs, "analyze", "plain_script")
