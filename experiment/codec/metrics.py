@@ -35,7 +35,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from fractions import Fraction
-from functools import cache
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -116,7 +116,7 @@ def scene_rate_hz(texture: Texture, velocity_mm_s: float = 50.0) -> float:
     return 1000.0 * float(velocity_mm_s) / float(texture.dx_um)
 
 
-@cache
+@lru_cache(maxsize=256)
 def _ratio(rate_hz: float) -> tuple[int, int]:
     frac = Fraction(METRIC_RATE_HZ / rate_hz).limit_denominator(1000)
     if frac.numerator == 0:

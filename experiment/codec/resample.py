@@ -29,7 +29,7 @@ Crochiere, R. E. and Rabiner, L. R., *Multirate Digital Signal Processing*, Pren
 from __future__ import annotations
 
 import math
-from functools import cache
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,7 +41,7 @@ __all__ = ["MAX_PHASES", "design_fir", "resample"]
 MAX_PHASES = 64
 
 
-@cache
+@lru_cache(maxsize=16)  # a few ratios a process; each filter is up to 160 kB
 def design_fir(up: int, down: int, window: tuple[str, float]) -> NDArray[np.float64]:
     """``resample_poly``'s default anti-aliasing filter for ``up / down`` (read-only):
     ``firwin(2 * 10 * max(up, down) + 1, 1 / max(up, down), window=window)``."""
