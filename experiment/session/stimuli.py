@@ -438,9 +438,7 @@ def _build_entry(
         "vtc_bytes": len(enc.data),
         "vtc_sha256": hashlib.sha256(enc.data).hexdigest(),
         "table_sha256": hashlib.sha256(heights).hexdigest(),
-        "table_samples": table.n,
-        "table_bytes": table.nbytes,
-        "table": _table_head(table),
+        "table": _table_head(table),  # its sample count is "n"; its size 2 n bytes
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     return _Built(sid, entry, enc.data, heights)
