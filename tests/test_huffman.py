@@ -110,6 +110,37 @@ def test_numpy_word_packer_equals_bitarray_encoder(n, alphabet, seed):
     assert nbits == len(ref) and raw == ref.tobytes()
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(16, 6000), st.integers(2, 9), st.floats(0.05, 0.95), st.integers(0, 2**31 - 1))
+def test_grouped_word_packer_equals_bitarray_encoder(n, alphabet, p, seed):
+    """Small alphabets, where runs of 2-4 symbols are packed as one code (:func:`_group`),
+    with every remainder N mod g and, for skewed streams, codes long enough that a group
+    approaches 64 bits."""
+    from bitarray import bitarray
+
+    rng = np.random.default_rng(seed)
+    s = np.minimum(rng.geometric(p, size=n) - 1, alphabet - 1)
+    table = huffman.build_table(s)
+    cd, ln = huffman._group(s, table)
+    assert int(ln.sum()) == sum(table.lengths()[int(v)] for v in s)
+    assert int(ln.max()) <= 64
+    raw, nbits = huffman._encode_words(s, table)
+    ref = bitarray(endian="big")
+    ref.encode(huffman._codebook(table), s.tolist())
+    assert nbits == len(ref) and raw == ref.tobytes()
+
+
+def test_group_size_follows_the_table_bound():
+    """Four symbols a group for a tiny alphabet, none for a wide one."""
+    s = np.tile(np.arange(3), 2000)
+    table = huffman.build_table(s)
+    cd, _ = huffman._group(s, table)
+    assert cd.size == 1500  # 6000 symbols in groups of 4
+    wide = np.arange(600).repeat(3)
+    cd, _ = huffman._group(wide, huffman.build_table(wide))
+    assert cd.size == wide.size
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(1, 10**6), min_size=1, max_size=60), st.booleans())
 def test_cost_of_matches_the_heap_code_lengths(freq, few_values):

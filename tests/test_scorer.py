@@ -65,6 +65,27 @@ def test_random_pairs_score_exactly_as_objective_quality(seed, n, noise, velocit
         assert want.stsim == 1.0 and want.spqi == 1.0
 
 
+def test_a_batch_scores_each_signal_as_it_alone():
+    """score_many of a mixed batch (decodings of every level, an identical copy, a wrong
+    length, a sign flip) equals score of each, exactly: the batch only shares overhead."""
+    from experiment.protocol.model import load_protocol
+    from experiment.resources import shipped_protocols
+
+    proto = load_protocol(shipped_protocols()["okamoto2013-sandpaper"])
+    x = proto.load_texture(proto.conditions[0].texture)
+    batch = [x, _profile(-x.values), _profile(x.values[:5000])]
+    for c in proto.conditions:
+        if c.codec["method"] != "none":
+            batch.append(decode(encode(x, CodecParams(**c.codec)).data).texture)
+    s = Scorer(x, 50.0)
+    got = s.score_many(batch)
+    assert got == [s.score(d) for d in batch]
+    assert got == [metrics.objective_quality(x, d, 50.0) for d in batch]
+    assert got[0] == metrics.Quality(1.0, 1.0) and got[2].stsim is None
+    assert sum(q.stsim is not None for q in got) >= 10
+    assert s.score_many([]) == []
+
+
 def test_unscorable_signals_give_the_same_reasons():
     short = _profile(np.sin(np.arange(300)))  # 300 samples at 100 kHz: 24 at 8 kHz
     assert Scorer(short).score(short) == metrics.objective_quality(short, short)

@@ -66,6 +66,7 @@ def test_cache_files_and_decoded_content(prepared, demo):
         assert magic == b"vibrotex-stimulus/3"
         meta = json.loads(line)
         assert meta["id"] == sid and meta["codec_version"] == experiment.CODEC_VERSION
+        assert meta["stats"] == json.loads(json.dumps(s.stats))  # written once scored
         # independent re-encoding gives the same bytes and the same decoded profile
         enc = encode(demo.load_texture(s.texture_id), CodecParams(**s.params))
         assert enc.data == s.vtc_path.read_bytes()

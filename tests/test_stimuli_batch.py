@@ -54,6 +54,25 @@ def test_one_sync_per_batch_and_no_per_file_fsync(demo, tmp_path, counted, monke
     assert counted["sync"] == -(-n // batch)
 
 
+def test_scores_do_not_depend_on_the_batch(demo, tmp_path, monkeypatch):
+    """ST-SIM and SPQI are filled in per batch (one Scorer.score_many per texture): any
+    split gives the same numbers, in the Stimulus and in the entry written to disk."""
+    import json
+
+    from experiment.codec import metrics
+
+    whole = stimuli.prepare(demo, None, tmp_path / "whole")
+    monkeypatch.setattr(stimuli, "BATCH_ENTRIES", 3)
+    split = stimuli.prepare(demo, None, tmp_path / "split")
+    assert {k: s.stats for k, s in split.items()} == {k: s.stats for k, s in whole.items()}
+    scored = 0
+    for sid, s in split.items():
+        line = s.table_path.read_bytes().split(b"\n", 2)[1]
+        assert json.loads(line)["stats"] == json.loads(json.dumps(s.stats))
+        scored += s.stats["stsim"] is not None and s.params["method"] != "none"
+    assert scored > 0 or not metrics.available()
+
+
 def test_batch_is_bounded_by_bytes(demo, tmp_path, counted, monkeypatch):
     monkeypatch.setattr(stimuli, "BATCH_BYTES", 1)  # every entry alone
     n = len(stimuli.prepare(demo, None, tmp_path))

@@ -212,8 +212,10 @@ def build_table(symbols: NDArray[np.integer]) -> HuffmanTable:
     return HuffmanTable(count=tuple(int(c) for c in count), symbols=tuple(values[order].tolist()))
 
 
+@functools.lru_cache(maxsize=64)
 def canonical_codes(table: HuffmanTable) -> tuple[NDArray[np.uint64], NDArray[np.int64]]:
-    """Code value and length of every symbol 0..max(symbol) of ``table``.
+    """Code value and length of every symbol 0..max(symbol) of ``table`` (read-only arrays,
+    remembered for a few tables: the table of a zero map or a level stream recurs).
 
     Codes of length l are consecutive integers starting at
     first(l) = (first(l-1) + count(l-1)) << 1, in the table's symbol order (RFC 1951, 3.2.2).
@@ -231,6 +233,8 @@ def canonical_codes(table: HuffmanTable) -> tuple[NDArray[np.uint64], NDArray[np
     lengths = np.zeros(codes.size, np.int64)
     codes[syms] = (first[length_of] + np.arange(syms.size) - start[length_of]).astype(np.uint64)
     lengths[syms] = length_of
+    codes.setflags(write=False)
+    lengths.setflags(write=False)
     return codes, lengths
 
 
@@ -261,17 +265,59 @@ def _codebook(table: HuffmanTable) -> dict[int, bitarray]:
 _WORDS_ABOVE = 1024
 
 
+#: Most entries of the table of symbol groups that :func:`_encode_words` builds.
+_GROUP_TABLE_MAX = 4096
+
+
+def _group(
+    symbols: NDArray[np.int64], table: HuffmanTable
+) -> tuple[NDArray[np.uint64], NDArray[np.int64]]:
+    """Code and length of each run of g consecutive symbols, then of the N mod g last ones.
+
+    The code of a group is the concatenation of its symbols' codes: for symbols a, b of
+    codes c_a, c_b and lengths l_a, l_b, (c_a << l_b) | c_b of length l_a + l_b, and so on.
+    g is the largest group (at most 4) whose code fits in 64 bits (g l_max <= 64) and whose
+    table of A^g entries (A = largest symbol + 1) stays small against the input (at most
+    :data:`_GROUP_TABLE_MAX` and N / 16): the packer then runs over N / g codes.
+    """
+    codes, lengths = canonical_codes(table)
+    alpha, longest = codes.size, len(table.count) - 1
+    g = 1
+    while (
+        g < 4
+        and (g + 1) * longest <= 64
+        and alpha ** (g + 1) <= min(_GROUP_TABLE_MAX, symbols.size // 16)
+    ):
+        g += 1
+    if g == 1:
+        return codes[symbols], lengths[symbols]
+    gc, gl = codes, lengths
+    shift = lengths.astype(np.uint64)
+    for _ in range(g - 1):  # index a A + b: the group's symbols in order
+        gc = ((gc[:, None] << shift[None, :]) | codes[None, :]).ravel()
+        gl = (gl[:, None] + lengths[None, :]).ravel()
+    head = symbols.size - symbols.size % g
+    rows = symbols[:head].reshape(-1, g)
+    gidx = rows[:, 0].copy()
+    for j in range(1, g):
+        gidx *= alpha
+        gidx += rows[:, j]
+    if head == symbols.size:
+        return gc[gidx], gl[gidx]
+    tail = symbols[head:]
+    return np.concatenate([gc[gidx], codes[tail]]), np.concatenate([gl[gidx], lengths[tail]])
+
+
 def _encode_words(symbols: NDArray[np.int64], table: HuffmanTable) -> tuple[bytes, int]:
     """Pack codes into big-endian 64-bit words without a per-symbol Python loop.
 
-    Code i (length l_i) starts at bit o_i = l_0 + ... + l_{i-1}: in word o_i // 64, after
-    r = o_i mod 64 used bits. Its top min(l_i, 64 - r) bits go there and the rest (codes are
-    at most 48 bits, so at most one word's worth) into the top of the next word. Codes occupy
-    disjoint bits, so OR is addition and ``np.add.reduceat`` merges each word's codes.
+    Consecutive symbols are first joined into groups of one code each (:func:`_group`).
+    Code i (length l_i <= 64) starts at bit o_i = l_0 + ... + l_{i-1}: in word o_i // 64,
+    after r = o_i mod 64 used bits. Its top min(l_i, 64 - r) bits go there and the rest (at
+    most one word's worth) into the top of the next word. Codes occupy disjoint bits, so OR
+    is addition and ``np.add.reduceat`` merges each word's codes.
     """
-    codes, lengths = canonical_codes(table)
-    ln = lengths[symbols]
-    cd = codes[symbols]
+    cd, ln = _group(symbols, table)
     end = np.cumsum(ln)
     nbits = int(end[-1])
     nwords = (nbits + 63) >> 6
@@ -280,7 +326,10 @@ def _encode_words(symbols: NDArray[np.int64], table: HuffmanTable) -> tuple[byte
     w = off >> 6
     over = ln - (64 - (off & 63))  # > 0: bits that spill into word w + 1
     part = (cd >> np.maximum(over, 0).astype(np.uint64)) << np.maximum(-over, 0).astype(np.uint64)
-    starts = np.flatnonzero(np.r_[True, w[1:] != w[:-1]])
+    first = np.empty(w.size, bool)  # the first code of each word (w never decreases)
+    first[0] = True
+    np.not_equal(w[1:], w[:-1], out=first[1:])
+    starts = np.flatnonzero(first)
     out[w[starts]] = np.add.reduceat(part, starts)
     spill = np.flatnonzero(over > 0)
     if spill.size:

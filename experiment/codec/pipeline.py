@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,20 +46,23 @@ from experiment.codec import geometric, units
 from experiment.codec import perceptual as pq
 from experiment.codec.bitstream import METHODS, Header, pack, written_version
 from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
-from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend, restore_trend
+from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend
 from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
+from experiment.codec.evaluation import ErrorStats, evaluate
 from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
 from experiment.codec.scene import (
     band_limit,
     log_range_db,
     scene_threshold_db,
     supra_threshold,
-    threshold_db,
 )
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
-from experiment.codec.threshold import DEFAULT_CURVE, load_curve
+from experiment.codec.threshold import DEFAULT_CURVE
 from experiment.errors import CodecError
+
+if TYPE_CHECKING:
+    from experiment.codec.spectra import TextureSpectra
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
 LOG_FLOOR_EPS = 16.0
@@ -251,30 +254,6 @@ class CompressionStats:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-@dataclass(frozen=True)
-class ErrorStats:
-    """Reconstruction error of a decoded texture against the original (see :func:`evaluate`).
-
-    ``error_basis`` is ``"ac"`` when the SNRs' signal is the AC part (the removed mean or
-    trend travels exactly, so it has no error) and ``"signal"`` with ``detrend="none"``.
-    """
-
-    snr_db: float | None
-    snr_in_band_db: float | None
-    max_abs_error: float
-    rms_error: float
-    perceptual_error_components: int | None
-    perceptual_error_energy: float | None
-    error_basis: str = "ac"  # "ac": on the signal less its removed trend; "signal": all of it
-
-    def as_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self)}  # flat: no deep copy
-        for key in ("snr_db", "snr_in_band_db"):
-            if d[key] is not None and not math.isfinite(d[key]):
-                d[key] = None  # exact reconstruction: infinite SNR, JSON has no inf
-        return d
-
-
 @dataclass(frozen=True, eq=False)
 class Encoded:
     """Result of :func:`encode`: the ``.vtc`` bytes and what the decoder will reproduce.
@@ -305,8 +284,12 @@ class Encoded:
         return _stats(self.params, h.n, h.k, self.stage.m, self.data, self.stage)
 
 
-def encode(texture: Texture, params: CodecParams) -> Encoded:
+def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None = None) -> Encoded:
     """Encode ``texture`` with ``params``; see the module docstring for the pipeline.
+
+    ``spectra`` (:class:`~experiment.codec.spectra.TextureSpectra` of this texture) supplies
+    the trend, the transform and the amplitude spectrum computed once for many encodings:
+    the same numbers, the same bytes.
 
     Returns
     -------
@@ -315,7 +298,8 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
         :func:`decode` reproduces bit for bit; ``.stats`` the honest sizes.
     """
     k = band_limit(texture, params)
-    trend = fit_trend(texture.values, params.detrend)
+    memo = spectra if spectra is not None and spectra.texture is texture else None
+    trend = memo.trend(params.detrend) if memo else fit_trend(texture.values, params.detrend)
     log_range: float | None = None
     if params.method == "perceptual":
         ac_texture = replace(texture, values=remove_trend(texture.values, trend))
@@ -323,14 +307,18 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
         # the step table is in the file; the (informative) name only for a non-default curve
         curve_name = "" if params.curve == DEFAULT_CURVE else params.curve
     else:
-        if trend.kind == "none":
+        if memo:
+            c = memo.spectrum(params.detrend, k)
+        elif trend.kind == "none":
             c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 (Texture)
         else:  # the AC part is a fresh array: transformed in place
             ac = remove_trend(texture.values, trend)
             c = _sfft.dct(ac, type=2, norm="ortho", overwrite_x=True)[:k]
         if not np.isfinite(c).all():
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
-        mask, curve_name, every, log_range = _stored_mask(texture, c, params)
+        thr_method = params.method.startswith("threshold")
+        db = memo.amplitude_db(params.detrend, k) if memo and thr_method else None
+        mask, curve_name, every, log_range = _stored_mask(texture, c, params, db)
         stage = _entropy_stage(c if every else c[mask], mask, params)
     header = _header(texture, params, k, stage, curve_name, trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
@@ -341,11 +329,12 @@ def encode(texture: Texture, params: CodecParams) -> Encoded:
 
 
 def _stored_mask(
-    texture: Texture, c: NDArray[np.float64], params: CodecParams
+    texture: Texture, c: NDArray[np.float64], params: CodecParams, db: NDArray | None = None
 ) -> tuple[NDArray[np.bool_], str, bool, float | None]:
     """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name,
     whether every component is (so that the caller need not gather them), and the log
-    quantizer's range R in dB (None without the log quantizer).
+    quantizer's range R in dB (None without the log quantizer). ``db``: the components'
+    amplitudes in dB, when the caller has them (:class:`~experiment.codec.spectra.TextureSpectra`).
 
     Threshold methods keep the supra-threshold components (and always the mean); log
     quantization also drops exact zeros, the round-off floor, which have no log level, and
@@ -358,7 +347,7 @@ def _stored_mask(
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
         thr = scene_threshold_db(texture, k, params) + params.shift_db
-        mask = supra_threshold(c, texture.n, thr)
+        mask = supra_threshold(c, texture.n, thr) if db is None else db >= thr
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)
@@ -592,70 +581,6 @@ def _stats(
         entropy_bound_bytes=bound,
         entropy_vs_bound=(payload + zbytes) / bound if bound > 0 else None,
     )
-
-
-def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None) -> ErrorStats:
-    """Error of the decoded texture against the original, on what is felt: the AC part.
-
-    With ``x`` the original, ``t`` the removed trend (step 0; stored exactly and added back,
-    so it carries no error) and ``r = x - t`` the AC part: SNR = 10 log10(sum r^2 /
-    sum (x - x')^2) over the whole signal (band limit included) and, ``snr_in_band_db``,
-    over the kept band only (the lossy stage alone, by Parseval in the DCT domain of r).
-    With ``detrend="none"`` r = x, the offset counting as signal (``error_basis`` says which).
-    The perceptual error counts the error components E_k = C_k - C'_k whose amplitude lies
-    above the detection threshold (b0 = 0) in the scene, and their energy sum E_k^2 / N
-    (mean square, in unit^2); None for a signal without a physical unit. For the perceptual
-    method, whose spectrum is that of the envelope-normalised signal, C'_k is the DCT of the
-    decoded AC part.
-    """
-    params = encoded.params
-    trend = encoded.trend
-    x = original.values
-    if decoded is not None:
-        xr = decoded.values
-    else:
-        xr = restore_trend(synthesize(encoded.spectrum, original.n, encoded.side), trend)
-    err = x - xr
-    ac = remove_trend(x, trend)
-    c = dctmod.dct(ac)
-    k = encoded.header.k
-    c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(remove_trend(xr, trend))[:k]
-    e_band = c[:k] - c_dec
-    # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
-    sig = float(np.sum(ac * ac))
-    noise = float(np.sum(err * err))
-    sig_band = float(np.sum(c[:k] * c[:k]))
-    noise_band = float(np.sum(e_band * e_band))
-    components, energy = _perceptual_error(original, e_band, params)
-    return ErrorStats(
-        snr_db=_snr(sig, noise),
-        snr_in_band_db=_snr(sig_band, noise_band),
-        max_abs_error=float(np.max(np.abs(err))),
-        rms_error=math.sqrt(noise / original.n),
-        perceptual_error_components=components,
-        perceptual_error_energy=energy,
-        error_basis="signal" if trend.kind == "none" else "ac",
-    )
-
-
-def _perceptual_error(
-    original: Texture, e_band: NDArray[np.float64], params: CodecParams
-) -> tuple[int | None, float | None]:
-    """Error components above the detection threshold, and their mean-square energy."""
-    if original.kind == "time" and original.unit not in units.PHYSICAL_UNITS:
-        return None, None  # no threshold in an unknown unit
-    thr = threshold_db(original, e_band.size, params, load_curve(params.curve))
-    above = supra_threshold(e_band, original.n, thr)
-    above[0] = False
-    return int(above.sum()), float(np.sum(e_band[above] ** 2) / original.n)
-
-
-def _snr(signal: float, noise: float) -> float | None:
-    if signal == 0.0:
-        return None if noise > 0 else math.inf
-    if noise == 0.0:
-        return math.inf
-    return 10.0 * math.log10(signal / noise)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -82,7 +83,7 @@ class Scorer:
             self._ref_support = self._support(self._ref_spectrum)
             self._ref_blocks = self._normalised_blocks(self._ref)
             self._ref_power = _db2pow(self._ref_spectrum)
-            self._ref_power_sum = np.sum(np.abs(self._ref_power), axis=1)
+            self._ref_power_sum = np.sum(np.abs(self._ref_power), axis=-1)
 
     def _resample(self, x: NDArray[Any]) -> NDArray[np.float64]:
         """:func:`experiment.codec.metrics.to_metric_rate` (its FIR is designed once)."""
@@ -94,15 +95,15 @@ class Scorer:
         its ``apply_along_axis``), its threshold once."""
         from vibromaf.signal.transform import compute_block_dct
 
-        blocks = self._builder.block_builder.divide(x)
+        blocks = self._blocks(x)
         return np.asarray(compute_block_dct(blocks)) - self._threshold  # each row's own DCT
 
     def _normalised_blocks(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """vibromaf's ``BlockBuilder.divide_and_normalize`` (its per-row mean and deviation
         along the rows: the same sums, ``tests/test_scorer.py`` compares them exactly)."""
-        blocks = self._builder.block_builder.divide(x)
-        means = np.mean(blocks, axis=1, keepdims=True)  # row by row, as np.mean of each row
-        stds = np.std(blocks, axis=1, keepdims=True)
+        blocks = self._blocks(x)
+        means = np.mean(blocks, axis=-1, keepdims=True)  # row by row, as np.mean of each row
+        stds = np.std(blocks, axis=-1, keepdims=True)
         return (blocks - means) / (stds + _EPS)
 
     @staticmethod
@@ -115,36 +116,74 @@ class Scorer:
     def score(self, decoded: Texture) -> metrics.Quality:
         """ST-SIM and SPQI of ``decoded`` (None where they cannot be computed or are not
         real numbers, as :func:`~experiment.codec.metrics.objective_quality`)."""
-        if self.reason:
-            return metrics.Quality(None, None, self.reason)
-        if decoded.n != self.original.n:
-            why = f"decoded signal has {decoded.n} samples, the original {self.original.n}"
-            return metrics.Quality(None, None, why)
-        dist = self._resample(decoded.values) / self._peak
-        if dist.size > self._ref.size:  # vibromaf truncates (never here: the sizes are equal)
-            dist = np.resize(dist, self._ref.shape)
-        if np.array_equal(dist, self._ref):
-            return metrics.Quality(1.0, 1.0)
-        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            spectrum = self._spectrum(dist)
-            return metrics.Quality(self._stsim(dist, spectrum), self._spqi(spectrum))
+        return self.score_many([decoded])[0]
 
-    def _stsim(self, dist: NDArray[np.float64], spectrum: NDArray[np.float64]) -> float | None:
+    def score_many(self, decoded: Sequence[Texture]) -> list[metrics.Quality]:
+        """:meth:`score` of each texture of ``decoded``, the metrics' arithmetic done for all
+        of them at once: each signal is resampled on its own, then the block transforms,
+        supports, similarities and SPQI terms run over a (signals x blocks x samples) array.
+        Every step is element by element or along a row of one block, in vibromaf's order,
+        so each score is the number :meth:`score` gives for that texture alone
+        (``tests/test_scorer.py`` compares them exactly); only the per-call overhead of
+        some thirty small array operations is shared."""
+        out: list[metrics.Quality | None] = [None] * len(decoded)
+        rows: list[int] = []
+        signals: list[NDArray[np.float64]] = []
+        for i, d in enumerate(decoded):
+            if self.reason:
+                out[i] = metrics.Quality(None, None, self.reason)
+                continue
+            if d.n != self.original.n:
+                why = f"decoded signal has {d.n} samples, the original {self.original.n}"
+                out[i] = metrics.Quality(None, None, why)
+                continue
+            dist = self._resample(d.values) / self._peak
+            if dist.size > self._ref.size:  # vibromaf truncates (never here: equal sizes)
+                dist = np.resize(dist, self._ref.shape)
+            if np.array_equal(dist, self._ref):
+                out[i] = metrics.Quality(1.0, 1.0)
+                continue
+            rows.append(i)
+            signals.append(dist)
+        if signals:
+            with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                dist = np.stack(signals)
+                spectrum = self._spectrum(dist)
+                stsim = self._stsim(dist, spectrum)
+                spqi = self._spqi(spectrum)
+            for j, i in enumerate(rows):
+                out[i] = metrics.Quality(stsim[j], spqi[j])
+        return [q for q in out if q is not None]
+
+    def _blocks(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """vibromaf's ``BlockBuilder.divide`` (cut off to whole blocks) of each row of ``x``."""
+        if x.ndim == 1:
+            return np.asarray(self._builder.block_builder.divide(x))
+        length = int(self._builder.block_builder.block_length)
+        whole = (x.shape[-1] // length) * length
+        return x[:, :whole].reshape(x.shape[0], -1, length)
+
+    def _stsim(
+        self, dist: NDArray[np.float64], spectrum: NDArray[np.float64]
+    ) -> list[float | None]:
         spectral = _sim(self._ref_support, self._support(spectrum))
-        blocks = self._normalised_blocks(dist)
-        temporal = _sim(self._ref_blocks, blocks)
-        value = pow(temporal, _STSIM_ETA) * pow(spectral, 1 - _STSIM_ETA)
-        if isinstance(value, complex):  # a temporal similarity below 0
-            return None
-        return value if math.isfinite(value) else None
+        temporal = _sim(self._ref_blocks, self._normalised_blocks(dist))
+        out: list[float | None] = []
+        for t, f in zip(temporal.tolist(), spectral.tolist(), strict=True):
+            value = pow(t, _STSIM_ETA) * pow(f, 1 - _STSIM_ETA)
+            if isinstance(value, complex):  # a temporal similarity below 0
+                out.append(None)
+            else:
+                out.append(value if math.isfinite(value) else None)
+        return out
 
-    def _spqi(self, spectrum: NDArray[np.float64]) -> float | None:
-        difference = np.sum(np.abs(self._ref_power - _db2pow(spectrum)), axis=1)
+    def _spqi(self, spectrum: NDArray[np.float64]) -> list[float | None]:
+        difference = np.sum(np.abs(self._ref_power - _db2pow(spectrum)), axis=-1)
         normalised = 10.0 * np.log10(difference / (self._ref_power_sum + _EPS))
         blocks = (1 - np.tanh(_SPQI_ETA * normalised - _SPQI_THRESHOLD)) / 2
-        value = float(np.mean(blocks))
-        return value if math.isfinite(value) else None
+        values = np.mean(blocks, axis=-1).tolist()
+        return [v if math.isfinite(v) else None for v in values]
 
 
 _THRESHOLDS: dict[int, NDArray[np.float64]] = {}
@@ -165,10 +204,10 @@ def _db2pow(decibel: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.power(10.0, decibel / 10.0)
 
 
-def _sim(reference: NDArray[np.float64], distorted: NDArray[np.float64]) -> float:
-    """vibromaf's ``STSIM.compute_sim``."""
-    return float(
-        np.mean(
-            np.sum(reference * distorted, axis=1) / (np.sum(np.power(reference, 2), axis=1) + _EPS)
-        )
+def _sim(reference: NDArray[np.float64], distorted: NDArray[np.float64]) -> NDArray[np.float64]:
+    """vibromaf's ``STSIM.compute_sim`` of each signal (the leading axis of ``distorted``)
+    against the reference's blocks."""
+    ratio = np.sum(reference * distorted, axis=-1) / (
+        np.sum(np.power(reference, 2), axis=-1) + _EPS
     )
+    return np.asarray(np.mean(ratio, axis=-1))

@@ -353,21 +353,36 @@ class _Built:
     entry: dict[str, Any]
     vtc: bytes
     heights: bytes  # the display table's, little-endian int16
+    # until scored (:func:`_score_batch`): the decoded texture, and the dicts its ST-SIM and
+    # SPQI go into (the entry's stats, the Stimulus's copy)
+    decoded: Any = None
+    velocity_mm_s: float = 0.0
+    stats: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def nbytes(self) -> int:
-        return len(self.vtc) + len(self.heights)
+        pending = self.decoded.values.nbytes if self.decoded is not None else 0
+        return len(self.vtc) + len(self.heights) + pending
 
 
 class _Shared:
     """What the stimuli of one :func:`prepare` share, computed once: each texture's digest
-    and, per texture and scene velocity, the reference half of the quality metrics
+    and forward transform (:class:`experiment.codec.spectra.TextureSpectra`) and, per
+    texture and scene velocity, the reference half of the quality metrics
     (:class:`experiment.codec.scorer.Scorer`)."""
 
     def __init__(self, protocol: Protocol, digests: Mapping[str, str] | None = None) -> None:
         self.protocol = protocol
         self._digests: dict[str, str] = dict(digests or {})
         self._scorers: dict[tuple[str, float], Any] = {}
+        self._spectra: dict[str, Any] = {}
+
+    def spectra(self, texture_id: str) -> Any:
+        if texture_id not in self._spectra:
+            from experiment.codec.spectra import TextureSpectra
+
+            self._spectra[texture_id] = TextureSpectra(self.protocol.load_texture(texture_id))
+        return self._spectra[texture_id]
 
     def digest(self, texture_id: str) -> str:
         if texture_id not in self._digests:
@@ -404,14 +419,15 @@ def table_of_parts(parts: tuple[Any, Any, Any], params: Any, sid: str) -> Any:
 def _build_entry(
     protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
 ) -> _Built:
-    """Encode and tabulate one stimulus; nothing is written."""
+    """Encode and tabulate one stimulus; nothing is written, and its quality metrics are
+    left to :func:`_score_batch` (the decoded texture travels in the result)."""
     from experiment.codec.decoder import decoded_from_parts
     from experiment.codec.pipeline import CodecParams, encode
 
     shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
     params = CodecParams(**kwargs)
     texture = protocol.load_texture(texture_id)
-    enc = encode(texture, params)
+    enc = encode(texture, params, shared.spectra(texture_id))
     # the file's parts as the encoder holds them: the header, the in-band spectrum and the
     # side information that decode_parts(enc.data) gives bit for bit (tests/test_decoder_parts;
     # tests/test_stimuli checks the cached tables against those of the decoded files), so
@@ -421,7 +437,7 @@ def _build_entry(
     if params.method != "none" and _scored():  # the decoded profile, for the quality metrics
         decoded = decoded_from_parts(*parts)
     table = table_of_parts(parts, params, sid)
-    stats = enc.stats.as_dict() | _quality(shared, texture_id, decoded, params)
+    stats = enc.stats.as_dict() | _unscored(params)
     heights = np.ascontiguousarray(table.heights, dtype="<i2").tobytes()
     from experiment import __version__
 
@@ -441,7 +457,26 @@ def _build_entry(
         "table": _table_head(table),  # its sample count is "n"; its size 2 n bytes
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
-    return _Built(sid, entry, enc.data, heights)
+    if decoded is None:
+        return _Built(sid, entry, enc.data, heights)
+    return _Built(sid, entry, enc.data, heights, decoded.texture, params.velocity_mm_s, [stats])
+
+
+def _score_batch(shared: _Shared, texture_ids: Mapping[str, str], built: list[_Built]) -> None:
+    """Fill in ST-SIM and SPQI of the built entries still unscored, those of one texture
+    and scene velocity in one :meth:`~experiment.codec.scorer.Scorer.score_many` call (the
+    numbers of :func:`experiment.codec.metrics.objective_quality` for each, computed
+    together)."""
+    groups: dict[tuple[str, float], list[_Built]] = {}
+    for b in built:
+        if b.decoded is not None:
+            groups.setdefault((texture_ids[b.sid], b.velocity_mm_s), []).append(b)
+    for (tex, velocity), group in groups.items():
+        scores = shared.scorer(tex, velocity).score_many([b.decoded for b in group])
+        for b, q in zip(group, scores, strict=True):
+            for d in b.stats:
+                d.update(q.as_dict())
+            b.decoded = None
 
 
 def _write_entries(cache: Path, built: list[_Built]) -> None:
@@ -475,16 +510,12 @@ def _scored() -> bool:
     return available()
 
 
-def _quality(shared: _Shared, texture_id: str, decoded: Any, params: Any) -> dict[str, Any]:
-    """ST-SIM and SPQI of the decoded stimulus (:class:`experiment.codec.decoder.Decoded`)
-    against its texture (None without the optional extra vibrotex[metrics], or where the
-    signal is too short to score): the numbers of
-    :func:`experiment.codec.metrics.objective_quality`, the texture's half of them computed
-    once per :func:`prepare` (:class:`experiment.codec.scorer.Scorer`)."""
-    if params.method == "none" or decoded is None:
-        # the uncompressed reference is its own texture: a score of 1 says nothing
-        return {"stsim": 1.0 if params.method == "none" else None, "spqi": None}
-    return shared.scorer(texture_id, params.velocity_mm_s).score(decoded.texture).as_dict()
+def _unscored(params: Any) -> dict[str, Any]:
+    """ST-SIM and SPQI before scoring: 1 and None for the uncompressed reference (its own
+    texture: a score of 1 says nothing), None for a variant until :func:`_score_batch`
+    scores it against its texture (and for good without the optional extra
+    vibrotex[metrics], or where the signal is too short to score)."""
+    return {"stsim": 1.0 if params.method == "none" else None, "spqi": None}
 
 
 def _json_default(o: Any) -> Any:
@@ -544,6 +575,12 @@ def prepare(
     out: dict[str, Stimulus] = {}
     pending: list[_Built] = []
     shared = _Shared(protocol, digests)
+    texture_of = {sid: tex for sid, (tex, _) in jobs.items()}
+
+    def flush(batch: list[_Built]) -> None:
+        _score_batch(shared, texture_of, batch)  # before writing: each entry whole
+        _write_entries(cache, batch)
+
     try:
         for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
             entry = _read_entry(cache, sid)
@@ -551,21 +588,26 @@ def prepare(
             if entry is None:
                 pending.append(_build_entry(protocol, sid, tex, kwargs, shared))
                 entry = pending[-1].entry
-                if len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES:
-                    batch, pending = pending, []
-                    _write_entries(cache, batch)
             vtc, table = _entry_paths(cache, sid)
-            out[sid] = Stimulus(sid, tex, dict(kwargs), dict(entry["stats"]), vtc, table, computed)
+            stats = dict(entry["stats"])
+            out[sid] = Stimulus(sid, tex, dict(kwargs), stats, vtc, table, computed)
+            if computed and pending[-1].decoded is not None:
+                pending[-1].stats.append(stats)  # scored with its batch
+            if pending and (
+                len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES
+            ):
+                batch, pending = pending, []
+                flush(batch)
             if progress is not None:
                 progress(i, len(jobs), sid)
     except BaseException:
         # keep what was built when a later stimulus fails; the first error is the one raised
         if pending:
             with contextlib.suppress(VibrotexError):
-                _write_entries(cache, pending)
+                flush(pending)
         raise
     if pending:
-        _write_entries(cache, pending)
+        flush(pending)
     return out
 
 

@@ -1,0 +1,95 @@
+"""An encoding handed a :class:`TextureSpectra` writes the same bytes as one that is not.
+
+Stimulus preparation computes each texture's trend, transform and amplitude spectrum once
+for the many levels and shifts a protocol encodes it at (issue 14); that is only right if the
+file, the in-band spectrum and the statistics are those of a plain :func:`encode`, for every
+method, quantizer, coder, band and detrend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from experiment.codec.pipeline import CodecParams, encode
+from experiment.codec.spectra import TextureSpectra
+from experiment.codec.textures import Texture, synthetic
+from tests.test_decoder_parts import METHODS, _params
+
+
+def _same(tex: Texture, params: CodecParams, memo: TextureSpectra) -> None:
+    plain, shared = encode(tex, params), encode(tex, params, memo)
+    assert shared.data == plain.data
+    assert shared.spectrum.tobytes() == plain.spectrum.tobytes()
+    assert shared.stats.as_dict() == plain.stats.as_dict()
+
+
+@pytest.mark.parametrize("name", ["wood", "sandpaper", "leather"])
+@pytest.mark.parametrize("band", [1000.0, None])
+def test_synthetic_textures_every_method_and_level(name: str, band: float | None) -> None:
+    tex = synthetic(name)
+    memo = TextureSpectra(tex)  # one memo for all of them, as in a protocol
+    for method in METHODS:
+        for level in (2, 8, 14):
+            for detrend in ("mean", "linear", "none"):
+                params = _params(method, level, band, "paper", "auto")
+                try:
+                    params = CodecParams(**(params.as_dict() | {"detrend": detrend}))
+                except Exception:  # a combination CodecParams refuses
+                    continue
+                _same(tex, params, memo)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(64, 4000),
+    method=st.sampled_from(METHODS),
+    levels=st.lists(st.integers(2, 64), min_size=1, max_size=4),
+    band=st.sampled_from([1000.0, 300.0, None]),
+    quantizer=st.sampled_from(["paper", "midtread"]),
+    entropy=st.sampled_from(["auto", "huffman", "rans", "fixed"]),
+    kind=st.sampled_from(["profile", "time"]),
+    detrend=st.sampled_from(["mean", "linear", "none"]),
+)
+def test_random_signals(seed, n, method, levels, band, quantizer, entropy, kind, detrend):
+    from experiment.errors import VibrotexError
+
+    rng = np.random.default_rng(seed)
+    x = np.cumsum(rng.standard_normal(n)) + 3.0 * rng.standard_normal()
+    tex = (
+        Texture(x, kind="profile", dx_um=0.5, unit="um")
+        if kind == "profile"
+        else Texture(x, kind="time", rate_hz=10000.0, unit="um")
+    )
+    memo = TextureSpectra(tex)
+    for level in levels:
+        try:
+            params = _params(method, level, band, quantizer, entropy)
+            params = CodecParams(**(params.as_dict() | {"detrend": detrend}))
+            encode(tex, params)
+        except VibrotexError:  # a combination the codec refuses is not this test's subject
+            continue
+        _same(tex, params, memo)
+
+
+def test_arrays_are_read_only_and_computed_once() -> None:
+    tex = synthetic("wood")
+    memo = TextureSpectra(tex)
+    c = memo.spectrum("mean", 500)
+    assert c.base is memo.spectrum("mean", 9).base  # one transform, sliced per band
+    with pytest.raises(ValueError):
+        c[0] = 1.0
+    db = memo.amplitude_db("mean", 500)
+    assert db is memo.amplitude_db("mean", 500)
+    with pytest.raises(ValueError):
+        db[0] = 1.0
+    assert memo.trend("linear") is memo.trend("linear")
+
+
+def test_a_memo_of_another_texture_is_ignored() -> None:
+    wood, sand = synthetic("wood"), synthetic("sandpaper")
+    params = CodecParams("linear", levels=14)
+    assert encode(sand, params, TextureSpectra(wood)).data == encode(sand, params).data
