@@ -93,3 +93,39 @@ def test_a_memo_of_another_texture_is_ignored() -> None:
     wood, sand = synthetic("wood"), synthetic("sandpaper")
     params = CodecParams("linear", levels=14)
     assert encode(sand, params, TextureSpectra(wood)).data == encode(sand, params).data
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), k=st.integers(1, 5000), density=st.floats(0.0, 1.0))
+def test_zero_map_memo_gives_the_plan_and_block_of_the_mask(seed, k, density):
+    from experiment.codec.streams import ZeroMapMemo, zeromap_block, zeromap_plan
+
+    rng = np.random.default_rng(seed)
+    mask = rng.random(k) < density
+    other = mask.copy()
+    other[rng.integers(k)] ^= True  # one position apart: another key
+    memo = ZeroMapMemo()
+    for m in (mask, other, mask.copy(), other):
+        plan = memo.plan(m)
+        want = zeromap_plan(m)
+        assert plan[:3] == want[:3]
+        assert (plan[3] is None) == (want[3] is None)
+        if want[3] is not None:
+            assert np.array_equal(plan[3], want[3])
+        assert memo.block(m, plan) == zeromap_block(m)
+
+
+def test_zero_map_memo_is_bounded_and_stays_exact() -> None:
+    from experiment.codec.streams import ZeroMapMemo
+
+    tex = synthetic("sandpaper")
+    params = [CodecParams("log", levels=level, skin_limit_hz=None) for level in (4, 8, 14)]
+    memo = TextureSpectra(tex)
+    memo.zeromaps = ZeroMapMemo(max_bytes=0)  # keeps nothing
+    for p in params:
+        assert encode(tex, p, memo).data == encode(tex, p).data
+    assert memo.zeromaps._bytes == 0 and not memo.zeromaps._plans
+    roomy = TextureSpectra(tex)
+    for p in params:
+        assert encode(tex, p, roomy).data == encode(tex, p).data
+    assert len(roomy.zeromaps._plans) == 1  # one mask for every level of log quantization

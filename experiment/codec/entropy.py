@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from experiment.codec import huffman
 from experiment.codec.streams import (
+    ZeroMapMemo,
     fixed_block,
     huffman_block,
     huffman_block_size,
@@ -355,6 +356,7 @@ def code_indices(
     zero_level: int | None = None,
     dominant_nonzero: bool = False,
     counts: NDArray[np.int64] | None = None,
+    zeromaps: ZeroMapMemo | None = None,
 ) -> Coded:
     """Code the stored indices ``idx`` (at the True positions of ``mask``) and their map.
 
@@ -373,6 +375,9 @@ def code_indices(
         ``fill`` and ``fill2`` candidates use them (only when every component is stored).
     counts : ndarray, optional
         ``bincount(idx, minlength=levels)``, when the caller has it.
+    zeromaps : ZeroMapMemo, optional
+        Where the zero map of ``mask`` (the ``plain`` candidate's) may already be, planned
+        and coded (:class:`experiment.codec.streams.ZeroMapMemo`).
 
     Returns
     -------
@@ -385,7 +390,8 @@ def code_indices(
         raise CodecError(f"unknown entropy coder {coder!r} (choose from {', '.join(CODERS)})")
     if counts is None:
         counts = np.bincount(idx, minlength=levels)
-    cands: list[_Candidate | None] = [_Candidate("plain", mask, idx, counts, zeromap_plan(mask))]
+    plan = zeromaps.plan(mask) if zeromaps is not None else zeromap_plan(mask)
+    cands: list[_Candidate | None] = [_Candidate("plain", mask, idx, counts, plan)]
     n = idx.size
     if coder != "fixed" and n:
         if zero_level is not None and 0 <= zero_level < levels:
@@ -426,7 +432,10 @@ def code_indices(
         r2 = c.zsize + len(c.prefix) + len(b2)
         if r2 < real:
             best, entropy, block, real = c, e2, b2, r2
-    zkind, zblock = zeromap_block(best.mask, best.zplan)
+    if zeromaps is not None and best.name == "plain":
+        zkind, zblock = zeromaps.block(best.mask, best.zplan)
+    else:
+        zkind, zblock = zeromap_block(best.mask, best.zplan)
     if len(zblock) != best.zsize:  # pragma: no cover - a sizing bug
         raise CodecError("internal error: zero-map size estimate differs from its block")
     return Coded(

@@ -319,7 +319,8 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
         thr_method = params.method.startswith("threshold")
         db = memo.amplitude_db(params.detrend, k) if memo and thr_method else None
         mask, curve_name, every, log_range = _stored_mask(texture, c, params, db)
-        stage = _entropy_stage(c if every else c[mask], mask, params)
+        zmemo = memo.zeromaps if memo else None
+        stage = _entropy_stage(c if every else c[mask], mask, params, zmemo)
     header = _header(texture, params, k, stage, curve_name, trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
@@ -399,7 +400,7 @@ class _Stage:
 
 
 def _entropy_stage(
-    values: NDArray[np.float64], mask: NDArray[np.bool_], params: CodecParams
+    values: NDArray[np.float64], mask: NDArray[np.bool_], params: CodecParams, zeromaps: Any = None
 ) -> _Stage:
     """Quantize the stored ``values`` and code them and their zero map (steps 4-5)."""
     qkind = params.quantizer_kind
@@ -415,7 +416,13 @@ def _entropy_stage(
         zero_level = -round(qp.base / qp.step)
     paper_fill = qkind == "paper" and qp.step > 0 and mask.size >= _FILL_MIN_SYMBOLS
     coded = code_indices(
-        idx, mask, levels, params.entropy, zero_level=zero_level, dominant_nonzero=paper_fill
+        idx,
+        mask,
+        levels,
+        params.entropy,
+        zero_level=zero_level,
+        dominant_nonzero=paper_fill,
+        zeromaps=zeromaps,
     )
     stored_idx = coded.idx
     return _Stage(

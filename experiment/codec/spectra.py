@@ -5,7 +5,9 @@ eighteen variants of one wood, sandpaper or leather profile). Steps 1-3 of the p
 (:mod:`experiment.codec.pipeline`) do not depend on the level: the removed trend
 (:func:`experiment.codec.detrend.fit_trend`), the orthonormal DCT-II of what remains, and,
 for the threshold methods, each component's peak amplitude in dB,
-20 log10(|C_k| w_k / 1 um) (eq. (2) of the paper, :func:`experiment.codec.dct.peak_amplitude`).
+20 log10(|C_k| w_k / 1 um) (eq. (2) of the paper, :func:`experiment.codec.dct.peak_amplitude`),
+and the zero map of a stored-positions mask that recurs from level to level
+(:class:`experiment.codec.streams.ZeroMapMemo`).
 :class:`TextureSpectra` computes each of them once, with the very calls that
 :func:`~experiment.codec.pipeline.encode` makes, and hands out read-only arrays: an
 encoding that uses it writes the same bytes as one that does not
@@ -20,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiment.codec.detrend import Trend, fit_trend, remove_trend
+from experiment.codec.streams import ZeroMapMemo
 
 if TYPE_CHECKING:
     from experiment.codec.textures import Texture
@@ -53,6 +56,9 @@ class TextureSpectra:
         self._trends: dict[str, Trend] = {}
         self._spectra: dict[str, NDArray[np.float64]] = {}
         self._db: dict[tuple[str, int], NDArray[np.float64]] = {}
+        #: the zero maps of the stored-positions masks met so far (the same at every level
+        #: of log quantization or of a threshold shift)
+        self.zeromaps = ZeroMapMemo()
 
     def trend(self, detrend: str) -> Trend:
         """:func:`~experiment.codec.detrend.fit_trend` of the texture's values."""

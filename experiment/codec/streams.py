@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 from bitarray import bitarray
@@ -47,6 +47,7 @@ __all__ = [
     "zeromap_block",
     "zeromap_size",
     "zeromap_plan",
+    "ZeroMapMemo",
     "huffman_block_size",
 ]
 
@@ -204,6 +205,50 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
         if size < best[1]:
             best = (kind, size, "huffman", marked)
     return best
+
+
+class ZeroMapMemo:
+    """Zero maps already planned and coded, by mask (:func:`zeromap_plan`,
+    :func:`zeromap_block`: pure functions of the mask, so a remembered one is the same).
+
+    The stored positions of a method that does not depend on the level (log quantization's
+    range, a threshold shift) are the same mask at every level of a protocol;
+    :class:`experiment.codec.spectra.TextureSpectra` keeps one memo per texture. Bounded:
+    plans and blocks beyond :attr:`max_bytes` are computed and not kept.
+    """
+
+    def __init__(self, max_bytes: int = 16 * 2**20) -> None:
+        self.max_bytes = max_bytes
+        self._plans: dict[bytes, tuple] = {}
+        self._blocks: dict[bytes, tuple[str, bytes]] = {}
+        self._bytes = 0
+
+    @staticmethod
+    def _key(mask: NDArray[np.bool_]) -> bytes:
+        return int(mask.size).to_bytes(8, "little") + np.packbits(mask).tobytes()
+
+    def plan(self, mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
+        key = self._key(mask)
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = zeromap_plan(mask)
+            marked = plan[3]
+            self._keep(self._plans, key, plan, 0 if marked is None else marked.nbytes)
+        return plan
+
+    def block(self, mask: NDArray[np.bool_], plan: tuple) -> tuple[str, bytes]:
+        key = self._key(mask)
+        block = self._blocks.get(key)
+        if block is None:
+            block = zeromap_block(mask, plan)
+            self._keep(self._blocks, key, block, len(block[1]))
+        return block
+
+    def _keep(self, memo: dict, key: bytes, value: Any, nbytes: int) -> None:
+        nbytes += len(key)
+        if self._bytes + nbytes <= self.max_bytes:
+            memo[key] = value
+            self._bytes += nbytes
 
 
 def _gaps(marked: NDArray[np.int64]) -> NDArray[np.int64]:
