@@ -314,7 +314,9 @@ MAX_CACHE_FILE_BYTES = 1 << 30
 MAX_ENTRY_JSON_BYTES = 1 << 20
 
 
-def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
+def _read_entry(
+    cache: Path, sid: str, paths: tuple[Path, Path] | None = None
+) -> dict[str, Any] | None:
     """The cache entry ``sid`` if its files are whole and ours, else None (built again).
 
     Each file is read as the analysis reads data files (:func:`experiment.fileio.read_bounded`:
@@ -322,7 +324,7 @@ def _read_entry(cache: Path, sid: str) -> dict[str, Any] | None:
     than the entry records, so a cache folder someone else can write cannot make a session
     read a FIFO, a device or a file elsewhere. The heights must match the SHA-256 the entry
     line records, and the ``.vtc`` its own."""
-    vtc, path = _entry_paths(cache, sid)
+    vtc, path = paths if paths is not None else _entry_paths(cache, sid)
     if not (path.is_file() and vtc.is_file()):
         return None
     try:
@@ -353,6 +355,7 @@ class _Built:
     entry: dict[str, Any]
     vtc: bytes
     heights: bytes  # the display table's, little-endian int16
+    paths: tuple[Path, Path] | None = None  # the .vtc and .stimulus (_entry_paths)
     # until scored (:func:`_score_batch`): the decoded texture, and the dicts its ST-SIM and
     # SPQI go into (the entry's stats, the Stimulus's copy)
     decoded: Any = None
@@ -459,7 +462,15 @@ def _build_entry(
     }
     if decoded is None:
         return _Built(sid, entry, enc.data, heights)
-    return _Built(sid, entry, enc.data, heights, decoded.texture, params.velocity_mm_s, [stats])
+    return _Built(
+        sid,
+        entry,
+        enc.data,
+        heights,
+        decoded=decoded.texture,
+        velocity_mm_s=params.velocity_mm_s,
+        stats=[stats],
+    )
 
 
 def _score_batch(shared: _Shared, texture_ids: Mapping[str, str], built: list[_Built]) -> None:
@@ -488,7 +499,7 @@ def _write_entries(cache: Path, built: list[_Built]) -> None:
     vtcs: list[tuple[Path, bytes]] = []
     entries: list[tuple[Path, bytes]] = []
     for b in built:
-        vtc, path = _entry_paths(cache, b.sid)
+        vtc, path = b.paths if b.paths is not None else _entry_paths(cache, b.sid)
         vtcs.append((vtc, b.vtc))
         entries.append((path, _entry_bytes(b.entry, b.heights)))
     try:
@@ -583,12 +594,13 @@ def prepare(
 
     try:
         for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
-            entry = _read_entry(cache, sid)
+            vtc, table = paths = _entry_paths(cache, sid)
+            entry = _read_entry(cache, sid, paths)
             computed = entry is None
             if entry is None:
                 pending.append(_build_entry(protocol, sid, tex, kwargs, shared))
+                pending[-1].paths = paths
                 entry = pending[-1].entry
-            vtc, table = _entry_paths(cache, sid)
             stats = dict(entry["stats"])
             out[sid] = Stimulus(sid, tex, dict(kwargs), stats, vtc, table, computed)
             if computed and pending[-1].decoded is not None:
