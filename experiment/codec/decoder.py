@@ -151,11 +151,14 @@ def synthesize(
 ) -> NDArray[np.float64]:
     """The N-sample signal of an in-band spectrum: inverse DCT zero-padded to N, times the
     perceptual quantizer's envelope gain where there is one."""
-    # zero-padded to N in the buffer that the inverse transform then overwrites: one N-sample
-    # array instead of two (fresh memory costs page faults)
-    values = np.zeros(n)
-    values[: spectrum.size] = spectrum
-    values = _sfft.idct(values, type=2, norm="ortho", overwrite_x=True)
+    if spectrum.size == n:  # the full band: nothing to pad, the transform's own output
+        values = _sfft.idct(np.asarray(spectrum, dtype=np.float64), type=2, norm="ortho")
+    else:
+        # zero-padded to N in the buffer that the inverse transform then overwrites: one
+        # N-sample array instead of two (fresh memory costs page faults)
+        values = np.zeros(n)
+        values[: spectrum.size] = spectrum
+        values = _sfft.idct(values, type=2, norm="ortho", overwrite_x=True)
     if side is not None and side.has_envelope:
         values *= pq.gain(side.gains, side.block, n)
     return values
