@@ -5,7 +5,8 @@ boolean mask and ``np.packbits`` (:func:`numpy_encode_mask`, written here), and 
 (:func:`numpy_encode_words`, codes added into 64-bit words with ``np.add.reduceat``), on 400 and
 20,000 quantization indices; decoding with bitarray's ``canonical_decode`` and ``decodetree``.
 :mod:`experiment.codec.huffman` uses bitarray below 1,024 symbols and the word packer above,
-as this comparison measured. All encoders must give the same bytes (checked on every run).
+as this comparison measured; its packer first joins runs of up to four symbols into one code
+where the code table allows (``codec``: :func:`experiment.codec.huffman.encode` itself). All encoders must give the same bytes (checked on every run).
 """
 
 from __future__ import annotations
@@ -132,9 +133,11 @@ def entropy_comparison(
         ref = bitarray_encode(idx, table)
         ref_bytes = ref.tobytes()
         total = int(huffman.code_lengths(idx, table).sum())
+        codec = huffman.encode(idx, table)
         checks = {
             "numpy_mask": numpy_encode_mask(idx, table),
             "numpy_words": numpy_encode_words(idx, table),
+            "codec": (codec.tobytes(), len(codec)),
         }
         for name, (data, nbits) in checks.items():
             if data != ref_bytes or nbits != len(ref):
@@ -151,18 +154,20 @@ def entropy_comparison(
                 "bitarray": lambda i=idx, t=table: bitarray_encode(i, t),
                 "numpy_mask": lambda i=idx, t=table: numpy_encode_mask(i, t),
                 "numpy_words": lambda i=idx, t=table: numpy_encode_words(i, t),
+                "codec": lambda i=idx, t=table: huffman.encode(i, t),
                 "canonical_decode": lambda r=ref, t=table, m=n: huffman.decode(r, t, m),
                 "decodetree": lambda r=ref, t=table: decodetree_decode(r, t),
             },
             **timing,
         )
-        t_build, t_ba, t_mask, t_words, t_dec, t_tree = (
+        t_build, t_ba, t_mask, t_words, t_codec, t_dec, t_tree = (
             enc.timing(k)
             for k in (
                 "build_table",
                 "bitarray",
                 "numpy_mask",
                 "numpy_words",
+                "codec",
                 "canonical_decode",
                 "decodetree",
             )
@@ -184,6 +189,8 @@ def entropy_comparison(
                 "numpy_mask_encode_min_s": t_mask.min_s,
                 "numpy_words_encode_s": t_words.median_s,
                 "numpy_words_encode_min_s": t_words.min_s,
+                "codec_encode_s": t_codec.median_s,
+                "codec_encode_min_s": t_codec.min_s,
                 "bitarray_decode_s": t_dec.median_s,
                 "bitarray_decodetree_decode_s": t_tree.median_s,
                 "decodetree_vs_canonical_decode": enc.ratio(["decodetree"], ["canonical_decode"])[
@@ -191,6 +198,7 @@ def entropy_comparison(
                 ],
                 "numpy_mask_vs_bitarray": enc.ratio(["numpy_mask"], ["bitarray"])[0],
                 "numpy_words_vs_bitarray": enc.ratio(["numpy_words"], ["bitarray"])[0],
+                "codec_vs_bitarray": enc.ratio(["codec"], ["bitarray"])[0],
             }
         )
     return rows

@@ -426,10 +426,12 @@ def _entropy_section(result: dict[str, Any]) -> list[str]:
             _us(r["bitarray_encode_s"]),
             _us(r["numpy_mask_encode_s"]),
             _us(r["numpy_words_encode_s"]),
+            _us(r.get("codec_encode_s")),
             _us(r["bitarray_decode_s"]),
             _us(r["bitarray_decodetree_decode_s"]),
             fmt(r["numpy_mask_vs_bitarray"], ".2f"),
             fmt(r["numpy_words_vs_bitarray"], ".2f"),
+            fmt(r.get("codec_vs_bitarray"), ".2f"),
         ]
         for r in result["entropy_coder"]
     ]
@@ -443,10 +445,12 @@ def _entropy_section(result: dict[str, Any]) -> list[str]:
                 "bitarray enc µs",
                 "numpy mask µs",
                 "numpy words µs",
+                "codec µs",
                 "canonical_decode µs",
                 "decodetree µs",
                 "mask / bitarray",
                 "words / bitarray",
+                "codec / bitarray",
             ],
             rows,
         )

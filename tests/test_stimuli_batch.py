@@ -66,7 +66,7 @@ def test_scores_do_not_depend_on_the_batch(demo, tmp_path, monkeypatch):
     split = stimuli.prepare(demo, None, tmp_path / "split")
     assert {k: s.stats for k, s in split.items()} == {k: s.stats for k, s in whole.items()}
     scored = 0
-    for sid, s in split.items():
+    for s in split.values():
         line = s.table_path.read_bytes().split(b"\n", 2)[1]
         assert json.loads(line)["stats"] == json.loads(json.dumps(s.stats))
         scored += s.stats["stsim"] is not None and s.params["method"] != "none"
