@@ -28,7 +28,8 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
     ``methods`` (the threshold methods with this b0).
     """
     from experiment.codec import dct
-    from experiment.codec.pipeline import CodecParams, band_limit, supra_threshold, threshold_db
+    from experiment.codec.pipeline import CodecParams, band_limit
+    from experiment.codec.scene import supra_threshold, threshold_db
     from experiment.codec.threshold import load_curve
 
     rows: dict[tuple[str, str, float], dict[str, Any]] = {}
