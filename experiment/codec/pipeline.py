@@ -314,19 +314,33 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
         else:  # the AC part is a fresh array: transformed in place
             ac = remove_trend(texture.values, trend)
             c = _sfft.dct(ac, type=2, norm="ortho", overwrite_x=True)[:k]
-        if not np.isfinite(c).all():
+        finite = lambda: bool(np.isfinite(c).all())  # noqa: E731
+        if not (memo.derived(("finite", params.detrend, k), finite) if memo else finite()):
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
         thr_method = params.method.startswith("threshold")
         db = memo.amplitude_db(params.detrend, k) if memo and thr_method else None
-        mask, curve_name, every, log_range = _stored_mask(texture, c, params, db)
+        if memo and params.method == "log":  # the same stored components at every L
+            key = ("log", params.detrend, k, params.log_range_db)
+            mask, curve_name, every, log_range, stored = memo.derived(
+                key, lambda: _stored(texture, c, params)
+            )
+            mask = mask.copy()
+        else:
+            mask, curve_name, every, log_range, stored = _stored(texture, c, params, db)
         zmemo = memo.zeromaps if memo else None
-        stage = _entropy_stage(c if every else c[mask], mask, params, zmemo)
+        stage = _entropy_stage(stored, mask, params, zmemo)
     header = _header(texture, params, k, stage, curve_name, trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
     return Encoded(
         data=data, header=header, params=params, side=stage.side, stage=stage, trend=trend
     )
+
+
+def _stored(texture: Texture, c: NDArray[np.float64], params: CodecParams, db: Any = None) -> tuple:
+    """:func:`_stored_mask`'s four results and the stored components themselves."""
+    mask, curve_name, every, log_range = _stored_mask(texture, c, params, db)
+    return mask, curve_name, every, log_range, c if every else c[mask]
 
 
 def _stored_mask(

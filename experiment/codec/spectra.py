@@ -16,7 +16,8 @@ encoding that uses it writes the same bytes as one that does not
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,6 +60,20 @@ class TextureSpectra:
         #: the zero maps of the stored-positions masks met so far (the same at every level
         #: of log quantization or of a threshold shift)
         self.zeromaps = ZeroMapMemo()
+        self._derived: dict[tuple, Any] = {}
+
+    def derived(self, key: tuple, compute: Callable[[], Any]) -> Any:
+        """``compute()``, remembered under ``key``: what an encoding derives from the
+        spectrum alone (for log quantization the stored components, the same at every L;
+        the caller names in the key everything else it depends on). Arrays in it are made
+        read-only."""
+        if key not in self._derived:
+            value = compute()
+            for part in value if isinstance(value, tuple) else (value,):
+                if isinstance(part, np.ndarray):
+                    part.setflags(write=False)
+            self._derived[key] = value
+        return self._derived[key]
 
     def trend(self, detrend: str) -> Trend:
         """:func:`~experiment.codec.detrend.fit_trend` of the texture's values."""
