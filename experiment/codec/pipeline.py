@@ -288,8 +288,9 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
     """Encode ``texture`` with ``params``; see the module docstring for the pipeline.
 
     ``spectra`` (:class:`~experiment.codec.spectra.TextureSpectra` of this texture) supplies
-    the trend, the transform and the amplitude spectrum computed once for many encodings:
-    the same numbers, the same bytes.
+    what does not depend on the level, computed once for many encodings: the trend, the
+    transform, the amplitude spectrum, recurring zero maps and log quantization's stored
+    components. The same numbers, the same bytes.
 
     Returns
     -------
@@ -314,8 +315,10 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
         else:  # the AC part is a fresh array: transformed in place
             ac = remove_trend(texture.values, trend)
             c = _sfft.dct(ac, type=2, norm="ortho", overwrite_x=True)[:k]
-        finite = lambda: bool(np.isfinite(c).all())  # noqa: E731
-        if not (memo.derived(("finite", params.detrend, k), finite) if memo else finite()):
+        finite = (
+            memo.derived(("finite", params.detrend, k), lambda: _finite(c)) if memo else _finite(c)
+        )
+        if not finite:
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
         thr_method = params.method.startswith("threshold")
         db = memo.amplitude_db(params.detrend, k) if memo and thr_method else None
@@ -335,6 +338,10 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
     return Encoded(
         data=data, header=header, params=params, side=stage.side, stage=stage, trend=trend
     )
+
+
+def _finite(c: NDArray[np.float64]) -> bool:
+    return bool(np.isfinite(c).all())
 
 
 def _stored(texture: Texture, c: NDArray[np.float64], params: CodecParams, db: Any = None) -> tuple:

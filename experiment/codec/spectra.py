@@ -1,13 +1,13 @@
 """The forward analysis of one texture, computed once for the many encodings of it.
 
-A protocol encodes each texture at many levels and shifts (Okamoto & Yamada 2013, sec. 4:
+A protocol encodes each texture at many levels and shifts (each shipped paper protocol:
 eighteen variants of one wood, sandpaper or leather profile). Steps 1-3 of the pipeline
 (:mod:`experiment.codec.pipeline`) do not depend on the level: the removed trend
 (:func:`experiment.codec.detrend.fit_trend`), the orthonormal DCT-II of what remains, and,
 for the threshold methods, each component's peak amplitude in dB,
 20 log10(|C_k| w_k / 1 um) (eq. (2) of the paper, :func:`experiment.codec.dct.peak_amplitude`),
 and the zero map of a stored-positions mask that recurs from level to level
-(:class:`experiment.codec.streams.ZeroMapMemo`).
+(:class:`experiment.codec.streams.ZeroMapMemo`), as do log quantization's stored components.
 :class:`TextureSpectra` computes each of them once, with the very calls that
 :func:`~experiment.codec.pipeline.encode` makes, and hands out read-only arrays: an
 encoding that uses it writes the same bytes as one that does not
@@ -37,7 +37,8 @@ def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 class TextureSpectra:
-    """Trend, spectrum and amplitude spectrum of ``texture``, each computed on first use.
+    """Trend, spectrum, amplitude spectrum and recurring zero maps of ``texture``, each
+    computed on first use.
 
     Parameters
     ----------
@@ -47,9 +48,10 @@ class TextureSpectra:
 
     Notes
     -----
-    Memory: one N-sample spectrum per detrend kind in use and one K-sample amplitude
-    spectrum per (detrend, band) pair, for the lifetime of the object (one
-    :func:`experiment.session.stimuli.prepare`).
+    Memory, for the lifetime of the object (one :func:`experiment.session.stimuli.prepare`):
+    one N-sample spectrum per detrend kind in use, one K-sample amplitude spectrum per
+    (detrend, band) pair and the stored components of each log quantization's (detrend,
+    band, range), and zero maps up to :class:`~experiment.codec.streams.ZeroMapMemo`'s bound.
     """
 
     def __init__(self, texture: Texture) -> None:
