@@ -1,9 +1,11 @@
-"""An encoding handed a :class:`TextureSpectra` writes the same bytes as one that is not.
+"""An encoding handed a shared :class:`TextureSpectra` writes the same bytes as one that is not.
 
-Stimulus preparation computes each texture's trend, transform and amplitude spectrum once
-for the many levels and shifts a protocol encodes it at (issue 14); that is only right if the
-file, the in-band spectrum and the statistics are those of a plain :func:`encode`, for every
-method, quantizer, coder, band and detrend.
+Stimulus preparation computes each texture's trend, transform, amplitude spectrum, log
+stage and recurring zero maps once for the many levels and shifts a protocol encodes it at
+(issue 14); that is only right if the file, the in-band spectrum and the statistics are
+those of a plain :func:`encode` (which makes a one-off :class:`TextureSpectra` of its own and
+keeps no zero maps), for every method, quantizer, coder, band and detrend, whatever was
+encoded with the shared one before.
 """
 
 from __future__ import annotations

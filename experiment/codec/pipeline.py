@@ -35,18 +35,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import fft as _sfft
 
 from experiment.codec import dct as dctmod
 from experiment.codec import geometric, units
 from experiment.codec import perceptual as pq
 from experiment.codec.bitstream import METHODS, Header, pack, written_version
 from experiment.codec.decoder import Decoded, decode, spectrum_of, synthesize
-from experiment.codec.detrend import DETRENDS, Trend, fit_trend, remove_trend
+from experiment.codec.detrend import DETRENDS, Trend, remove_trend
 from experiment.codec.entropy import CODERS, code_indices, stream_entropy_bits
 from experiment.codec.evaluation import ErrorStats, evaluate
 from experiment.codec.quantize import QuantParams, dequantize, quantize, within_log_range
@@ -54,15 +53,12 @@ from experiment.codec.scene import (
     band_limit,
     log_range_db,
     scene_threshold_db,
-    supra_threshold,
 )
+from experiment.codec.spectra import TextureSpectra
 from experiment.codec.streams import zeromap_block
 from experiment.codec.textures import Texture
 from experiment.codec.threshold import DEFAULT_CURVE
 from experiment.errors import CodecError
-
-if TYPE_CHECKING:
-    from experiment.codec.spectra import TextureSpectra
 
 #: Components below LOG_FLOOR_EPS * eps * ||C||_2 are round-off, zeroed before log quantization.
 LOG_FLOOR_EPS = 16.0
@@ -287,10 +283,11 @@ class Encoded:
 def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None = None) -> Encoded:
     """Encode ``texture`` with ``params``; see the module docstring for the pipeline.
 
-    ``spectra`` (:class:`~experiment.codec.spectra.TextureSpectra` of this texture) supplies
-    what does not depend on the level, computed once for many encodings: the trend, the
-    transform, the amplitude spectrum, recurring zero maps and log quantization's stored
-    components. The same numbers, the same bytes.
+    Steps 0-3 go through a :class:`~experiment.codec.spectra.TextureSpectra`: ``spectra``,
+    one of this texture shared by many encodings (what does not depend on the level is then
+    computed once: the trend, the transform, the amplitude spectrum, log quantization's
+    stored components and recurring zero maps), or else a one-off. The same numbers, the
+    same bytes.
 
     Returns
     -------
@@ -299,8 +296,9 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
         :func:`decode` reproduces bit for bit; ``.stats`` the honest sizes.
     """
     k = band_limit(texture, params)
-    memo = spectra if spectra is not None and spectra.texture is texture else None
-    trend = memo.trend(params.detrend) if memo else fit_trend(texture.values, params.detrend)
+    shared = spectra is not None and spectra.texture is texture
+    memo = spectra if spectra is not None and shared else TextureSpectra(texture)  # or a one-off
+    trend = memo.trend(params.detrend)
     log_range: float | None = None
     if params.method == "perceptual":
         ac_texture = replace(texture, values=remove_trend(texture.values, trend))
@@ -308,30 +306,24 @@ def encode(texture: Texture, params: CodecParams, spectra: TextureSpectra | None
         # the step table is in the file; the (informative) name only for a non-default curve
         curve_name = "" if params.curve == DEFAULT_CURVE else params.curve
     else:
-        if memo:
-            c = memo.spectrum(params.detrend, k)
-        elif trend.kind == "none":
-            c = _sfft.dct(texture.values, type=2, norm="ortho")[:k]  # float64 (Texture)
-        else:  # the AC part is a fresh array: transformed in place
-            ac = remove_trend(texture.values, trend)
-            c = _sfft.dct(ac, type=2, norm="ortho", overwrite_x=True)[:k]
-        finite = (
-            memo.derived(("finite", params.detrend, k), lambda: _finite(c)) if memo else _finite(c)
-        )
-        if not finite:
+        c = memo.spectrum(params.detrend, k)
+        if not memo.derived(("finite", params.detrend, k), lambda: _finite(c)):
             raise CodecError("spectrum overflows float64 (input magnitude too large)")
-        thr_method = params.method.startswith("threshold")
-        db = memo.amplitude_db(params.detrend, k) if memo and thr_method else None
-        if memo and params.method == "log":  # the same stored components at every L
+        if params.method == "log":  # the same stored components at every L
             key = ("log", params.detrend, k, params.log_range_db)
             mask, curve_name, every, log_range, stored = memo.derived(
                 key, lambda: _stored(texture, c, params)
             )
             mask = mask.copy()
         else:
+            db = (
+                memo.amplitude_db(params.detrend, k)
+                if params.method.startswith("threshold")
+                else None
+            )
             mask, curve_name, every, log_range, stored = _stored(texture, c, params, db)
-        zmemo = memo.zeromaps if memo else None
-        stage = _entropy_stage(stored, mask, params, zmemo)
+        # a one-off memo keeps no zero maps: no other encoding would ask for them
+        stage = _entropy_stage(stored, mask, params, memo.zeromaps if shared else None)
     header = _header(texture, params, k, stage, curve_name, trend, log_range)
     side = stage.side.to_bytes() if stage.side is not None else b""
     data = pack(header, stage.zblock, stage.sym_block, side)
@@ -356,7 +348,8 @@ def _stored_mask(
     """Steps 3-4 of the pipeline: which in-band components are stored, the curve's name,
     whether every component is (so that the caller need not gather them), and the log
     quantizer's range R in dB (None without the log quantizer). ``db``: the components'
-    amplitudes in dB, when the caller has them (:class:`~experiment.codec.spectra.TextureSpectra`).
+    amplitudes in dB (:meth:`~experiment.codec.spectra.TextureSpectra.amplitude_db`), which
+    the threshold methods need.
 
     Threshold methods keep the supra-threshold components (and always the mean); log
     quantization also drops exact zeros, the round-off floor, which have no log level, and
@@ -369,7 +362,8 @@ def _stored_mask(
         curve_name = params.curve
         assert params.shift_db is not None  # CodecParams requires b0 for threshold methods
         thr = scene_threshold_db(texture, k, params) + params.shift_db
-        mask = supra_threshold(c, texture.n, thr) if db is None else db >= thr
+        assert db is not None and db.size == c.size  # the caller's amplitude_db(detrend, K)
+        mask = db >= thr  # supra_threshold(c, N, thr), from the amplitudes already in dB
         mask[0] = True  # the mean is not a vibration: never truncated
     else:
         mask = np.ones(k, dtype=bool)

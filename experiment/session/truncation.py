@@ -2,7 +2,7 @@
 
 Threshold truncation (Okamoto & Yamada 2013, Sec. 3.4) keeps the DCT components whose peak
 amplitude reaches the detection-threshold curve shifted by b0 dB, 20 log10(A_k / 1 um) >=
-T(f_k) + b0 (:func:`experiment.codec.pipeline.supra_threshold`, in the scene of the condition:
+T(f_k) + b0 (:func:`experiment.codec.scene.supra_threshold`, in the scene of the condition:
 velocity or velocity range, band limit). Whether a protocol's b0 grid spans the interesting
 range depends on the curve: with a curve that is too high, every b0 deletes nearly everything;
 too low, nothing. :func:`truncation_table` counts, for every texture, curve and b0 of a
