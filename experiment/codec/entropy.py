@@ -40,6 +40,7 @@ from experiment.codec.streams import (
     ZeroMapMemo,
     fixed_block,
     huffman_block,
+    huffman_block_lower_bound,
     huffman_block_size,
     zeromap_block,
     zeromap_plan,
@@ -134,27 +135,10 @@ def _estimates(
         best = min((v[0] for v in out.values()), default=math.inf)
         if coder == "huffman" or (
             n / 8.0 < best
-            and _huffman_lower_bound(counts, n, alphabet, h0_bits) - best <= _margin(best)
+            and huffman_block_lower_bound(counts, n, alphabet, h0_bits) - best <= _margin(best)
         ):
             out["huffman"] = (float(huffman_size_of_counts(counts, alphabet)), None)
     return out
-
-
-def _huffman_lower_bound(
-    counts: NDArray[np.int64], n: int, alphabet: int, h0_bits: float | None = None
-) -> float:
-    """Bytes a Huffman block of symbols with histogram ``counts`` takes at least: its table
-    with the longest code at least ceil(log2 A) bits, and at least max(n, n H0) code bits
-    (Shannon's bound; one bit a symbol; ``h0_bits`` = n H0 when the caller has it). A lower
-    bound only decides what need not be sized."""
-    from experiment.codec.rans import entropy_bits
-
-    used = int(np.count_nonzero(counts))
-    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    longest = max(1, (used - 1).bit_length())
-    h0 = entropy_bits(counts) if h0_bits is None else h0_bits
-    bits = max(float(n), h0 * (1.0 - 1e-9))
-    return 1 + 1 + 4 * longest + width * used + 8 + math.ceil(bits / 8.0)
 
 
 def _refine(symbols: NDArray[np.int64], est: dict[str, tuple[float, Any]]) -> None:
@@ -302,6 +286,34 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
     )
 
 
+def _fill2_loses(
+    cands: list[_Candidate | None],
+    counts: NDArray[np.int64],
+    first: int,
+    second: int,
+    levels: int,
+    coder: str,
+) -> bool:
+    """True if the ``fill2`` candidate cannot be chosen, known before it is built: under
+    Huffman coding every size is exact, and its selector (one bit an unlisted position) and
+    its symbols' lower bound already reach the exact size of a candidate before it (which a
+    tie leaves chosen). Under ``auto`` it is always built (rANS sizes are estimates)."""
+    if coder != "huffman":
+        return False
+    unlisted = int(counts[first] + counts[second])
+    rest = counts.copy()
+    rest[[first, second]] = 0
+    m = int(counts.sum()) - unlisted
+    bound = (unlisted + 7) // 8 + (huffman_block_lower_bound(rest, m, levels) if m else 0.0)
+    for c in cands:
+        if c is None:
+            continue
+        size = huffman_size_of_counts(c.counts, levels) if c.symbols.size else 0
+        if c.zsize + len(c.prefix) + size <= bound:
+            return True
+    return False
+
+
 def _lower_bound(c: _Candidate, alphabet: int) -> float:
     """Bytes a candidate costs at least: its zero map and selector, and its symbols at the
     zeroth-order bound."""
@@ -316,7 +328,8 @@ def size_floor(idx: NDArray[np.int64], levels: int, zero_level: int | None = Non
 
     Per candidate (every index; and, where ``zero_level`` holds half of them, the others
     with a zero map counted as free), the least of the fixed-length size (exact), the
-    Huffman block's lower bound (:func:`_huffman_lower_bound`) and the rANS block's: its
+    Huffman block's lower bound
+    (:func:`~experiment.codec.streams.huffman_block_lower_bound`) and the rANS block's: its
     estimate less 16 bytes (the block's symbol list and table are exact in the estimate;
     the payload, at least the symbols' information content sum -log2 q >= N H0 less the
     coder's 64-bit state, is at most three words below it). ``inf`` for a longer stream.
@@ -342,7 +355,7 @@ def size_floor(idx: NDArray[np.int64], levels: int, zero_level: int | None = Non
         if m == 0:
             return 0.0
         est, h0 = rans.estimate_size_and_bound(c)
-        huff = _huffman_lower_bound(c, m, levels, h0)
+        huff = huffman_block_lower_bound(c, m, levels, h0)
         floor = min(floor, float(fixed_size(m, levels)), huff, est - 16.0)
     return floor
 
@@ -405,7 +418,11 @@ def code_indices(
             second = int(np.argmax(rest))
             if top >= _FILL_SHARE * n:
                 cands.append(_fill(idx, mask, counts, first, zero_value=False))
-            if top + counts[second] >= _FILL2_SHARE * n and counts[second] > 0:
+            if (
+                top + counts[second] >= _FILL2_SHARE * n
+                and counts[second] > 0
+                and not _fill2_loses(cands, counts, first, second, levels, coder)
+            ):
                 cands.append(_fill2(idx, mask, counts, first, second))
     sized: list[list[Any]] = []  # [estimated bytes, candidate, its estimates]
     for c in cands:

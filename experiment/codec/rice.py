@@ -93,7 +93,10 @@ def read_rice_block(buf: memoryview | bytes, count: int, limit: int) -> NDArray[
     last = int(zeros[count - 1])
     if bits[last + 1 :].any() or ubytes != (last + 1 + 7) // 8:
         raise CodecError("Rice zero map: padding bits set after the run lengths")
-    q = np.diff(zeros[:count], prepend=-1) - 1
+    q = np.empty(count, dtype=np.int64)  # the unary parts: zeros[i] - zeros[i - 1] - 1
+    q[0] = zeros[0]
+    np.subtract(zeros[1:count], zeros[: count - 1], out=q[1:])
+    q[1:] -= 1
     rbytes = (count * r + 7) // 8
     if body.size != ubytes + rbytes:
         raise CodecError(
@@ -104,8 +107,11 @@ def read_rice_block(buf: memoryview | bytes, count: int, limit: int) -> NDArray[
         rbits = np.unpackbits(body[ubytes:])
         if rbits[count * r :].any():
             raise CodecError("Rice zero map: padding bits set after the remainders")
-        weights = np.left_shift(1, np.arange(r - 1, -1, -1, dtype=np.int64))
-        rem = rbits[: count * r].reshape(count, r).astype(np.int64) @ weights
+        rows = rbits[: count * r].reshape(count, r)
+        rem = rows[:, 0].astype(np.int64)  # most significant bit first, as written
+        for j in range(1, r):
+            rem <<= 1
+            rem |= rows[:, j]
         if np.any(q >= (limit >> r) + 1):
             raise CodecError("Rice zero map: a run length past K")
         g = (q << r) | rem

@@ -49,6 +49,7 @@ __all__ = [
     "zeromap_plan",
     "ZeroMapMemo",
     "huffman_block_size",
+    "huffman_block_lower_bound",
 ]
 
 
@@ -180,7 +181,8 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
     """(kind, exact size in bytes, form "list", "huffman" or "rice", marked positions) of the
     smallest zero map of ``mask``; the run lengths' Huffman and Rice sizes come from their
     histogram and sums (:mod:`experiment.codec.rice`), so nothing is packed. A run-length code costs at least one bit a run plus its table, so
-    it is only sized when that lower bound beats the best so far."""
+    it is only sized when that lower bound beats the best so far (for the Huffman form,
+    :func:`huffman_block_lower_bound`: its table and the gaps' zeroth-order entropy)."""
     if mask.all():
         return "none", 0, "", None
     k = mask.size
@@ -201,7 +203,10 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
             best = (kind, size, "rice", marked)
         if (count + 7) // 8 + 16 >= best[1]:
             continue
-        size = 1 + huffman_block_size(np.bincount(gaps), k)
+        hist = np.bincount(gaps)
+        if 1 + huffman_block_lower_bound(hist, count, k) >= best[1]:
+            continue  # its table and the gaps' entropy alone cannot beat the best
+        size = 1 + huffman_block_size(hist, k)
         if size < best[1]:
             best = (kind, size, "huffman", marked)
     return best
@@ -277,6 +282,24 @@ def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
     nbits, longest = huffman.cost_of(freq if isinstance(freq, list) else freq.tolist())
     width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
     return 1 + 1 + 4 * longest + width * len(freq) + 8 + (nbits + 7) // 8
+
+
+def huffman_block_lower_bound(
+    counts: NDArray[np.int64], n: int, alphabet: int, h0_bits: float | None = None
+) -> float:
+    """Bytes a :func:`huffman_block` of ``n`` symbols with histogram ``counts`` takes at
+    least (:func:`huffman_block_size` is exact; this is cheaper and only decides what need
+    not be sized): its table with the longest code at least ceil(log2 A) bits for A used
+    symbols, and at least max(n, n H0) code bits, one bit a symbol and Shannon's bound
+    (``h0_bits`` = n H0 where the caller has it)."""
+    from experiment.codec.rans import entropy_bits
+
+    used = int(np.count_nonzero(counts))
+    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+    longest = max(1, (used - 1).bit_length())
+    h0 = entropy_bits(counts) if h0_bits is None else h0_bits
+    bits = max(float(n), h0 * (1.0 - 1e-9))
+    return 1 + 1 + 4 * longest + width * used + 8 + math.ceil(bits / 8.0)
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
