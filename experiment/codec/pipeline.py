@@ -430,6 +430,7 @@ def _entropy_stage(
     if qkind == "midtread" and qp.step > 0 and 0 <= -round(qp.base / qp.step) < levels:
         zero_level = -round(qp.base / qp.step)
     paper_fill = qkind == "paper" and qp.step > 0 and mask.size >= _FILL_MIN_SYMBOLS
+    counts = np.bincount(idx, minlength=levels)  # for the coder and the entropy bound
     coded = code_indices(
         idx,
         mask,
@@ -437,6 +438,7 @@ def _entropy_stage(
         params.entropy,
         zero_level=zero_level,
         dominant_nonzero=paper_fill,
+        counts=counts,
         zeromaps=zeromaps,
     )
     stored_idx = coded.idx
@@ -452,7 +454,7 @@ def _entropy_stage(
         coded.fill2,
         coded.selector,
         stored_fn=lambda: dequantize(stored_idx, qp),
-        bound_fn=lambda: stream_entropy_bits(idx, mask, levels),
+        bound_fn=lambda: stream_entropy_bits(idx, mask, levels, counts),
     )
 
 
