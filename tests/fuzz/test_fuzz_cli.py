@@ -102,7 +102,10 @@ def _argv(command: str, path: str, out: Path, number: str) -> list[str]:
     if command == "inspect-json":
         return ["inspect", path, "--json"]
     if command == "decompress":
-        return ["decompress", path, "-o", str(out / "o.csv"), "--max-expansion", number]
+        # the lifted bound lets a 156-byte file ask for 2^24 samples (1e9 a byte): whole in
+        # a second as .npy, about a minute of float formatting as CSV, which has its own tests
+        name = "o.npy" if number == "1e9" else "o.csv"
+        return ["decompress", path, "-o", str(out / name), "--max-expansion", number]
     if command == "compress":
         return ["compress", path, "-o", str(out / "o.vtc"), "--dx", "0.5", "--levels", number]
     if command == "textures-info":
