@@ -80,7 +80,7 @@ def test_huffman_lower_bound_never_exceeds_the_block(freqs, alphabet):
     assert bound <= len(huffman_block(symbols, max(alphabet, len(freqs))))
 
 
-def _coded(idx, levels, coder, monkeypatch=None):
+def _coded(idx, levels, coder):
     c = entropy.code_indices(idx, np.ones(idx.size, bool), levels, coder, dominant_nonzero=True)
     return (c.entropy, c.zkind, c.zblock, c.sym_block, c.fill, c.fill2)
 

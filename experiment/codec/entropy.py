@@ -297,7 +297,7 @@ def _fill2_loses(
     """True if the ``fill2`` candidate cannot be chosen, known before it is built: under
     Huffman coding every size is exact, and its selector (one bit an unlisted position) and
     its symbols' lower bound already reach the exact size of a candidate before it (which a
-    tie leaves chosen). Under ``auto`` it is always built (rANS sizes are estimates)."""
+    tie leaves chosen). Under another coder it is always built (rANS sizes are estimates)."""
     if coder != "huffman":
         return False
     unlisted = int(counts[first] + counts[second])

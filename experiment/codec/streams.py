@@ -180,9 +180,10 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
 def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
     """(kind, exact size in bytes, form "list", "huffman" or "rice", marked positions) of the
     smallest zero map of ``mask``; the run lengths' Huffman and Rice sizes come from their
-    histogram and sums (:mod:`experiment.codec.rice`), so nothing is packed. A run-length code costs at least one bit a run plus its table, so
-    it is only sized when that lower bound beats the best so far (for the Huffman form,
-    :func:`huffman_block_lower_bound`: its table and the gaps' zeroth-order entropy)."""
+    histogram and sums (:mod:`experiment.codec.rice`), so nothing is packed. A run-length
+    code costs at least one bit a run plus its table, so it is only sized when that lower
+    bound beats the best so far (for the Huffman form, :func:`huffman_block_lower_bound`:
+    its table and the gaps' zeroth-order entropy)."""
     if mask.all():
         return "none", 0, "", None
     k = mask.size
