@@ -287,7 +287,7 @@ def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
 
 
 def _fill2_loses(
-    cands: list[_Candidate | None],
+    sized: list[list[Any]],
     counts: NDArray[np.int64],
     first: int,
     second: int,
@@ -295,23 +295,18 @@ def _fill2_loses(
     coder: str,
 ) -> bool:
     """True if the ``fill2`` candidate cannot be chosen, known before it is built: under
-    Huffman coding every size is exact, and its selector (one bit an unlisted position) and
-    its symbols' lower bound already reach the exact size of a candidate before it (which a
-    tie leaves chosen). Under another coder it is always built (rANS sizes are estimates)."""
-    if coder != "huffman":
+    Huffman coding every candidate's size in ``sized`` is exact, and fill2's selector (one
+    bit an unlisted position) and its symbols' lower bound already reach the smallest of
+    them (which a tie leaves chosen: it comes first). Under another coder it is always
+    built (rANS sizes are estimates)."""
+    if coder != "huffman" or not sized:
         return False
     unlisted = int(counts[first] + counts[second])
     rest = counts.copy()
     rest[[first, second]] = 0
     m = int(counts.sum()) - unlisted
     bound = (unlisted + 7) // 8 + (huffman_block_lower_bound(rest, m, levels) if m else 0.0)
-    for c in cands:
-        if c is None:
-            continue
-        size = huffman_size_of_counts(c.counts, levels) if c.symbols.size else 0
-        if c.zsize + len(c.prefix) + size <= bound:
-            return True
-    return False
+    return min(t[0] for t in sized) <= bound
 
 
 def _lower_bound(c: _Candidate, alphabet: int) -> float:
@@ -404,12 +399,19 @@ def code_indices(
     if counts is None:
         counts = np.bincount(idx, minlength=levels)
     plan = zeromaps.plan(mask) if zeromaps is not None else zeromap_plan(mask)
-    cands: list[_Candidate | None] = [_Candidate("plain", mask, idx, counts, plan)]
+    sized: list[list[Any]] = []  # [estimated bytes, candidate, its estimates]
+
+    def add(c: _Candidate | None) -> None:
+        if c is not None:
+            est = _estimates(c.symbols, c.counts, levels, coder)
+            sized.append([c.zsize + len(c.prefix) + min(v[0] for v in est.values()), c, est])
+
+    add(_Candidate("plain", mask, idx, counts, plan))
     n = idx.size
     if coder != "fixed" and n:
         if zero_level is not None and 0 <= zero_level < levels:
             if counts[zero_level] >= _FILL_SHARE * n:
-                cands.append(_fill(idx, mask, counts, zero_level, zero_value=True))
+                add(_fill(idx, mask, counts, zero_level, zero_value=True))
         elif dominant_nonzero and n >= 2:
             first = int(np.argmax(counts))
             top = counts[first]
@@ -417,19 +419,13 @@ def code_indices(
             rest[first] = -1
             second = int(np.argmax(rest))
             if top >= _FILL_SHARE * n:
-                cands.append(_fill(idx, mask, counts, first, zero_value=False))
+                add(_fill(idx, mask, counts, first, zero_value=False))
             if (
                 top + counts[second] >= _FILL2_SHARE * n
                 and counts[second] > 0
-                and not _fill2_loses(cands, counts, first, second, levels, coder)
+                and not _fill2_loses(sized, counts, first, second, levels, coder)
             ):
-                cands.append(_fill2(idx, mask, counts, first, second))
-    sized: list[list[Any]] = []  # [estimated bytes, candidate, its estimates]
-    for c in cands:
-        if c is None:
-            continue
-        est = _estimates(c.symbols, c.counts, levels, coder)
-        sized.append([c.zsize + len(c.prefix) + min(v[0] for v in est.values()), c, est])
+                add(_fill2(idx, mask, counts, first, second))
     first = min(t[0] for t in sized)
     from experiment.codec.rans import ADAPTIVE_MIN
 
