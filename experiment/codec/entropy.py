@@ -426,12 +426,12 @@ def code_indices(
                 and not _fill2_loses(sized, counts, first, second, levels, coder)
             ):
                 add(_fill2(idx, mask, counts, first, second))
-    first = min(t[0] for t in sized)
+    least = min(t[0] for t in sized)  # the best estimate before refinement
     from experiment.codec.rans import ADAPTIVE_MIN
 
     for t in sized:
         # adaptive models (long streams) can save far more than static bands: always try them
-        if t[0] <= _REFINE_WITHIN * first or t[1].symbols.size >= ADAPTIVE_MIN:
+        if t[0] <= _REFINE_WITHIN * least or t[1].symbols.size >= ADAPTIVE_MIN:
             _refine(t[1].symbols, t[2])
             t[0] = t[1].zsize + len(t[1].prefix) + min(v[0] for v in t[2].values())
     sized.sort(key=lambda t: t[0])

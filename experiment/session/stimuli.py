@@ -314,17 +314,16 @@ MAX_CACHE_FILE_BYTES = 1 << 30
 MAX_ENTRY_JSON_BYTES = 1 << 20
 
 
-def _read_entry(
-    cache: Path, sid: str, paths: tuple[Path, Path] | None = None
-) -> dict[str, Any] | None:
-    """The cache entry ``sid`` if its files are whole and ours, else None (built again).
+def _read_entry(sid: str, paths: tuple[Path, Path]) -> dict[str, Any] | None:
+    """The cache entry ``sid`` (its ``.vtc`` and ``.stimulus``, :func:`_entry_paths`) if its
+    files are whole and ours, else None (built again).
 
     Each file is read as the analysis reads data files (:func:`experiment.fileio.read_bounded`:
     no symbolic links, regular files only, never more than a bound): the ``.vtc`` no larger
     than the entry records, so a cache folder someone else can write cannot make a session
     read a FIFO, a device or a file elsewhere. The heights must match the SHA-256 the entry
     line records, and the ``.vtc`` its own."""
-    vtc, path = paths if paths is not None else _entry_paths(cache, sid)
+    vtc, path = paths
     if not (path.is_file() and vtc.is_file()):
         return None
     try:
@@ -355,7 +354,7 @@ class _Built:
     entry: dict[str, Any]
     vtc: bytes
     heights: bytes  # the display table's, little-endian int16
-    paths: tuple[Path, Path] | None = None  # the .vtc and .stimulus (_entry_paths)
+    paths: tuple[Path, Path] | None = None  # the .vtc and .stimulus: set by prepare
     # until scored (:func:`_score_batch`): the decoded texture, and the dicts its ST-SIM and
     # SPQI go into (the entry's stats, the Stimulus's copy)
     decoded: Any = None
@@ -499,7 +498,8 @@ def _write_entries(cache: Path, built: list[_Built]) -> None:
     vtcs: list[tuple[Path, bytes]] = []
     entries: list[tuple[Path, bytes]] = []
     for b in built:
-        vtc, path = b.paths if b.paths is not None else _entry_paths(cache, b.sid)
+        assert b.paths is not None  # prepare sets them when it builds the entry
+        vtc, path = b.paths
         vtcs.append((vtc, b.vtc))
         entries.append((path, _entry_bytes(b.entry, b.heights)))
     try:
@@ -595,7 +595,7 @@ def prepare(
     try:
         for i, (sid, (tex, kwargs)) in enumerate(jobs.items(), start=1):
             vtc, table = paths = _entry_paths(cache, sid)
-            entry = _read_entry(cache, sid, paths)
+            entry = _read_entry(sid, paths)
             computed = entry is None
             if entry is None:
                 pending.append(_build_entry(protocol, sid, tex, kwargs, shared))

@@ -102,8 +102,9 @@ def _argv(command: str, path: str, out: Path, number: str) -> list[str]:
     if command == "inspect-json":
         return ["inspect", path, "--json"]
     if command == "decompress":
-        # the lifted bound lets a 156-byte file ask for 2^24 samples (1e9 a byte): whole in
-        # a second as .npy, about a minute of float formatting as CSV, which has its own tests
+        # the lifted bound (1e9 samples a byte) lets a file of a few hundred bytes ask for
+        # millions of samples: a second as .npy, a minute of float formatting as CSV (the CSV
+        # writer has its own tests)
         name = "o.npy" if number == "1e9" else "o.csv"
         return ["decompress", path, "-o", str(out / name), "--max-expansion", number]
     if command == "compress":
