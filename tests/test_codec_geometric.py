@@ -1,5 +1,7 @@
 """The two-parameter band model of short perceptual streams (experiment.codec.geometric)."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -121,3 +123,30 @@ def test_the_shortcut_chooses_as_the_full_comparison(n, levels, spread, seed):
         expect.zblock,
         expect.sym_block,
     )
+
+
+def _band_cost(h: dict[int, int], code: int, top: int) -> float:
+    """-sum h_m log2 P(m) of one band under a code, from the integer weights in plain
+    Python (an independent evaluation of the model, no tables)."""
+    w = geometric.weights(code >> 4, code & 15, top).tolist()
+    total = sum(w)
+    return sum(-count * math.log2(w[mag] / total) for mag, count in h.items())
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 1500), st.integers(1, 400), st.integers(1, 30), st.integers(0, 2**32 - 1))
+def test_each_band_gets_a_code_of_least_cost(n, top, distinct, seed):
+    """The fitted code of every band costs the least of the 256 (to rounding), with the
+    magnitudes drawn from a few values spread over 0..top: the sparse histograms of a fine
+    Weber fraction, where the fit sums over the magnitudes that occur only."""
+    rng = np.random.default_rng(seed)
+    values = rng.choice(top + 1, size=min(distinct, top + 1), replace=False)
+    m = rng.choice(values, size=n).astype(np.int64)
+    edges = band_edges(n)
+    codes = geometric._fit(m, edges, top).tolist()
+    assert len(codes) == edges.size - 1
+    for b, code in enumerate(codes):
+        mags, counts = np.unique(m[edges[b] : edges[b + 1]], return_counts=True)
+        h = dict(zip(mags.tolist(), counts.tolist(), strict=True))
+        costs = [_band_cost(h, c, top) for c in range(256)]
+        assert costs[code] <= min(costs) + 1e-9 * max(1.0, min(costs))

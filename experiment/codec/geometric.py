@@ -71,18 +71,26 @@ def weights(z: int, r: int, top: int) -> NDArray[np.float64]:
 
 def _fit(m: NDArray[np.int64], edges: NDArray[np.int64], top: int) -> NDArray[np.int64]:
     """Per band, the code (z << 4) | r of least cost -sum h_m log2 P(m) for the band's
-    histogram h of the magnitudes ``m``."""
+    histogram h of the magnitudes ``m`` (the first such code where several tie).
+
+    Only the magnitudes that occur enter the sums: a few dozen of the top + 1 letters at a
+    fine Weber fraction, where the product over all of them (bands x (top + 1) x 256) cost
+    as much as the texture's DCT."""
     nb = edges.size - 1
     band = np.repeat(np.arange(nb), band_widths(int(edges[-1])))
     hist = np.bincount(band * (top + 1) + m, minlength=nb * (top + 1)).reshape(nb, top + 1)
-    return np.argmin(hist.astype(np.float64) @ _log_table(top).T, axis=1)
+    used = np.flatnonzero(hist.any(axis=0))
+    return np.argmin(hist[:, used].astype(np.float64) @ _log_table(top)[used], axis=1)
 
 
 @lru_cache(maxsize=64)
 def _log_table(top: int) -> NDArray[np.float64]:
+    """-log2 P(m | code): row m = 0..top, column code = (z << 4) | r (read-only)."""
     rows = [weights(c >> 4, c & 15, top) for c in range(_CODES * _CODES)]
     w = np.array(rows)
-    return -np.log2(w / w.sum(axis=1, keepdims=True))
+    table = np.ascontiguousarray((-np.log2(w / w.sum(axis=1, keepdims=True))).T)
+    table.setflags(write=False)
+    return table
 
 
 @lru_cache(maxsize=4096)
