@@ -33,7 +33,7 @@ def _reference_bits(gaps: list[int], r: int) -> str:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.integers(0, 5000), min_size=1, max_size=300), st.integers(0, 12))
+@given(st.lists(st.integers(0, 5000), min_size=1, max_size=300), st.integers(0, MAX_RICE_PARAMETER))
 def test_block_is_the_definition_and_reads_back(gaps, r):
     g = np.array(gaps, dtype=np.int64)
     block = rice_block(g, r)
