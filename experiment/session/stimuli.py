@@ -355,15 +355,18 @@ class _Built:
     vtc: bytes
     heights: bytes  # the display table's, little-endian int16
     paths: tuple[Path, Path] | None = None  # the .vtc and .stimulus: set by prepare
-    # until scored (:func:`_score_batch`): the decoded texture, and the dicts its ST-SIM and
-    # SPQI go into (the entry's stats, the Stimulus's copy)
-    decoded: Any = None
+    # until scored (:func:`_score_batch`): the file's parts (header, in-band spectrum, side
+    # information) to decode, and the dicts its ST-SIM and SPQI go into (the entry's stats,
+    # the Stimulus's copy)
+    parts: tuple[Any, Any, Any] | None = None
     velocity_mm_s: float = 0.0
     stats: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def nbytes(self) -> int:
-        pending = self.decoded.values.nbytes if self.decoded is not None else 0
+        """Its bytes in memory until written, the decoded signal it is scored by included
+        (8 N bytes, decoded with its batch)."""
+        pending = 8 * self.parts[0].n if self.parts is not None else 0
         return len(self.vtc) + len(self.heights) + pending
 
 
@@ -422,8 +425,7 @@ def _build_entry(
     protocol: Protocol, sid: str, texture_id: str, kwargs: dict, shared: _Shared | None = None
 ) -> _Built:
     """Encode and tabulate one stimulus; nothing is written, and its quality metrics are
-    left to :func:`_score_batch` (the decoded texture travels in the result)."""
-    from experiment.codec.decoder import decoded_from_parts
+    left to :func:`_score_batch` (the file's parts travel in the result)."""
     from experiment.codec.pipeline import CodecParams, encode
 
     shared = shared if shared is not None and shared.protocol is protocol else _Shared(protocol)
@@ -435,9 +437,6 @@ def _build_entry(
     # tests/test_stimuli checks the cached tables against those of the decoded files), so
     # nothing is parsed
     parts = (enc.header, enc.spectrum, enc.side)
-    decoded = None
-    if params.method != "none" and _scored():  # the decoded profile, for the quality metrics
-        decoded = decoded_from_parts(*parts)
     table = table_of_parts(parts, params, sid)
     stats = enc.stats.as_dict() | _unscored(params)
     heights = np.ascontiguousarray(table.heights, dtype="<i2").tobytes()
@@ -459,34 +458,38 @@ def _build_entry(
         "table": _table_head(table),  # its sample count is "n"; its size 2 n bytes
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
-    if decoded is None:
+    if params.method == "none" or not _scored():  # nothing to score
         return _Built(sid, entry, enc.data, heights)
     return _Built(
         sid,
         entry,
         enc.data,
         heights,
-        decoded=decoded.texture,
+        parts=parts,
         velocity_mm_s=params.velocity_mm_s,
         stats=[stats],
     )
 
 
 def _score_batch(shared: _Shared, texture_ids: Mapping[str, str], built: list[_Built]) -> None:
-    """Fill in ST-SIM and SPQI of the built entries still unscored, those of one texture
-    and scene velocity in one :meth:`~experiment.codec.scorer.Scorer.score_many` call (the
-    numbers of :func:`experiment.codec.metrics.objective_quality` for each, computed
+    """Fill in ST-SIM and SPQI of the built entries still unscored: their files decoded
+    together (:func:`experiment.codec.decoder.decoded_many`), then those of one texture and
+    scene velocity scored in one :meth:`~experiment.codec.scorer.Scorer.score_many` call
+    (the numbers of :func:`experiment.codec.metrics.objective_quality` for each, computed
     together)."""
-    groups: dict[tuple[str, float], list[_Built]] = {}
-    for b in built:
-        if b.decoded is not None:
-            groups.setdefault((texture_ids[b.sid], b.velocity_mm_s), []).append(b)
+    from experiment.codec.decoder import decoded_many
+
+    todo = [(b, b.parts) for b in built if b.parts is not None]
+    decoded = decoded_many([parts for _, parts in todo]) if todo else []
+    groups: dict[tuple[str, float], list[tuple[_Built, Any]]] = {}
+    for (b, _), dec in zip(todo, decoded, strict=True):
+        groups.setdefault((texture_ids[b.sid], b.velocity_mm_s), []).append((b, dec.texture))
     for (tex, velocity), group in groups.items():
-        scores = shared.scorer(tex, velocity).score_many([b.decoded for b in group])
-        for b, q in zip(group, scores, strict=True):
-            for d in b.stats:
-                d.update(q.as_dict())
-            b.decoded = None
+        scores = shared.scorer(tex, velocity).score_many([t for _, t in group])
+        for (b, _), q in zip(group, scores, strict=True):
+            for stats in b.stats:
+                stats.update(q.as_dict())
+            b.parts = None
 
 
 def _write_entries(cache: Path, built: list[_Built]) -> None:
@@ -603,7 +606,7 @@ def prepare(
                 entry = pending[-1].entry
             stats = dict(entry["stats"])
             out[sid] = Stimulus(sid, tex, dict(kwargs), stats, vtc, table, computed)
-            if computed and pending[-1].decoded is not None:
+            if computed and pending[-1].parts is not None:
                 pending[-1].stats.append(stats)  # scored with its batch
             if pending and (
                 len(pending) >= BATCH_ENTRIES or sum(b.nbytes for b in pending) >= BATCH_BYTES
