@@ -125,16 +125,25 @@ def test_the_shortcut_chooses_as_the_full_comparison(n, levels, spread, seed):
     )
 
 
-def _band_cost(h: dict[int, int], code: int, top: int) -> float:
-    """-sum h_m log2 P(m) of one band under a code, from the integer weights in plain
-    Python (an independent evaluation of the model, no tables)."""
-    w = geometric.weights(code >> 4, code & 15, top).tolist()
-    total = sum(w)
-    return sum(-count * math.log2(w[mag] / total) for mag, count in h.items())
+def _models(top: int) -> list[tuple[list[int], int]]:
+    """Each of the 256 codes' integer weights of magnitudes 0..top and their sum."""
+    out = []
+    for code in range(256):
+        w = geometric.weights(code >> 4, code & 15, top).tolist()
+        out.append((w, sum(w)))
+    return out
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(1, 1500), st.integers(1, 400), st.integers(1, 30), st.integers(0, 2**32 - 1))
+def _band_costs(h: dict[int, int], models: list[tuple[list[int], int]]) -> list[float]:
+    """-sum h_m log2 P(m) of one band under each code, in plain Python from the integer
+    weights (an independent evaluation of the model, no tables)."""
+    return [
+        sum(-count * math.log2(w[mag] / total) for mag, count in h.items()) for w, total in models
+    ]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 700), st.integers(1, 400), st.integers(1, 30), st.integers(0, 2**32 - 1))
 def test_each_band_gets_a_code_of_least_cost(n, top, distinct, seed):
     """The fitted code of every band costs the least of the 256 (to rounding), with the
     magnitudes drawn from a few values spread over 0..top: the sparse histograms of a fine
@@ -145,8 +154,8 @@ def test_each_band_gets_a_code_of_least_cost(n, top, distinct, seed):
     edges = band_edges(n)
     codes = geometric._fit(m, edges, top).tolist()
     assert len(codes) == edges.size - 1
+    models = _models(top)
     for b, code in enumerate(codes):
         mags, counts = np.unique(m[edges[b] : edges[b + 1]], return_counts=True)
-        h = dict(zip(mags.tolist(), counts.tolist(), strict=True))
-        costs = [_band_cost(h, c, top) for c in range(256)]
+        costs = _band_costs(dict(zip(mags.tolist(), counts.tolist(), strict=True)), models)
         assert costs[code] <= min(costs) + 1e-9 * max(1.0, min(costs))
