@@ -251,8 +251,8 @@ def decoded_many(
     SciPy's transform of a stack of rows runs several rows at once in vector registers, each
     by the operations of the one-row transform: the samples are those of
     :func:`decoded_from_parts`, bit for bit (``tests/test_decoder_parts.py`` compares them),
-    in about 0.6 of the time for a protocol's twenty 20,000-sample stimuli. Memory: the
-    stack, 8 N bytes a file (the caller bounds how many it passes at once).
+    in less time than a call a file. Memory: the stack, 8 N bytes a file (the caller bounds
+    how many it passes at once).
     """
     out: list[Decoded | None] = [None] * len(parts)
     by_length: dict[int, list[int]] = {}
