@@ -23,12 +23,30 @@ from numpy.typing import NDArray
 
 from experiment.errors import CodecError
 
-__all__ = ["MAX_RICE_PARAMETER", "rice_block", "rice_parameter", "rice_size", "read_rice_block"]
+__all__ = [
+    "MAX_RICE_PARAMETER",
+    "read_rice_block",
+    "rice_block",
+    "rice_parameter",
+    "rice_size",
+    "run_lengths",
+]
 
 #: Largest parameter r written or read.
 MAX_RICE_PARAMETER = 30
 #: Zero bits in each byte value (the unary parts' terminators).
 _ZEROS = np.array([8 - bin(b).count("1") for b in range(256)], dtype=np.int32)
+
+
+def run_lengths(marked: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Run lengths before each of the increasing positions ``marked`` (the gaps a zero map
+    codes): ``np.diff(marked, prepend=-1) - 1``, in two array operations (``np.diff`` with
+    ``prepend`` concatenates and broadcasts)."""
+    gaps = np.empty_like(marked)
+    gaps[0] = marked[0]
+    np.subtract(marked[1:], marked[:-1], out=gaps[1:])
+    gaps[1:] -= 1
+    return gaps
 
 
 def rice_size(gaps: NDArray[np.int64], r: int) -> int:
@@ -93,10 +111,7 @@ def read_rice_block(buf: memoryview | bytes, count: int, limit: int) -> NDArray[
     last = int(zeros[count - 1])
     if bits[last + 1 :].any() or ubytes != (last + 1 + 7) // 8:
         raise CodecError("Rice zero map: padding bits set after the run lengths")
-    q = np.empty(count, dtype=np.int64)  # the unary parts: zeros[i] - zeros[i - 1] - 1
-    q[0] = zeros[0]
-    np.subtract(zeros[1:count], zeros[: count - 1], out=q[1:])
-    q[1:] -= 1
+    q = run_lengths(zeros[:count])  # the unary parts: the ones before each terminator
     rbytes = (count * r + 7) // 8
     if body.size != ubytes + rbytes:
         raise CodecError(

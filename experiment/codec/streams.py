@@ -31,7 +31,7 @@ from experiment.codec import huffman
 from experiment.codec.bitstream import Header
 from experiment.codec.huffman import need
 from experiment.codec.quantize import QuantParams, dequantize, log_levels
-from experiment.codec.rice import read_rice_block, rice_block, rice_parameter
+from experiment.codec.rice import read_rice_block, rice_block, rice_parameter, run_lengths
 from experiment.errors import CodecError
 
 __all__ = [
@@ -53,9 +53,21 @@ __all__ = [
 ]
 
 
+def _symbol_width(alphabet: int) -> int:
+    """Bytes a symbol takes in a Huffman block's table: 1, 2 or 4."""
+    return 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+
+
+def _huffman_block_bytes(used: int, longest: int, alphabet: int, nbits: float) -> int:
+    """Bytes of a Huffman block of ``used`` symbols, codes up to ``longest`` bits and
+    ``nbits`` code bits: width (1), the table's lengths count (1 + 4 a length) and symbols,
+    the bit count (8), the bits."""
+    return 1 + 1 + 4 * longest + _symbol_width(alphabet) * used + 8 + math.ceil(nbits / 8.0)
+
+
 def huffman_block(symbols: NDArray[np.int64], alphabet: int) -> bytes:
     """Huffman block of ``symbols`` in 0..alphabet-1: width, code table, bit count, bits."""
-    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
+    width = _symbol_width(alphabet)
     table = huffman.build_table(symbols)
     bits = huffman.encode(symbols, table)
     return b"".join(
@@ -172,9 +184,9 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
     if form == "list":
         return kind, b"\x01" + marked.astype("<u4").tobytes()
     if form == "rice":
-        gaps = _gaps(marked)
+        gaps = run_lengths(marked)
         return kind, b"\x02" + rice_block(gaps, rice_parameter(gaps)[0])
-    return kind, b"\x00" + huffman_block(_gaps(marked), mask.size)
+    return kind, b"\x00" + huffman_block(run_lengths(marked), mask.size)
 
 
 def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
@@ -198,7 +210,7 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
             continue
         if (count + 7) // 8 + 2 >= best[1]:
             continue
-        gaps = _gaps(marked)
+        gaps = run_lengths(marked)
         size = 1 + rice_parameter(gaps)[1]
         if size < best[1]:
             best = (kind, size, "rice", marked)
@@ -257,16 +269,6 @@ class ZeroMapMemo:
             self._bytes += nbytes
 
 
-def _gaps(marked: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Run lengths before each marked position: ``np.diff(marked, prepend=-1) - 1``, in
-    two array operations (``np.diff`` with ``prepend`` concatenates and broadcasts)."""
-    gaps = np.empty_like(marked)
-    gaps[0] = marked[0]
-    np.subtract(marked[1:], marked[:-1], out=gaps[1:])
-    gaps[1:] -= 1
-    return gaps
-
-
 def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
     """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``."""
     kind, size, _, _ = zeromap_plan(mask)
@@ -281,8 +283,7 @@ def huffman_block_size(counts: NDArray[np.int64], alphabet: int) -> int:
     """Exact size in bytes of :func:`huffman_block` of symbols with histogram ``counts``."""
     freq = [f for f in counts.tolist() if f > 0] if counts.size <= 4096 else counts[counts > 0]
     nbits, longest = huffman.cost_of(freq if isinstance(freq, list) else freq.tolist())
-    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
-    return 1 + 1 + 4 * longest + width * len(freq) + 8 + (nbits + 7) // 8
+    return _huffman_block_bytes(len(freq), longest, alphabet, nbits)
 
 
 def huffman_block_lower_bound(
@@ -296,11 +297,9 @@ def huffman_block_lower_bound(
     from experiment.codec.rans import entropy_bits
 
     used = int(np.count_nonzero(counts))
-    width = 1 if alphabet <= 256 else 2 if alphabet <= 65536 else 4
     longest = max(1, (used - 1).bit_length())
     h0 = entropy_bits(counts) if h0_bits is None else h0_bits
-    bits = max(float(n), h0 * (1.0 - 1e-9))
-    return 1 + 1 + 4 * longest + width * used + 8 + math.ceil(bits / 8.0)
+    return _huffman_block_bytes(used, longest, alphabet, max(float(n), h0 * (1.0 - 1e-9)))
 
 
 def read_zeromap(kind: str, buf: memoryview, k: int, m: int) -> NDArray[np.int64] | None:
