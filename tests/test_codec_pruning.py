@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from experiment.codec import entropy
-from experiment.codec.rice import rice_block, rice_parameter
+from experiment.codec.rice import rice_block, rice_parameter, run_lengths
 from experiment.codec.streams import (
     huffman_block,
     huffman_block_lower_bound,
@@ -63,9 +63,27 @@ def masks(draw):
 @settings(max_examples=120, deadline=None)
 @given(masks())
 def test_zeromap_plan_is_the_smallest_form_built(mask):
-    kind, size, form, _ = zeromap_plan(mask)
+    kind, size, form = zeromap_plan(mask)[:3]
     assert (kind, size, form) == _reference_plan(mask)
     assert len(zeromap_block(mask)[1]) == size
+
+
+@settings(max_examples=80, deadline=None)
+@given(masks())
+def test_zeromap_plan_given_the_positions_is_the_same_plan(mask):
+    """The caller's positions change nothing; the Rice parameter the plan carries is the
+    one that sizes the block (:func:`rice_parameter` of the marked positions' gaps)."""
+    plan = zeromap_plan(mask)
+    given = zeromap_plan(mask, np.flatnonzero(mask))
+    assert given[:3] == plan[:3] and given[4] == plan[4]
+    assert (given[3] is None) == (plan[3] is None)
+    if plan[3] is not None:
+        assert np.array_equal(given[3], plan[3])
+    if plan[2] == "rice":
+        r, size = rice_parameter(run_lengths(plan[3]))
+        assert plan[4] == r and plan[1] == 1 + size
+    else:
+        assert plan[4] == -1
 
 
 @settings(max_examples=120, deadline=None)

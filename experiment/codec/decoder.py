@@ -70,15 +70,18 @@ def spectrum_of(
     selector: NDArray[np.bool_] | None,
 ) -> NDArray[np.float64]:
     """The K in-band components: the stored values at the listed positions (a mask, or
-    positions; None: all K), the fill level(s) elsewhere."""
+    positions; None: all K), the fill level(s) elsewhere. A mask is scattered through its
+    positions (``np.flatnonzero``): NumPy's boolean scatter into a scattered mask costs
+    several times that and an integer scatter together."""
     if mask is None:
         return stored
+    pos = np.flatnonzero(mask) if mask.dtype == np.bool_ else mask
     spectrum = np.full(header.k, fill_value(header))
-    spectrum[mask] = stored
+    spectrum[pos] = stored
     if header.fill2:
         assert selector is not None
         unlisted = np.ones(header.k, dtype=bool)
-        unlisted[mask] = False
+        unlisted[pos] = False
         second = float(dequantize_checked(np.array([header.fill2 - 1]), header)[0])
         spectrum[np.flatnonzero(unlisted)[selector]] = second
     return spectrum

@@ -245,40 +245,46 @@ class _Candidate:
     prefix: bytes = b""
 
 
-def _listed(mask: NDArray[np.bool_], keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """The zero map after dropping the stored positions where ``keep`` is False."""
-    if mask.all():
-        return keep
-    out = mask.copy()
-    out[np.flatnonzero(mask)[~keep]] = False
-    return out
-
-
 def _fill(idx, mask, counts, level: int, zero_value: bool) -> _Candidate | None:
+    """The ``fill`` candidate: the positions of ``level`` leave the stream for the map.
+
+    The kept positions are gathered by their indices (``np.flatnonzero``), not by the
+    boolean mask: the same elements, and on a scattered mask of 20,000 positions NumPy's
+    boolean gather costs several times ``flatnonzero`` and an integer gather together.
+    """
     if (not zero_value and not mask.all()) or level >= 65535:
         return None  # a non-zero fill would also fill the truncated positions
-    keep = idx != level
-    new_mask = _listed(mask, keep)
+    kept = np.flatnonzero(idx != level)
+    if mask.all():  # the listed positions are the kept ones
+        new_mask = idx != level
+        plan = zeromap_plan(new_mask, kept)
+    else:  # the stored positions less those of the dropped ones
+        new_mask = np.zeros(mask.size, dtype=bool)
+        new_mask[np.flatnonzero(mask)[kept]] = True
+        plan = zeromap_plan(new_mask)
     rest = counts.copy()
     rest[level] = 0
     fill = 0 if zero_value else level + 1
-    return _Candidate("fill", new_mask, idx[keep], rest, zeromap_plan(new_mask), fill=fill)
+    return _Candidate("fill", new_mask, idx[kept], rest, plan, fill=fill)
 
 
 def _fill2(idx, mask, counts, first: int, second: int) -> _Candidate | None:
+    """The ``fill2`` candidate: the two dominant levels leave the stream, a selector bit
+    for each unlisted position says which (gathers by index, as :func:`_fill`)."""
     if not mask.all() or max(first, second) >= 65535:
         return None
     b = idx == second
     keep = ~((idx == first) | b)
-    selector = b[~keep]
+    kept = np.flatnonzero(keep)
+    selector = b[np.flatnonzero(~keep)]
     rest = counts.copy()
     rest[[first, second]] = 0
     return _Candidate(
         "fill2",
         keep,
-        idx[keep],
+        idx[kept],
         rest,
-        zeromap_plan(keep),
+        zeromap_plan(keep, kept),
         fill=first + 1,
         fill2=second + 1,
         selector=selector,

@@ -47,6 +47,7 @@ __all__ = [
     "zeromap_block",
     "zeromap_size",
     "zeromap_plan",
+    "ZeroMapPlan",
     "ZeroMapMemo",
     "huffman_block_size",
     "huffman_block_lower_bound",
@@ -176,7 +177,7 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
     marks, a plain list of u32 positions. ``plan`` (from :func:`zeromap_plan`) is the choice
     already made; only the chosen encoding is built.
     """
-    kind, _, form, marked = plan if plan is not None else zeromap_plan(mask)
+    kind, _, form, marked, rice = plan if plan is not None else zeromap_plan(mask)
     if kind == "none":
         return kind, b""
     if kind == "bitmap":
@@ -184,36 +185,44 @@ def zeromap_block(mask: NDArray[np.bool_], plan: tuple | None = None) -> tuple[s
     if form == "list":
         return kind, b"\x01" + marked.astype("<u4").tobytes()
     if form == "rice":
-        gaps = run_lengths(marked)
-        return kind, b"\x02" + rice_block(gaps, rice_parameter(gaps)[0])
+        return kind, b"\x02" + rice_block(run_lengths(marked), rice)
     return kind, b"\x00" + huffman_block(run_lengths(marked), mask.size)
 
 
-def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
-    """(kind, exact size in bytes, form "list", "huffman" or "rice", marked positions) of the
-    smallest zero map of ``mask``; the run lengths' Huffman and Rice sizes come from their
-    histogram and sums (:mod:`experiment.codec.rice`), so nothing is packed. A run-length
-    code costs at least one bit a run plus its table, so it is only sized when that lower
-    bound beats the best so far (for the Huffman form, :func:`huffman_block_lower_bound`:
-    its table and the gaps' zeroth-order entropy)."""
+#: A zero map's plan (:func:`zeromap_plan`): its kind, exact size in bytes, form ("list",
+#: "huffman", "rice" or "" for none and bitmap), the marked positions (None for none and
+#: bitmap) and the Rice parameter (-1 unless the form is "rice").
+ZeroMapPlan = tuple[str, int, str, NDArray[np.int64] | None, int]
+
+
+def zeromap_plan(mask: NDArray[np.bool_], marked: NDArray[np.int64] | None = None) -> ZeroMapPlan:
+    """The plan of the smallest zero map of ``mask`` (:data:`ZeroMapPlan`); the run lengths'
+    Huffman and Rice sizes come from their histogram and sums (:mod:`experiment.codec.rice`),
+    so nothing is packed. A run-length code costs at least one bit a run plus its table, so
+    it is only sized when that lower bound beats the best so far (for the Huffman form,
+    :func:`huffman_block_lower_bound`: its table and the gaps' zeroth-order entropy).
+    ``marked``: ``np.flatnonzero(mask)``, when the caller has it."""
     if mask.all():
-        return "none", 0, "", None
+        return "none", 0, "", None, -1
     k = mask.size
-    best: tuple[str, int, str, NDArray[np.int64] | None] = ("bitmap", (k + 7) // 8, "", None)
-    m = int(np.count_nonzero(mask))
+    best: ZeroMapPlan = ("bitmap", (k + 7) // 8, "", None, -1)
+    m = int(np.count_nonzero(mask)) if marked is None else int(marked.size)
     for kind, count in (("runlength", m), ("zeroruns", k - m)):
         if count == 0 or (count + 7) // 8 + 1 >= best[1]:
             continue  # even one bit a run cannot beat what we have
-        marked = np.flatnonzero(mask if kind == "runlength" else ~mask)
+        if kind == "zeroruns":
+            marks = np.flatnonzero(~mask)
+        else:
+            marks = np.flatnonzero(mask) if marked is None else marked
         if count <= _POSITION_LIST_MAX and 1 + 4 * count < best[1]:
-            best = (kind, 1 + 4 * count, "list", marked)  # no table beats a handful of u32
+            best = (kind, 1 + 4 * count, "list", marks, -1)  # no table beats a few u32
             continue
         if (count + 7) // 8 + 2 >= best[1]:
             continue
-        gaps = run_lengths(marked)
-        size = 1 + rice_parameter(gaps)[1]
-        if size < best[1]:
-            best = (kind, size, "rice", marked)
+        gaps = run_lengths(marks)
+        r, size = rice_parameter(gaps)
+        if 1 + size < best[1]:
+            best = (kind, 1 + size, "rice", marks, r)
         if (count + 7) // 8 + 16 >= best[1]:
             continue
         hist = np.bincount(gaps)
@@ -221,7 +230,7 @@ def zeromap_plan(mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int
             continue  # its table and the gaps' entropy alone cannot beat the best
         size = 1 + huffman_block_size(hist, k)
         if size < best[1]:
-            best = (kind, size, "huffman", marked)
+            best = (kind, size, "huffman", marks, -1)
     return best
 
 
@@ -245,7 +254,7 @@ class ZeroMapMemo:
     def _key(mask: NDArray[np.bool_]) -> bytes:
         return int(mask.size).to_bytes(8, "little") + np.packbits(mask).tobytes()
 
-    def plan(self, mask: NDArray[np.bool_]) -> tuple[str, int, str, NDArray[np.int64] | None]:
+    def plan(self, mask: NDArray[np.bool_]) -> ZeroMapPlan:
         key = self._key(mask)
         plan = self._plans.get(key)
         if plan is None:
@@ -271,7 +280,7 @@ class ZeroMapMemo:
 
 def zeromap_size(mask: NDArray[np.bool_]) -> tuple[str, int]:
     """The kind and exact size in bytes of :func:`zeromap_block` of ``mask``."""
-    kind, size, _, _ = zeromap_plan(mask)
+    kind, size = zeromap_plan(mask)[:2]
     return kind, size
 
 
