@@ -1,6 +1,8 @@
 """Display tables: resolution from the scene, band-limited resampling, int16 scaling and the
 mirrored playback geometry, checked against closed forms."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -207,13 +209,16 @@ def test_render_runs_no_full_length_inverse_transform(monkeypatch):
     tex = synthetic("wood")
     data = encode(tex, CodecParams("linear", 14)).data
     sizes = []
-    real_idct = dctmod.idct
+    real = dctmod.sfft
 
-    def spy(c, n=None):
+    def spy(c, *args, n=None, **kwargs):
         sizes.append(n if n is not None else len(c))
-        return real_idct(c, n=n)
+        return real.idct(c, *args, n=n, **kwargs)
 
-    monkeypatch.setattr(dctmod, "idct", spy)
-    monkeypatch.setattr(dctmod, "dct", lambda x: pytest.fail("forward DCT in render"))
+    def forward(*args, **kwargs):
+        pytest.fail("forward DCT in render")
+
+    # every transform of the dct module goes through its scipy.fft: spy on that
+    monkeypatch.setattr(dctmod, "sfft", SimpleNamespace(idct=spy, dct=forward))
     out = render(data, 400)
     assert out.values.size == 400 and sizes == [400]

@@ -334,12 +334,21 @@ def render_at(
     if n_out == n:
         return restore_trend(synthesize(spectrum, n, side), trend)
     values = dctmod.resample(spectrum, n, n_out)
-    t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
-    if side is not None and side.has_envelope:
+    flat = trend.slope == 0.0 and trend.offset != 0.0  # the line is its offset, exactly
+    envelope = side is not None and side.has_envelope
+    t = None
+    if envelope or (trend.kind != "none" and not flat):
+        t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
+    if envelope:
+        assert side is not None and t is not None
         values *= pq.gain_at(side.gains, side.block, t)
     if trend.kind != "none":
         with np.errstate(over="ignore", invalid="ignore"):
-            values = values + ((t - (n - 1) / 2.0) * trend.slope + trend.offset)
+            if flat:  # (t - c) 0 + offset is the offset itself: no line to evaluate
+                values += trend.offset
+            else:
+                assert t is not None
+                values = values + ((t - (n - 1) / 2.0) * trend.slope + trend.offset)
         if not np.all(np.isfinite(values)):
             raise CodecError("the signal with its removed trend overflows float64")
     return values

@@ -430,5 +430,8 @@ def _to_counts(
                 f"texture {name!r}: peak {peak:.4g} um exceeds int16 at "
                 f"{scale:.4g} um/count; use a larger um_per_count"
             )
-    counts = np.clip(np.rint(centred / scale), -32768, INT16_MAX).astype(np.int16)
-    return counts, scale, offset
+    levels = np.divide(centred, scale, out=centred)  # the clip of np.clip, in place
+    np.rint(levels, out=levels)
+    np.maximum(levels, -32768.0, out=levels)
+    np.minimum(levels, float(INT16_MAX), out=levels)
+    return levels.astype(np.int16), scale, offset
