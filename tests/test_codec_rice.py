@@ -54,6 +54,17 @@ def test_parameter_is_the_best_of_an_exhaustive_search_near_the_optimum(gaps):
     assert size <= min(sizes) + g.size / 8 + 1
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(0, 20_000), min_size=1, max_size=400))
+def test_parameter_from_the_histogram_is_the_parameter_from_the_gaps(gaps):
+    """The histogram's sums (the zero map's planner passes it) are the gaps' sums: the same
+    parameter and size, checked against rice_size at every candidate."""
+    g = np.array(gaps, dtype=np.int64)
+    r, size = rice_parameter(g, np.bincount(g))
+    assert (r, size) == rice_parameter(g)
+    assert size == rice_size(g, r)
+
+
 @pytest.mark.parametrize("p", [0.005, 0.02, 0.1, 0.3])
 def test_random_maps_cost_near_their_binary_entropy(p):
     rng = np.random.default_rng(int(p * 1000))

@@ -339,7 +339,8 @@ def _finite(c: NDArray[np.float64]) -> bool:
 def _stored(texture: Texture, c: NDArray[np.float64], params: CodecParams, db: Any = None) -> tuple:
     """:func:`_stored_mask`'s four results and the stored components themselves."""
     mask, curve_name, every, log_range = _stored_mask(texture, c, params, db)
-    return mask, curve_name, every, log_range, c if every else c[mask]
+    # gathered by position: NumPy's boolean gather is slow on a scattered mask (entropy._fill)
+    return mask, curve_name, every, log_range, c if every else c[np.flatnonzero(mask)]
 
 
 def _stored_mask(
@@ -377,7 +378,8 @@ def _stored_mask(
     floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
     mask &= np.abs(c) > floor
     log_range = log_range_db(c, mask, texture.n, params, thr)
-    mask[mask] = within_log_range(c[mask], log_range)
+    pos = np.flatnonzero(mask)  # mask[mask] = within(c[mask]), by position (as _stored)
+    mask[pos] = within_log_range(c[pos], log_range)
     return mask, curve_name, False, log_range
 
 

@@ -57,15 +57,32 @@ def rice_size(gaps: NDArray[np.int64], r: int) -> int:
     return 1 + (unary + 7) // 8 + (n * r + 7) // 8
 
 
-def rice_parameter(gaps: NDArray[np.int64]) -> tuple[int, int]:
+def rice_parameter(
+    gaps: NDArray[np.int64], hist: NDArray[np.int64] | None = None
+) -> tuple[int, int]:
     """The parameter r (and its size in bytes) of the smallest Rice code of ``gaps``, among
     the three around the geometric optimum r* = floor(log2(ln 2 x mean gap)) (Gallager &
-    van Voorhis 1975)."""
-    mean = float(np.mean(gaps)) if gaps.size else 0.0
+    van Voorhis 1975).
+
+    ``hist``: ``np.bincount(gaps)``, when the caller has it. The sums then come from the
+    histogram, sum(g >> r) = sum_v hist[v] (v >> r) over the distinct values v, in exact
+    integer arithmetic: the same sizes as :func:`rice_size`, in a pass over the histogram
+    instead of the gaps (the mean too: its sum is exact either way, then divided by n).
+    """
+    n = int(gaps.size)
+    if hist is None:
+        mean = float(np.mean(gaps)) if n else 0.0
+    else:
+        values = np.arange(hist.size, dtype=np.int64)
+        mean = float(np.dot(hist, values)) / n if n else 0.0
     centre = int(math.floor(math.log2(math.log(2.0) * mean))) if mean > 1.0 else 0
     best: tuple[int, int] | None = None
     for r in range(max(0, centre - 1), min(MAX_RICE_PARAMETER, centre + 1) + 1):
-        size = rice_size(gaps, r)
+        if hist is None:
+            size = rice_size(gaps, r)
+        else:
+            unary = int(np.dot(hist, values >> r)) + n
+            size = 1 + (unary + 7) // 8 + (n * r + 7) // 8
         if best is None or size < best[1]:
             best = (r, size)
     assert best is not None

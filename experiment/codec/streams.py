@@ -220,12 +220,12 @@ def zeromap_plan(mask: NDArray[np.bool_], marked: NDArray[np.int64] | None = Non
         if (count + 7) // 8 + 2 >= best[1]:
             continue
         gaps = run_lengths(marks)
-        r, size = rice_parameter(gaps)
+        hist = np.bincount(gaps)  # at most K + 1 entries: the gaps are below K
+        r, size = rice_parameter(gaps, hist)
         if 1 + size < best[1]:
             best = (kind, 1 + size, "rice", marks, r)
         if (count + 7) // 8 + 16 >= best[1]:
             continue
-        hist = np.bincount(gaps)
         if 1 + huffman_block_lower_bound(hist, count, k) >= best[1]:
             continue  # its table and the gaps' entropy alone cannot beat the best
         size = 1 + huffman_block_size(hist, k)
