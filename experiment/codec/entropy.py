@@ -254,9 +254,10 @@ def _fill(idx, mask, counts, level: int, zero_value: bool) -> _Candidate | None:
     """
     if (not zero_value and not mask.all()) or level >= 65535:
         return None  # a non-zero fill would also fill the truncated positions
-    kept = np.flatnonzero(idx != level)
+    keep = idx != level
+    kept = np.flatnonzero(keep)
     if mask.all():  # the listed positions are the kept ones
-        new_mask = idx != level
+        new_mask = keep
         plan = zeromap_plan(new_mask, kept)
     else:  # the stored positions less those of the dropped ones
         new_mask = np.zeros(mask.size, dtype=bool)

@@ -430,7 +430,8 @@ def _to_counts(
                 f"texture {name!r}: peak {peak:.4g} um exceeds int16 at "
                 f"{scale:.4g} um/count; use a larger um_per_count"
             )
-    levels = np.divide(centred, scale, out=centred)  # the clip of np.clip, in place
+    # np.clip(np.rint(centred / scale), -32768, 32767), in place in the fresh ``centred``
+    levels = np.divide(centred, scale, out=centred)
     np.rint(levels, out=levels)
     np.maximum(levels, -32768.0, out=levels)
     np.minimum(levels, float(INT16_MAX), out=levels)
