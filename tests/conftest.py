@@ -26,6 +26,37 @@ def shared_data_dir() -> Path:
     return data
 
 
+#: The files whose tests take longest (``pytest --durations=0``, summed by file: 25-115 s each
+#: on this project's 2-core VM), longest first. ``make test`` runs two workers a file at a
+#: time (``--dist loadfile --no-loadscope-reorder``), in collection order: these start first,
+#: so that no long file is left for the end while the other worker idles (xdist's own order
+#: puts the files with the fewest tests, these among them, last).
+_LONGEST_FIRST = (
+    "test_wheel.py",
+    "test_docs_thresholds.py",
+    "test_keyboard_tmux.py",
+    "test_firmware_build.py",
+    "test_session_checks.py",
+    "test_crash_resume.py",
+    "test_demo.py",
+    "test_device_contract.py",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Run the longest files first, then the files with a test marked slow, then the rest
+    (each group in collection order; the tests of a file stay together and in order)."""
+    slow = {item.path for item in items if item.get_closest_marker("slow") is not None}
+
+    def rank(item) -> tuple[int, int]:
+        name = item.path.name
+        if name in _LONGEST_FIRST:
+            return 0, _LONGEST_FIRST.index(name)
+        return (1 if item.path in slow else 2), 0
+
+    items.sort(key=rank)  # stable
+
+
 # Property tests: random in development, reproducible in CI (CI=true derandomizes).
 from hypothesis import settings as _hyp_settings  # noqa: E402
 
