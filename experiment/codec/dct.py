@@ -82,6 +82,4 @@ def resample(c: NDArray[np.floating], n: int, n_out: int) -> NDArray[np.float64]
     c = np.asarray(c, dtype=np.float64)
     k = min(c.size, n_out)
     scaled = c[:k] * np.sqrt(n_out / n)  # a new array: the transform may work in place
-    if k == n_out:
-        return sfft.idct(scaled, type=2, norm="ortho", overwrite_x=True)
     return sfft.idct(scaled, type=2, norm="ortho", n=n_out, overwrite_x=True)

@@ -334,24 +334,23 @@ def render_at(
     if n_out == n:
         return restore_trend(synthesize(spectrum, n, side), trend)
     values = dctmod.resample(spectrum, n, n_out)
-    flat = trend.slope == 0.0 and trend.offset != 0.0  # the line is its offset, exactly
-    envelope = side is not None and side.has_envelope
-    t = None
-    if envelope or (trend.kind != "none" and not flat):
-        t = (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
-    if envelope:
-        assert side is not None and t is not None
-        values *= pq.gain_at(side.gains, side.block, t)
+    if side is not None and side.has_envelope:
+        values *= pq.gain_at(side.gains, side.block, _cell_centres(n, n_out))
     if trend.kind != "none":
         with np.errstate(over="ignore", invalid="ignore"):
-            if flat:  # (t - c) 0 + offset is the offset itself: no line to evaluate
-                values += trend.offset
+            if trend.slope == 0.0 and trend.offset != 0.0:
+                values += trend.offset  # (t - c) 0 + offset is the offset: no line to evaluate
             else:
-                assert t is not None
+                t = _cell_centres(n, n_out)
                 values = values + ((t - (n - 1) / 2.0) * trend.slope + trend.offset)
         if not np.all(np.isfinite(values)):
             raise CodecError("the signal with its removed trend overflows float64")
     return values
+
+
+def _cell_centres(n: int, n_out: int) -> NDArray[np.float64]:
+    """t_m = (m + 1/2) N / N_out - 1/2: the N_out cell centres in the N samples' index."""
+    return (np.arange(n_out, dtype=np.float64) + 0.5) * (n / n_out) - 0.5
 
 
 def render(data: bytes, n_out: int) -> Rendered:

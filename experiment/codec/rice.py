@@ -53,8 +53,13 @@ def rice_size(gaps: NDArray[np.int64], r: int) -> int:
     """Exact bytes of :func:`rice_block` of ``gaps`` with parameter ``r`` (its r byte
     included): ``1 + ceil((sum(g >> r) + n) / 8) + ceil(n r / 8)``."""
     n = int(gaps.size)
-    unary = int(np.sum(gaps >> r)) + n
-    return 1 + (unary + 7) // 8 + (n * r + 7) // 8
+    return _rice_bytes(int(np.sum(gaps >> r)), n, r)
+
+
+def _rice_bytes(quotients: int, n: int, r: int) -> int:
+    """Bytes of a Rice block of n gaps whose quotients g >> r sum to ``quotients``: the r
+    byte, the unary parts (a terminator each) and the remainders, each padded to a byte."""
+    return 1 + (quotients + n + 7) // 8 + (n * r + 7) // 8
 
 
 def rice_parameter(
@@ -81,8 +86,7 @@ def rice_parameter(
         if hist is None:
             size = rice_size(gaps, r)
         else:
-            unary = int(np.dot(hist, values >> r)) + n
-            size = 1 + (unary + 7) // 8 + (n * r + 7) // 8
+            size = _rice_bytes(int(np.dot(hist, values >> r)), n, r)
         if best is None or size < best[1]:
             best = (r, size)
     assert best is not None
