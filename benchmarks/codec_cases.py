@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .common import Timing, interleaved, measure, ratio, shared_dir
+from .common import Timing, function_calls, interleaved, measure, ratio, shared_dir
 
 __all__ = [
     "BANDS",
@@ -455,6 +455,9 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
         disp["display_decode_s"] = rounds.timing("display").median_s
         disp["encode_display_vs_dct"] = rounds.ratio(("encode", "display"), ("dct_idct",))[0]
         disp["display_samples"] = display().n
+        disp["display_calls"] = function_calls(display)
+    # what the interpreter dispatches: unlike a time, a count the machine's load cannot move
+    calls = {f"{k}_calls": function_calls(fns[k]) for k in ("encode", "decode", "dct_idct")}
     s = report.encoded.stats.as_dict()
     e = report.errors.as_dict()
     p = case.params
@@ -479,6 +482,7 @@ def case_record(case: Case, tex: BenchTexture, timing: dict[str, Any]) -> dict[s
         "encode_decode_vs_dct": vs_dct,
         "encode_decode_vs_dct_min": vs_dct_min,
         **disp,
+        **calls,
         "timing": {"rounds": t_enc.repeats, "numbers": rounds.numbers, "interleaved": True},
         **s,
         "zero_components": s["kept_components"] - s["nonzero_components"],

@@ -79,6 +79,11 @@ def midtread_vs_paper(cases: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _calls(case: dict[str, Any]) -> int:
+    """Function calls of one encode and one decode of a case (``function_calls``)."""
+    return int(case["encode_calls"]) + int(case["decode_calls"])
+
+
 def summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per band, the speed goal on the synthetic 20,000-sample profiles (worst case and
     median); the entropy-stage goal; the real recording at L = 14; the paper ratio."""
@@ -117,6 +122,13 @@ def summary(cases: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "max_encode_decode_vs_dct_min": max(mins) if mins else None,
             "cases_within_goal_min": sum(v <= goal for v in mins),
         }
+        counted = [c for c in sel if c.get("encode_calls") is not None]
+        if counted:
+            most = max(counted, key=_calls)
+            row["median_calls"] = statistics.median(_calls(c) for c in counted)
+            row["max_calls"] = _calls(most)
+            row["max_calls_case"] = most["id"]
+            row["dct_idct_calls"] = most["dct_idct_calls"]
         disp = [c for c in sel if c.get("encode_display_vs_dct") is not None]
         if disp:
             wd = max(disp, key=lambda c: c["encode_display_vs_dct"])
@@ -298,7 +310,10 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
         "map + symbol section) / (K H0 of the quantizer's K in-band indices). ST-SIM and "
         "SPQI: vibromaf at 8 kHz (profiles played at 50 mm/s). `enc+disp / DCT`: encode plus "
         "the display's decode of a profile (its table for the case's scene, straight from the "
-        "in-band spectrum) over the bare DCT + IDCT.",
+        "in-band spectrum) over the bare DCT + IDCT. `calls`: the functions one encode and "
+        "one decode call, Python and C, as `sys.setprofile` counts them (load does not "
+        "change the count: what the interpreter dispatches, each call of the order of a "
+        "microsecond).",
         "",
     ]
     rows = []
@@ -313,6 +328,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 _us(c["decode_s"]),
                 fmt(c["encode_decode_vs_dct"], ".2f"),
                 fmt(c.get("encode_display_vs_dct"), ".2f"),
+                _calls(c) if c.get("encode_calls") is not None else "n/a",
                 c["compressed_bytes"],
                 _pct(c["ratio"]),
                 _pct(c["ratio_in_band"], ".1f"),
@@ -337,6 +353,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 "dec µs",
                 "enc+dec / DCT",
                 "enc+disp / DCT",
+                "calls",
                 "bytes",
                 "ratio %",
                 "in-band %",
@@ -350,7 +367,7 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
                 "SPQI",
             ],
             rows,
-            align="lll" + "r" * 12 + "lrrr",
+            align="lll" + "r" * 13 + "lrrr",
         )
     )
     lines.append("")
@@ -507,6 +524,13 @@ def _summary_section(summ: dict[str, Any]) -> list[str]:
                 disp = (
                     f" Decoding to the display's resolution instead: worst "
                     f"{s['max_encode_display_vs_dct']:.2f}x ({s['worst_display_case']})."
+                )
+            if s.get("max_calls") is not None:
+                disp += (
+                    f" Function calls an encode + decode (`sys.setprofile`'s count, which load"
+                    f" does not change): median {s['median_calls']:g}, most {s['max_calls']}"
+                    f" ({s['max_calls_case']}); the bare DCT + IDCT makes"
+                    f" {s['dct_idct_calls']}."
                 )
             lines.append(
                 f"- band `{band}` (goal {goal:g}x, {'met' if met else 'NOT met'}): worst "

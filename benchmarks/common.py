@@ -140,6 +140,34 @@ def measure(
     )
 
 
+def function_calls(fn: Callable[[], object]) -> int:
+    """How many functions one call of ``fn()`` calls, as :func:`sys.setprofile` sees them:
+    Python functions and C functions or methods (``np.flatnonzero``, ``arr.sum``, ``len``),
+    ``fn`` itself not counted. Operators on arrays and calls of ufunc objects (``np.add``)
+    run no profile event and are not among them.
+
+    Unlike a time, the count does not depend on the machine's load: the same inputs through
+    the same code give the same count, so it tracks the interpreter's share of the work
+    (each call costs of the order of a microsecond whatever it computes) from run to run.
+    Warm ``fn`` up first where it fills caches on its first call.
+    """
+    n = 0
+
+    def count(frame: Any, event: str, arg: Any) -> None:
+        nonlocal n
+        if event == "call" or event == "c_call":
+            n += 1
+
+    previous = sys.getprofile()
+    sys.setprofile(count)
+    try:
+        fn()
+    finally:
+        sys.setprofile(previous)
+    # the events of fn's own frame and of the setprofile call that ends the count
+    return n - 2
+
+
 @dataclass(frozen=True)
 class Rounds:
     """Per-call times of several functions timed in interleaved rounds (:func:`interleaved`)."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import lzma
 import math
+import statistics
+import sys
 import zlib
 
 import numpy as np
@@ -255,6 +257,43 @@ def test_measure_and_interleaved_positive() -> None:
     assert all(len(v) == 3 for v in r.samples.values())
     with pytest.raises(ValueError):
         common.measure(lambda: None, repeats=0)
+
+
+def test_function_calls_counts_what_a_call_calls() -> None:
+    def leaf() -> None:
+        pass
+
+    def calls_leaf(k: int) -> None:
+        for _ in range(k):
+            leaf()
+        len("abc")  # a C function: one more
+
+    assert common.function_calls(leaf) == 0  # the function itself is not counted
+    for k in (0, 1, 7):
+        assert common.function_calls(lambda k=k: calls_leaf(k)) == 1 + k + 1
+    before = sys.getprofile()
+    with pytest.raises(ZeroDivisionError):
+        common.function_calls(lambda: 1 / 0)
+    assert sys.getprofile() is before  # restored after an error too
+
+
+def test_function_calls_of_cases_repeat_and_sum_in_the_summary(result: dict) -> None:
+    from experiment.codec.pipeline import decode, encode
+
+    wood = next(t for t in bench.load_textures(["wood"], []) if t.name == "wood")
+    case = next(c for c in bench.build_cases(["wood"], patterns=["wood/linear/L14@default"]))
+    data = encode(wood.texture, case.params).data
+    (rec,) = [c for c in result["cases"] if c["id"] == case.id]
+    # counted again here, after other cases ran: the same count
+    assert common.function_calls(lambda: encode(wood.texture, case.params)) == rec["encode_calls"]
+    assert common.function_calls(lambda: decode(data)) == rec["decode_calls"]
+    assert rec["encode_calls"] > rec["dct_idct_calls"] > 0
+    s = result["summary"]["default"]
+    counts = [
+        c["encode_calls"] + c["decode_calls"] for c in result["cases"] if c["band"] == "default"
+    ]
+    assert s["max_calls"] == max(counts) and s["median_calls"] == statistics.median(counts)
+    assert "Function calls an encode + decode" in bench.report_markdown(result)
 
 
 def test_markdown_table() -> None:
