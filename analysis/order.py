@@ -36,6 +36,7 @@ from analysis.ttest import paired_ttest
 __all__ = ["OrderEffect", "order_effects"]
 
 _FIRST = ("reference_first", "compressed_first")
+_COLUMNS = ("condition", "subject", "pair_order", "rating", "texture", "method")
 _EMPTY = (pd.Index([]), np.zeros(0), np.zeros(0))
 
 
@@ -67,7 +68,12 @@ class OrderEffect:
 def _all_per_participant(comp: pd.DataFrame) -> dict[str, tuple[pd.Index, np.ndarray, np.ndarray]]:
     """Condition -> (subjects, mean rating with the reference first, with the compressed
     texture first) of the participants who met both orders, for every condition of
-    ``comp`` from one grouped mean (not one pivot table per condition)."""
+    ``comp`` from one grouped mean (not one pivot table per condition); conditions and
+    subjects in sorted order. Integer ratings (the schema's) take :func:`_integer_means`."""
+    rating = comp["rating"].to_numpy(float)
+    if rating.size and np.isfinite(rating).all() and (rating == np.round(rating)).all():
+        if float(np.abs(rating).sum()) < 2.0**52:
+            return _integer_means(comp, rating)
     means = comp.groupby(["condition", "subject", "pair_order"], sort=True)["rating"].mean()
     wide = means.unstack("pair_order")
     if not all(c in wide.columns for c in _FIRST):
@@ -88,6 +94,53 @@ def _all_per_participant(comp: pd.DataFrame) -> dict[str, tuple[pd.Index, np.nda
     return out
 
 
+def _integer_means(
+    comp: pd.DataFrame, rating: np.ndarray
+) -> dict[str, tuple[pd.Index, np.ndarray, np.ndarray]]:
+    """:func:`_all_per_participant` of whole-number ratings by counting: each cell's sum of
+    ratings is exact in float64 whatever the order of the additions (integers below 2^53),
+    so sum / count is the grouped mean's value bit for bit, from two ``np.bincount`` over
+    (condition, subject, order) cells instead of a group-by and an unstack."""
+    cond, cond_names = pd.factorize(comp["condition"], sort=True)
+    subj, subj_names = pd.factorize(comp["subject"], sort=True)
+    second = comp["pair_order"].to_numpy() == _FIRST[1]
+    cells = (cond.astype(np.intp) * subj_names.size + subj) * 2 + second
+    size = cond_names.size * subj_names.size * 2
+    count = np.bincount(cells, minlength=size).reshape(cond_names.size, subj_names.size, 2)
+    total = np.bincount(cells, weights=rating, minlength=size).reshape(count.shape)
+    both = (count > 0).all(axis=2)
+    out = {}
+    for c in np.flatnonzero(both.any(axis=1)).tolist():
+        keep = np.flatnonzero(both[c])
+        mean = total[c, keep] / count[c, keep]
+        out[str(cond_names[c])] = (subj_names[keep], mean[:, 0], mean[:, 1])
+    return out
+
+
+def _overall(per_subject: list[tuple[pd.Index, np.ndarray]]) -> np.ndarray:
+    """Each participant's order effect averaged over the conditions where they met both
+    orders (``per_subject``: the conditions' subjects and effects, in the report's order),
+    participants in order of first appearance: what the columns' outer join and a row mean
+    skipping NaN give (the sum over conditions in their order, over the count), without
+    aligning a Series per condition."""
+    position: dict[object, int] = {}
+    for subjects, _ in per_subject:
+        for s in subjects:
+            position.setdefault(s, len(position))
+    table = np.zeros((len(per_subject), len(position)))
+    count = np.zeros(len(position))
+    for row, (subjects, effect) in zip(table, per_subject, strict=True):
+        cols = np.fromiter((position[s] for s in subjects), dtype=np.intp, count=len(subjects))
+        row[cols] = effect
+        count[cols] += 1
+    # the conditions added left to right, as pandas adds a row across that frame's columns
+    # (np.sum would add a single participant's pairwise: other last bits)
+    total = np.zeros(len(position))
+    for row in table:
+        total += row
+    return total[count > 0] / count[count > 0]
+
+
 def _effect(
     scope: str, tex: str | None, meth: str | None, first: np.ndarray, second: np.ndarray
 ) -> OrderEffect:
@@ -102,6 +155,7 @@ def _effect(
         second,
         dz_ci=False,  # not reported: the effect is in scale points
         signed_rank=False,  # likewise
+        describe=False,  # only the differences are reported
     )
     return OrderEffect(
         scope, tex, meth, n, r.mean_diff, r.ci_low, r.ci_high, r.t, r.p, math.nan, r.note
@@ -130,9 +184,10 @@ def order_effects(
     """
     if "pair_order" not in trials.columns or trials["pair_order"].isna().all():
         return ()
-    comp = trials[~trials["is_control"].astype(bool) & trials["pair_order"].isin(_FIRST)]
+    rows = ~trials["is_control"].to_numpy(bool) & trials["pair_order"].isin(_FIRST).to_numpy()
+    comp = trials.loc[rows, list(_COLUMNS)]  # the columns used, not a copy of every one
     out: list[OrderEffect] = []
-    per_subject: list[pd.Series] = []
+    per_subject: list[tuple[pd.Index, np.ndarray]] = []
     firsts = comp.drop_duplicates("condition")
     names = dict(
         zip(firsts["condition"], zip(firsts["texture"], firsts["method"], strict=True), strict=True)
@@ -146,16 +201,15 @@ def order_effects(
         subjects, first, second = tables.get(cond, _EMPTY)
         out.append(_effect(cond, str(names[cond][0]), str(names[cond][1]), first, second))
         if first.size:
-            per_subject.append(pd.Series(first - second, index=subjects, name=cond))
+            per_subject.append((subjects, first - second))
     p_adj = adjust([e.p for e in out], correction)
     out = [
         OrderEffect(**{**e.__dict__, "p_adjusted": float(pa)})
         for e, pa in zip(out, p_adj, strict=True)
     ]
     if per_subject:
-        table = pd.concat(per_subject, axis=1)
-        overall = table.mean(axis=1, skipna=True).dropna()
-        e = _effect("overall", None, None, overall.to_numpy(float), np.zeros(overall.size))
+        overall = _overall(per_subject)
+        e = _effect("overall", None, None, overall, np.zeros(overall.size))
         out.append(OrderEffect(**{**e.__dict__, "p_adjusted": e.p}))
     else:
         out.append(_effect("overall", None, None, np.zeros(0), np.zeros(0)))

@@ -473,6 +473,7 @@ def paired_ttest(
     alternative: str = "two-sided",
     dz_ci: bool = True,
     signed_rank: bool = True,
+    describe: bool = True,
 ) -> PairedTest:
     """Paired Student t-test of ``x`` against ``y`` with CI, d_z and Wilcoxon test.
 
@@ -490,6 +491,9 @@ def paired_ttest(
     signed_rank : bool
         Run the Wilcoxon signed-rank test; False leaves its figures NaN, for a caller that
         does not report them (:func:`analysis.order.order_effects`).
+    describe : bool
+        Compute the means and SDs of ``x`` and ``y`` themselves; False leaves them NaN, for
+        a caller that reports the differences only (:func:`analysis.order.order_effects`).
 
     Returns
     -------
@@ -520,16 +524,15 @@ def paired_ttest(
     n = int(xa.size)
     d = xa - ya
     nan = math.nan
-    mean_x = float(xa.mean()) if n else nan
-    mean_y = float(ya.mean()) if n else nan
+    described = describe and n
     mean_d = float(d.mean()) if n else nan
     sd_d = _sd(d)
     common: dict[str, Any] = dict(
         n=n,
-        mean_x=mean_x,
-        sd_x=_sd(xa),
-        mean_y=mean_y,
-        sd_y=_sd(ya),
+        mean_x=float(xa.mean()) if described else nan,
+        sd_x=_sd(xa) if describe else nan,
+        mean_y=float(ya.mean()) if described else nan,
+        sd_y=_sd(ya) if describe else nan,
         mean_diff=mean_d,
         sd_diff=sd_d,
         df=max(n - 1, 0),

@@ -433,3 +433,29 @@ def test_unreachable_sample_size_is_an_error_without_solver_noise():
         with pytest.raises(InputError, match="needs more than"):
             participants_needed(1e-9)
     assert not [w for w in seen if "converge" in str(w.message).lower()]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 3), st.integers(0, 3)).map(lambda p: (float(p[0]), float(p[1]))),
+        min_size=0,
+        max_size=12,
+    )
+)
+def test_paired_ttest_without_description_leaves_only_the_four_out(pairs):
+    """``describe=False`` (the order effects) changes nothing but the means and SDs of x and
+    y, which it leaves NaN: every other figure, degenerate cases included, is the same."""
+    x = np.array([a for a, _ in pairs])
+    y = np.array([b for _, b in pairs])
+    full = paired_ttest(x, y, dz_ci=False, signed_rank=False)
+    lean = paired_ttest(x, y, dz_ci=False, signed_rank=False, describe=False)
+    four = ("mean_x", "sd_x", "mean_y", "sd_y")
+    for name, value in full.__dict__.items():
+        other = getattr(lean, name)
+        if name in four:
+            assert math.isnan(other), name
+        elif isinstance(value, float) and math.isnan(value):
+            assert math.isnan(other), name
+        else:
+            assert other == value, name

@@ -65,6 +65,8 @@ def order_effects_ref(trials: pd.DataFrame, conditions: list[str]) -> list[tuple
         r = paired_ttest(wide[_FIRST[0]].to_numpy(float), wide[_FIRST[1]].to_numpy(float))
         out.append((cond, r.n, r.mean_diff, r.ci_low, r.ci_high, r.t, r.p))
         per_subject.append((wide[_FIRST[0]] - wide[_FIRST[1]]).rename(cond))
+    if not per_subject:
+        return [*out, ("overall", 0)]
     overall = pd.concat(per_subject, axis=1).mean(axis=1, skipna=True).dropna()
     r = paired_ttest(overall.to_numpy(float), np.zeros(overall.size))
     out.append(("overall", r.n, r.mean_diff, r.ci_low, r.ci_high, r.t, r.p))
@@ -226,3 +228,49 @@ def test_t_tails_are_scipy_t(t, df):
     assert _t_p(t, df, "greater") == float(stats.t.sf(t, df))
     assert _t_p(t, df, "less") == float(stats.t.cdf(t, df))
     assert _t_p(t, df, "two-sided") == float(min(1.0, 2.0 * stats.t.sf(abs(t), df)))
+
+
+@st.composite
+def _rated_trials(draw) -> pd.DataFrame:
+    """Rated trials of up to 30 conditions (past the 8 terms where NumPy's pairwise sums
+    start), with participants who met one order only or none, and a row order shuffled:
+    the sizes drawn by hypothesis, the rows from a generator it seeds."""
+    n_cond = draw(st.integers(1, 30))
+    n_subj = draw(st.integers(1, 9))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    reps = rng.integers(0, 4, size=(n_cond, n_subj, 2))  # 0: that order never met
+    cond, subj, order = np.nonzero(reps)
+    times = reps[cond, subj, order]
+    cond, subj, order = (np.repeat(a, times) for a in (cond, subj, order))
+    frame = pd.DataFrame(
+        {
+            "subject": [f"P{s:02d}" for s in subj],
+            "condition": [f"t/linear/L{c + 2}" for c in cond],
+            "texture": "t",
+            "method": "linear",
+            "pair_order": np.asarray(_FIRST, dtype=object)[order],
+            "rating": rng.integers(0, 4, size=cond.size).astype(float),
+            "is_control": False,
+        }
+    )
+    return frame.iloc[rng.permutation(len(frame))]
+
+
+@settings(max_examples=25, deadline=None)
+@given(_rated_trials(), st.booleans())
+def test_order_effects_by_counting_equal_the_pivot_tables(trials, halves):
+    """The counted means of whole-number ratings (and the grouped means of others) and the
+    participants' averages over conditions give the pivot tables' figures bit for bit."""
+    if halves:  # not whole numbers: the grouped means' path
+        trials = trials.assign(rating=trials["rating"] + 0.5)
+    conds = sorted(set(trials["condition"]), key=lambda c: int(c.split("L")[1]))[::-1]
+    if trials.empty:
+        return
+    got = order_effects(trials, conds)
+    want = order_effects_ref(trials, conds)
+    assert [e.scope for e in got] == [w[0] for w in want]
+    for e, w in zip(got, want, strict=True):
+        assert e.n == w[1], e.scope
+        if e.n:
+            got_figures = (e.mean, e.ci_low, e.ci_high, e.t, e.p)
+            assert all(_same(a, b) for a, b in zip(got_figures, w[2:], strict=True)), e.scope
