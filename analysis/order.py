@@ -108,7 +108,7 @@ def _integer_means(
     size = cond_names.size * subj_names.size * 2
     count = np.bincount(cells, minlength=size).reshape(cond_names.size, subj_names.size, 2)
     total = np.bincount(cells, weights=rating, minlength=size).reshape(count.shape)
-    both = (count > 0).all(axis=2)
+    both: np.ndarray = np.all(count > 0, axis=2)
     out = {}
     for c in np.flatnonzero(both.any(axis=1)).tolist():
         keep = np.flatnonzero(both[c])
