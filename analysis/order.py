@@ -123,21 +123,17 @@ def _overall(per_subject: list[tuple[pd.Index, np.ndarray]]) -> np.ndarray:
     participants in order of first appearance: what the columns' outer join and a row mean
     skipping NaN give (the sum over conditions in their order, over the count), without
     aligning a Series per condition."""
-    position: dict[object, int] = {}
-    for subjects, _ in per_subject:
-        for s in subjects:
-            position.setdefault(s, len(position))
-    table = np.zeros((len(per_subject), len(position)))
-    count = np.zeros(len(position))
-    for row, (subjects, effect) in zip(table, per_subject, strict=True):
-        cols = np.fromiter((position[s] for s in subjects), dtype=np.intp, count=len(subjects))
-        row[cols] = effect
-        count[cols] += 1
+    subjects = np.concatenate([np.asarray(subj, dtype=object) for subj, _ in per_subject])
+    column = pd.Index(pd.unique(subjects)).get_indexer(subjects)  # by first appearance
+    row = np.repeat(np.arange(len(per_subject)), [len(subj) for subj, _ in per_subject])
+    table = np.zeros((len(per_subject), int(column.max()) + 1))
+    table[row, column] = np.concatenate([effect for _, effect in per_subject])
+    count = np.bincount(column, minlength=table.shape[1]).astype(float)
     # the conditions added left to right, as pandas adds a row across that frame's columns
     # (np.sum would add a single participant's pairwise: other last bits)
-    total = np.zeros(len(position))
-    for row in table:
-        total += row
+    total = np.zeros(table.shape[1])
+    for effects in table:
+        total += effects
     return total[count > 0] / count[count > 0]
 
 
