@@ -274,8 +274,15 @@ def _read_json(path: Path) -> Any:
     return loads_json(read_bounded(path, MAX_METADATA_BYTES, follow_symlinks=False))
 
 
-def _read_metadata(meta: Path, problems: list[Problem]) -> tuple[dict[str, Any], str | None]:
-    """Analysis settings and status from a session metadata JSON (warnings, not errors)."""
+def _read_metadata(
+    meta: Path, problems: list[Problem], doc: dict[str, Any] | None = None
+) -> tuple[dict[str, Any], str | None]:
+    """Analysis settings and status from a session metadata JSON (warnings, not errors).
+
+    ``doc``: the file's object as :func:`_metadata_doc` read it, so it is read once (None:
+    read here, which also names what is wrong with a missing or unusable file)."""
+    if doc is not None:
+        return _metadata_settings(meta, doc, problems)
     if not meta.exists():
         problems.append(
             Problem(str(meta), "no session metadata; default analysis settings", "warning")
@@ -294,6 +301,14 @@ def _read_metadata(meta: Path, problems: list[Problem]) -> tuple[dict[str, Any],
             Problem(str(meta), "session metadata is not a JSON object; ignored", "warning")
         )
         return {}, None
+    return _metadata_settings(meta, doc, problems)
+
+
+def _metadata_settings(
+    meta: Path, doc: dict[str, Any], problems: list[Problem]
+) -> tuple[dict[str, Any], str | None]:
+    """:func:`_read_metadata` of a metadata object already read: checked against
+    ``session.schema.json``, its analysis settings and status."""
     from experiment import schemas
 
     if (schemas.SCHEMA_DIR / "session.schema.json").exists():
@@ -496,11 +511,14 @@ def load_dataset(
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
     docs: list[tuple[Path, dict[str, Any]]] = []
+    metadata: list[dict[str, Any] | None] = []  # each file's metadata as read (None: unusable)
     read: dict[int, Rows] = {}
     unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
     for i, path in enumerate(files):
         meta_path = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
-        doc = _metadata_doc(meta_path) or {}
+        meta_doc = _metadata_doc(meta_path)
+        metadata.append(meta_doc)
+        doc = meta_doc or {}
         docs.append((meta_path, doc))
         try:
             read[i] = read_rows(path, session_responder(doc))
@@ -563,7 +581,7 @@ def load_dataset(
         if version == 1:
             reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
-        session_settings, status = _read_metadata(meta_path, problems)
+        session_settings, status = _read_metadata(meta_path, problems, metadata[i])
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
         responders = taken[i].responders | metadata_responders(doc)
