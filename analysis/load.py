@@ -277,38 +277,26 @@ def _read_json(path: Path) -> Any:
 def _read_metadata(
     meta: Path, problems: list[Problem], doc: dict[str, Any] | None = None
 ) -> tuple[dict[str, Any], str | None]:
-    """Analysis settings and status from a session metadata JSON (warnings, not errors).
-
-    ``doc``: the file's object as :func:`_metadata_doc` read it, so it is read once (None:
-    read here, which also names what is wrong with a missing or unusable file)."""
-    if doc is not None:
-        return _metadata_settings(meta, doc, problems)
-    if not meta.exists():
-        problems.append(
-            Problem(str(meta), "no session metadata; default analysis settings", "warning")
-        )
-        return {}, None
-    try:
-        doc = _read_json(meta)
-    except (VibrotexError, UnicodeDecodeError, ValueError) as exc:
-        why = exc.message if isinstance(exc, VibrotexError) else str(exc)
-        problems.append(
-            Problem(str(meta), f"unreadable session metadata ({why}); ignored", "warning")
-        )
-        return {}, None
-    if not isinstance(doc, dict):
-        problems.append(
-            Problem(str(meta), "session metadata is not a JSON object; ignored", "warning")
-        )
-        return {}, None
-    return _metadata_settings(meta, doc, problems)
-
-
-def _metadata_settings(
-    meta: Path, doc: dict[str, Any], problems: list[Problem]
-) -> tuple[dict[str, Any], str | None]:
-    """:func:`_read_metadata` of a metadata object already read: checked against
-    ``session.schema.json``, its analysis settings and status."""
+    """Analysis settings and status of a metadata JSON (warnings); ``doc`` as read, or None."""
+    if doc is None:
+        if not meta.exists():
+            problems.append(
+                Problem(str(meta), "no session metadata; default analysis settings", "warning")
+            )
+            return {}, None
+        try:
+            doc = _read_json(meta)
+        except (VibrotexError, UnicodeDecodeError, ValueError) as exc:
+            why = exc.message if isinstance(exc, VibrotexError) else str(exc)
+            problems.append(
+                Problem(str(meta), f"unreadable session metadata ({why}); ignored", "warning")
+            )
+            return {}, None
+        if not isinstance(doc, dict):
+            problems.append(
+                Problem(str(meta), "session metadata is not a JSON object; ignored", "warning")
+            )
+            return {}, None
     from experiment import schemas
 
     if (schemas.SCHEMA_DIR / "session.schema.json").exists():
@@ -510,16 +498,14 @@ def load_dataset(
     by_key: dict[tuple[str, str, int], str] = {}
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
-    docs: list[tuple[Path, dict[str, Any]]] = []
-    metadata: list[dict[str, Any] | None] = []  # each file's metadata as read (None: unusable)
+    docs: list[tuple[Path, dict[str, Any], dict[str, Any] | None]] = []
     read: dict[int, Rows] = {}
     unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
     for i, path in enumerate(files):
         meta_path = path.with_name(path.name.removesuffix("_data.csv") + "_session.json")
-        meta_doc = _metadata_doc(meta_path)
-        metadata.append(meta_doc)
+        meta_doc = _metadata_doc(meta_path)  # None: missing or unusable (named later)
         doc = meta_doc or {}
-        docs.append((meta_path, doc))
+        docs.append((meta_path, doc, meta_doc))
         try:
             read[i] = read_rows(path, session_responder(doc))
         except VibrotexError as exc:
@@ -534,7 +520,7 @@ def load_dataset(
     sizes = [len(f) for f in frames.values()]
     taken = dict(zip(frames, session_rows(together, sizes), strict=True)) if frames else {}
     for i, path in enumerate(files):
-        meta_path, doc = docs[i]
+        meta_path, doc, meta_doc = docs[i]
         if i in unread:
             problem, counted = unread[i]
             problems.append(problem)
@@ -581,7 +567,7 @@ def load_dataset(
         if version == 1:
             reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
-        session_settings, status = _read_metadata(meta_path, problems, metadata[i])
+        session_settings, status = _read_metadata(meta_path, problems, meta_doc)
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
         responders = taken[i].responders | metadata_responders(doc)
