@@ -73,7 +73,9 @@ def _all_per_participant(comp: pd.DataFrame) -> dict[str, tuple[pd.Index, np.nda
     rating = comp["rating"].to_numpy(float)
     if rating.size and np.isfinite(rating).all() and (rating == np.round(rating)).all():
         if float(np.abs(rating).sum()) < 2.0**52:
-            return _integer_means(comp, rating)
+            counted = _integer_means(comp, rating)
+            if counted is not None:
+                return counted
     means = comp.groupby(["condition", "subject", "pair_order"], sort=True)["rating"].mean()
     wide = means.unstack("pair_order")
     if not all(c in wide.columns for c in _FIRST):
@@ -96,13 +98,16 @@ def _all_per_participant(comp: pd.DataFrame) -> dict[str, tuple[pd.Index, np.nda
 
 def _integer_means(
     comp: pd.DataFrame, rating: np.ndarray
-) -> dict[str, tuple[pd.Index, np.ndarray, np.ndarray]]:
+) -> dict[str, tuple[pd.Index, np.ndarray, np.ndarray]] | None:
     """:func:`_all_per_participant` of whole-number ratings by counting: each cell's sum of
     ratings is exact in float64 whatever the order of the additions (integers below 2^53),
     so sum / count is the grouped mean's value bit for bit, from two ``np.bincount`` over
-    (condition, subject, order) cells instead of a group-by and an unstack."""
+    (condition, subject, order) cells instead of a group-by and an unstack. None where a
+    condition or subject is missing (the group-by leaves those rows out)."""
     cond, cond_names = pd.factorize(comp["condition"], sort=True)
     subj, subj_names = pd.factorize(comp["subject"], sort=True)
+    if cond.size and min(int(cond.min()), int(subj.min())) < 0:
+        return None
     second = comp["pair_order"].to_numpy() == _FIRST[1]
     cells = (cond.astype(np.intp) * subj_names.size + subj) * 2 + second
     size = cond_names.size * subj_names.size * 2

@@ -230,15 +230,10 @@ def test_t_tails_are_scipy_t(t, df):
     assert _t_p(t, df, "two-sided") == float(min(1.0, 2.0 * stats.t.sf(abs(t), df)))
 
 
-@st.composite
-def _rated_trials(draw) -> pd.DataFrame:
-    """Rated trials of up to 30 conditions (past the 8 terms where NumPy's pairwise sums
-    start), with participants who met one order only or none, and a row order shuffled:
-    the sizes drawn by hypothesis, the rows from a generator it seeds."""
-    n_cond = draw(st.integers(1, 30))
-    n_subj = draw(st.integers(1, 9))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    reps = rng.integers(0, 4, size=(n_cond, n_subj, 2))  # 0: that order never met
+def _random_trials(rng: np.random.Generator, n_cond: int, n_subj: int) -> pd.DataFrame:
+    """Rated trials of ``n_cond`` conditions and ``n_subj`` participants, each order met 0-3
+    times (0: some participants meet one order only, or none), rows shuffled."""
+    reps = rng.integers(0, 4, size=(n_cond, n_subj, 2))
     cond, subj, order = np.nonzero(reps)
     times = reps[cond, subj, order]
     cond, subj, order = (np.repeat(a, times) for a in (cond, subj, order))
@@ -256,16 +251,17 @@ def _rated_trials(draw) -> pd.DataFrame:
     return frame.iloc[rng.permutation(len(frame))]
 
 
-@settings(max_examples=25, deadline=None)
-@given(_rated_trials(), st.booleans())
-def test_order_effects_by_counting_equal_the_pivot_tables(trials, halves):
-    """The counted means of whole-number ratings (and the grouped means of others) and the
-    participants' averages over conditions give the pivot tables' figures bit for bit."""
-    if halves:  # not whole numbers: the grouped means' path
-        trials = trials.assign(rating=trials["rating"] + 0.5)
+@st.composite
+def _rated_trials(draw) -> pd.DataFrame:
+    """:func:`_random_trials` of up to 30 conditions (past the 8 terms where NumPy's
+    pairwise sums start) and 9 participants: the sizes drawn by hypothesis, the rows from a
+    generator it seeds."""
+    n_cond, n_subj = draw(st.integers(1, 30)), draw(st.integers(1, 9))
+    return _random_trials(np.random.default_rng(draw(st.integers(0, 2**32 - 1))), n_cond, n_subj)
+
+
+def _check_order_effects(trials: pd.DataFrame) -> None:
     conds = sorted(set(trials["condition"]), key=lambda c: int(c.split("L")[1]))[::-1]
-    if trials.empty:
-        return
     got = order_effects(trials, conds)
     want = order_effects_ref(trials, conds)
     assert [e.scope for e in got] == [w[0] for w in want]
@@ -274,3 +270,25 @@ def test_order_effects_by_counting_equal_the_pivot_tables(trials, halves):
         if e.n:
             got_figures = (e.mean, e.ci_low, e.ci_high, e.t, e.p)
             assert all(_same(a, b) for a, b in zip(got_figures, w[2:], strict=True)), e.scope
+
+
+def test_order_effects_of_one_participant_over_many_conditions():
+    """A single participant's average over many conditions: pandas adds the row left to
+    right, where NumPy's sum of one contiguous row would add pairwise (other last bits)."""
+    rng = np.random.default_rng(2013)
+    for _ in range(12):
+        _check_order_effects(_random_trials(rng, int(rng.integers(12, 31)), 1))
+
+
+@settings(max_examples=25, deadline=None)
+@given(_rated_trials(), st.sampled_from(["whole", "whole", "halves", "no subject"]))
+def test_order_effects_by_counting_equal_the_pivot_tables(trials, kind):
+    """The counted means of whole-number ratings (and the grouped means of others) and the
+    participants' averages over conditions give the pivot tables' figures bit for bit."""
+    if kind == "halves":  # not whole numbers: the grouped means' path
+        trials = trials.assign(rating=trials["rating"] + 0.5)
+    elif kind == "no subject" and len(trials) > 1:  # a row left out by both paths
+        trials = trials.copy()
+        trials.iloc[0, trials.columns.get_loc("subject")] = None
+    if not trials.empty:
+        _check_order_effects(trials)
