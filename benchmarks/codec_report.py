@@ -311,9 +311,8 @@ def _cases_section(result: dict[str, Any]) -> list[str]:
         "SPQI: vibromaf at 8 kHz (profiles played at 50 mm/s). `enc+disp / DCT`: encode plus "
         "the display's decode of a profile (its table for the case's scene, straight from the "
         "in-band spectrum) over the bare DCT + IDCT. `calls`: the functions one encode and "
-        "one decode call, Python and C, as `sys.setprofile` counts them (load does not "
-        "change the count: what the interpreter dispatches, each call of the order of a "
-        "microsecond).",
+        "one decode call, Python and C, as `sys.setprofile` counts them (what the interpreter "
+        "dispatches: load does not change the count).",
         "",
     ]
     rows = []

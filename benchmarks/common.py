@@ -148,7 +148,7 @@ def function_calls(fn: Callable[[], object]) -> int:
 
     Unlike a time, the count does not depend on the machine's load: the same inputs through
     the same code give the same count, so it tracks the interpreter's share of the work
-    (each call costs of the order of a microsecond whatever it computes) from run to run.
+    (each call has a fixed cost, whatever it computes) from run to run.
     Warm ``fn`` up first where it fills caches on its first call.
     """
     n = 0
