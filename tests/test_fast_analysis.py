@@ -77,6 +77,24 @@ def _same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
+def _order_effects_as_pivot_tables(trials: pd.DataFrame, conditions: list[str]) -> tuple:
+    """order_effects of ``trials``, checked against :func:`order_effects_ref` bit for bit."""
+    got = order_effects(trials, conditions)
+    want = order_effects_ref(trials, conditions)
+    assert [e.scope for e in got] == [w[0] for w in want]
+    for e, w in zip(got, want, strict=True):
+        assert e.n == w[1], e.scope
+        if e.n:
+            got_figures = (e.mean, e.ci_low, e.ci_high, e.t, e.p)
+            assert all(_same(a, b) for a, b in zip(got_figures, w[2:], strict=True)), e.scope
+    return got
+
+
+def _by_level(trials: pd.DataFrame) -> list[str]:
+    """The conditions of generated trials, finest level first."""
+    return sorted(set(trials["condition"]), key=lambda c: int(c.split("L")[1]))[::-1]
+
+
 # -- generated studies -------------------------------------------------------------------
 def _messy_records(seed: int) -> dict[str, list[dict]]:
     """A planted study with skipped and timed-out presentations (some completed later),
@@ -125,16 +143,7 @@ def test_completed_rows_and_skip_counts_equal_pandas(messy_dataset):
 def test_order_effects_equal_per_condition_pivot_tables(messy_dataset):
     ds = load_dataset(messy_dataset, include_simulated=True)
     conds = sorted(set(ds.trials.loc[~ds.trials["is_control"], "condition"])) + ["wood/none/x"]
-    got = order_effects(ds.trials, conds)
-    want = order_effects_ref(ds.trials, conds)
-    assert len(got) == len(want)
-    for e, w in zip(got, want, strict=True):
-        assert e.scope == w[0] and e.n == w[1]
-        if e.n:
-            assert all(
-                _same(a, b)
-                for a, b in zip((e.mean, e.ci_low, e.ci_high, e.t, e.p), w[2:], strict=True)
-            )
+    got = _order_effects_as_pivot_tables(ds.trials, conds)
     assert got[-1].scope == "overall" and got[-1].n == 7
 
 
@@ -260,24 +269,13 @@ def _rated_trials(draw) -> pd.DataFrame:
     return _random_trials(np.random.default_rng(draw(st.integers(0, 2**32 - 1))), n_cond, n_subj)
 
 
-def _check_order_effects(trials: pd.DataFrame) -> None:
-    conds = sorted(set(trials["condition"]), key=lambda c: int(c.split("L")[1]))[::-1]
-    got = order_effects(trials, conds)
-    want = order_effects_ref(trials, conds)
-    assert [e.scope for e in got] == [w[0] for w in want]
-    for e, w in zip(got, want, strict=True):
-        assert e.n == w[1], e.scope
-        if e.n:
-            got_figures = (e.mean, e.ci_low, e.ci_high, e.t, e.p)
-            assert all(_same(a, b) for a, b in zip(got_figures, w[2:], strict=True)), e.scope
-
-
 def test_order_effects_of_one_participant_over_many_conditions():
     """A single participant's average over many conditions: pandas adds the row left to
     right, where NumPy's sum of one contiguous row would add pairwise (other last bits)."""
     rng = np.random.default_rng(2013)
     for _ in range(12):
-        _check_order_effects(_random_trials(rng, int(rng.integers(12, 31)), 1))
+        trials = _random_trials(rng, int(rng.integers(12, 31)), 1)
+        _order_effects_as_pivot_tables(trials, _by_level(trials))
 
 
 @settings(max_examples=25, deadline=None)
@@ -291,4 +289,4 @@ def test_order_effects_by_counting_equal_the_pivot_tables(trials, kind):
         trials = trials.copy()
         trials.iloc[0, trials.columns.get_loc("subject")] = None
     if not trials.empty:
-        _check_order_effects(trials)
+        _order_effects_as_pivot_tables(trials, _by_level(trials))
