@@ -95,7 +95,9 @@ def test_sigkill_at_random_trials_then_resume(tmp_path, cache):
     kills = sorted(rng.choice(np.arange(1, n_trials - 1), size=3, replace=False).tolist())
     first = True
     for k in kills:
-        extra = ["--time-scale", "0.3"] + ([] if first else ["--resume"])
+        extra = ["--time-scale", "0.05"] + (
+            [] if first else ["--resume"]
+        )  # one time scale: a resume must keep it
         killed = _run_and_kill_at(_cmd(data, cache, "K01", *extra), csv_path, int(k))
         assert killed, f"the session ended before trial {k}"
         first = False

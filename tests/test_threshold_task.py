@@ -442,3 +442,54 @@ def test_the_device_check_holds_the_protocols_missed_deadline_limit(tmp_path, ca
 def run_protocol_cli(path: Path, data: Path, url: str) -> int:
     args = ["run", str(path), "--participant", "S01", "--responses", "simulated"]
     return main(args + ["--device", url, "--data", str(data), "--time-scale", "0.01", "-q"])
+
+
+def test_a_pulled_cable_counts_as_a_fault_not_a_skip(tmp_path) -> None:
+    """A device that drops its link every 0.15 s: each interrupted presentation is one fault
+    row and one fault, presented again after the reconnect; the skipped count is the skipped
+    and timed-out rows only, live and after a resume alike."""
+    path = _small(tmp_path)
+    proto = load_protocol(path)
+    data = tmp_path / "ds"
+    url = "loop://?disconnect_after_s=0.15"
+    result = run_protocol(_opts(path, data, device=url))
+    assert result.status == "completed"
+    rows = _rows(data, proto)
+    by_status = {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}}
+    assert by_status.get("fault", 0) >= 1  # the test pulled the cable mid-trial
+    assert result.skipped == by_status.get("skipped", 0) + by_status.get("timeout", 0) == 0
+    assert result.faults >= by_status["fault"]  # a fault between trials leaves no row
+    meta = json.loads(
+        Storage(data, rows=THRESHOLD_ROWS).paths(proto.study, "S01", 1).meta.read_text()
+    )
+    assert meta["result"]["skipped"] == 0 and meta["result"]["faults"] == result.faults
+
+
+def test_a_threshold_resume_at_another_time_scale_or_from_a_bad_row_is_refused(tmp_path) -> None:
+    from experiment.errors import VibrotexError
+
+    path = _small(tmp_path)
+    proto = load_protocol(path)
+    data = tmp_path / "ds"
+
+    def stop(prompt) -> None:
+        if prompt.phase == "answer" and prompt.trial["trial"] == 4:
+            raise KeyboardInterrupt
+
+    assert run_protocol(_opts(path, data, on_prompt=stop)).status == "interrupted"
+    paths = Storage(data, rows=THRESHOLD_ROWS).paths(proto.study, "S01", 1)
+    before = paths.data.read_bytes()
+    with pytest.raises(VibrotexError, match=r"ran at --time-scale 0.01; resuming it at 0.1"):
+        run_protocol(_opts(path, data, resume=True, time_scale=0.1))
+    with pytest.raises(VibrotexError, match=r"resume with the session's --observer-curve"):
+        run_protocol(_opts(path, data, resume=True, observer_curve="vcpwq-shape"))
+    edited = before.replace(b",completed,", b",Completed,", 1)
+    paths.data.write_bytes(edited)
+    with pytest.raises(VibrotexError, match=r"_data\.csv:\d+: .*cannot be resumed from it"):
+        run_protocol(_opts(path, data, resume=True))
+    assert paths.data.read_bytes() == edited
+    paths.data.write_bytes(before)
+    assert run_protocol(_opts(path, data, resume=True)).status == "completed"
+    meta = json.loads(paths.meta.read_text())
+    assert [p["time_scale"] for p in meta["processes"]] == [0.01, 0.01]
+    assert [p["observer"]["curve"] for p in meta["processes"]] == ["fingertip-default"] * 2

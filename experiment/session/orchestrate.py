@@ -52,12 +52,19 @@ from experiment.session.plan import (
 )
 from experiment.session.preflight import device_check, handshake_check, open_checked
 from experiment.session.provenance import (
+    changed_protocol,
     changed_provenance,
+    changed_settings,
     condition_catalogue,
     protocol_url,
     texture_provenance,
 )
-from experiment.session.records import TRIAL_FORMAT_VERSION, session_responder
+from experiment.session.records import (
+    TRIAL_FORMAT_VERSION,
+    identity_errors,
+    parse_row,
+    session_responder,
+)
 from experiment.session.responses import KeyboardResponses, Prompt, Responses, SimulatedResponses
 from experiment.session.runner import SessionRunner
 from experiment.session.schedule import build_schedule, with_sizes
@@ -189,19 +196,30 @@ def session_metadata(
         "processes": [],
         "resumes": [],
     }
-    if opts.responses == "simulated":
-        meta["responses"]["observer"] = {
-            "model": "experiment.session.observer (supra-threshold spectral Weber model)",
-            "seed": protocol.seed if opts.observer_seed is None else opts.observer_seed,
-            "params": asdict(observer_params(opts)),
-        }
+    observer = observer_record(protocol, opts)
+    if observer is not None:
+        meta["responses"]["observer"] = observer
     meta["curves"] = session_curves(protocol, opts)
     return meta
 
 
-def process_entry(role: str, responder: str) -> dict[str, Any]:
+def observer_record(protocol: Any, opts: RunOptions) -> dict[str, Any] | None:
+    """The simulated participant of a rating session as its metadata records it (model,
+    seed, parameters), or None when a person answers."""
+    if opts.responses != "simulated":
+        return None
+    return {
+        "model": "experiment.session.observer (supra-threshold spectral Weber model)",
+        "seed": protocol.seed if opts.observer_seed is None else opts.observer_seed,
+        "params": asdict(observer_params(opts)),
+    }
+
+
+def process_entry(role: str, responder: str, **settings: Any) -> dict[str, Any]:
     """One process that wrote to a session: ``role`` (``start`` or ``resume``), when, which
-    process on which host, which vibrotex, and who answered (``responder``)."""
+    process on which host, which vibrotex, and who answered (``responder``), with the
+    ``settings`` it ran with (:func:`run_settings`: device, time scale, simulated
+    participant)."""
     return {
         "role": role,
         "t": utc_now(),
@@ -209,7 +227,19 @@ def process_entry(role: str, responder: str) -> dict[str, Any]:
         "host": platform.node(),
         "vibrotex": __version__,
         "responder": responder,
+        **settings,
     }
+
+
+def run_settings(url: str, time_scale: float, observer: Mapping[str, Any] | None) -> dict:
+    """What one process of a session ran with, for its ``processes`` and ``resumes``
+    entries: the display's URL, the time scale and, for a simulated participant, its record
+    (a resume may use another device; the other two must be the session's,
+    :func:`~experiment.session.provenance.changed_settings`)."""
+    out: dict[str, Any] = {"device": url, "time_scale": time_scale}
+    if observer is not None:
+        out["observer"] = dict(observer)
+    return out
 
 
 def _json_safe(obj: Any) -> Any:
@@ -357,8 +387,32 @@ def _prepare(opts: RunOptions) -> _Ready:
         )
     )
     plan = build_plan(proto, records, opts.session)
+    if opts.resume:  # before the device: a resume refused later would have repaired files
+        _check_rows_on_disk(storage, proto.study, opts, plan)
     url = opts.device or protocol_url(proto, opts.data_dir)
     return _Ready(proto, storage, prepared, records, plan, url, checks)
+
+
+def _check_rows_on_disk(storage: Storage, study: str, opts: RunOptions, plan: SessionPlan) -> None:
+    """Refuse a resume from rows that are not the valid trial records of this schedule (an
+    edited cell, a status the schema does not know, a trial twice), read without changing
+    anything: the queue of the resumed session is a function of these rows."""
+    key = (study, opts.participant, opts.session)
+    rows = storage.rows_on_disk(*key)
+    name = storage.paths(*key).data.name
+    where = [f"{name}:{i + 2}" for i in range(len(rows))]
+    nxt = storage.next_free_session(study, opts.participant)
+    how = f"restore the file, or start a new session with --session {nxt}"
+    try:
+        typed = [parse_row(r, where=w) for r, w in zip(rows, where, strict=True)]
+    except VibrotexError as exc:
+        raise VibrotexError(
+            f"{exc.message}; the session cannot be resumed from it: {how}"
+        ) from None
+    problems = identity_errors(typed, where)
+    if problems:
+        raise VibrotexError(f"{problems[0]}; the session cannot be resumed from it: {how}")
+    _check_resume_rows(rows, plan, nxt)
 
 
 def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
@@ -384,13 +438,16 @@ def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
     storage.ensure_current_format(*key)
     meta = storage.read_metadata(*key) or {}
     _check_responder(meta, opts)
-    changed = changed_provenance(proto, meta)
+    changed = changed_protocol(proto, meta) or changed_provenance(proto, meta)
     if changed:
         nxt = storage.next_free_session(proto.study, opts.participant)
         raise VibrotexError(
             f"{changed}; the session cannot be resumed exactly; restore it, or start a new "
             f"session with --session {nxt}"
         )
+    other = changed_settings(meta, opts.time_scale, observer_record(proto, opts))
+    if other:  # says which flag to give
+        raise VibrotexError(f"session {opts.session} of participant {opts.participant}: {other}")
     return storage
 
 
@@ -443,7 +500,8 @@ def _run_on_display(
     runner.writer = writer
     preflight = [{"name": c.name, "ok": c.ok, "found": c.found} for c in ready.checks]
     if opts.resume:
-        _record_resume(writer, rows, notes, preflight, caps, runner.responder, out)
+        settings = run_settings(ready.url, opts.time_scale, observer_record(ready.protocol, opts))
+        _record_resume(writer, rows, notes, preflight, caps, runner.responder, out, settings)
     else:
         _record_start(writer, opts, ready, preflight, caps, runner.responder)
     result = runner.run(rows)
@@ -522,12 +580,7 @@ def _reopen_session(
     writer, rows, notes = storage.open_for_resume(proto.study, opts.participant, opts.session)
     held.writer = writer
     nxt = storage.next_free_session(proto.study, opts.participant)
-    _check_resume_rows(rows, ready.plan, nxt)
-    if writer.metadata.get("protocol", {}).get("sha256") != proto.sha256:
-        raise VibrotexError(
-            "the protocol file changed since this session started (SHA-256 differs); "
-            f"it cannot be resumed exactly; start a new session with --session {nxt}"
-        )
+    _check_resume_rows(rows, ready.plan, nxt)  # checked before the device too (_prepare)
     return writer, rows, notes
 
 
@@ -553,9 +606,11 @@ def _record_resume(
     caps: Mapping[str, Any],
     responder: str,
     out: TextIO,
+    settings: Mapping[str, Any],
 ) -> None:
     """Metadata and journal of a resume: rows on disk, repairs made, the new preflight, and
-    the process with its responder (a mixed session is marked and journalled)."""
+    the process with its responder and ``settings`` (:func:`run_settings`; a mixed session
+    is marked and journalled)."""
     meta = writer.metadata
     resumes = list(meta.get("resumes", []))
     resumes.append(
@@ -565,9 +620,10 @@ def _record_resume(
             "repairs": list(notes),
             "preflight": preflight,
             "responder": responder,
+            **settings,
         }
     )
-    processes = [*(meta.get("processes") or []), process_entry("resume", responder)]
+    processes = [*(meta.get("processes") or []), process_entry("resume", responder, **settings)]
     was = session_responder(meta)
     responses = dict(meta.get("responses") or {})
     if was is not None and was != responder:
@@ -581,7 +637,9 @@ def _record_resume(
     for n in notes:
         writer.journal("repair", note=n)
         _say(out, f"repaired: {n}")
-    writer.journal("resume", rows_on_disk=len(rows), handshake=caps, responder=responder)
+    writer.journal(
+        "resume", rows_on_disk=len(rows), handshake=caps, responder=responder, **settings
+    )
 
 
 def _record_start(
@@ -595,7 +653,13 @@ def _record_start(
     writer.write_metadata(
         device={"url": ready.url, "handshake": caps},
         preflight=preflight,
-        processes=[process_entry("start", responder)],
+        processes=[
+            process_entry(
+                "start",
+                responder,
+                **run_settings(ready.url, opts.time_scale, observer_record(ready.protocol, opts)),
+            )
+        ],
     )
     writer.journal(
         "session_start",

@@ -5,6 +5,8 @@
 * :func:`condition_catalogue`: what each condition id of the protocol stands for, recorded so
   that the analysis can check every row against it (:mod:`analysis.consistency`);
 * :func:`changed_provenance`: what changed since a session started (``--resume`` refuses it);
+* :func:`changed_settings`: how a resume would run the session otherwise than it started
+  (its ``--time-scale``, its simulated participant): refused too;
 * :func:`protocol_url`: the display a protocol names, confined
   (:mod:`experiment.protocol.sandbox`): a ``wav://`` sink writes inside the data directory.
 """
@@ -12,6 +14,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +24,9 @@ from experiment.protocol import sandbox
 from experiment.session import stimuli as st
 
 __all__ = [
+    "changed_protocol",
     "changed_provenance",
+    "changed_settings",
     "condition_catalogue",
     "protocol_url",
     "sha256_file",
@@ -70,7 +75,7 @@ def condition_catalogue(protocol: Any) -> list[dict[str, Any]]:
 def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
     """What changed since the session of ``meta`` started, or None: a texture (its file's
     bytes, or a synthetic texture's samples) or a threshold-curve file, by SHA-256."""
-    specs = {t.id: t for t in protocol.textures}
+    specs = {t.id: t for t in getattr(protocol, "textures", ())}  # a threshold task has none
     for rec in meta.get("textures") or []:
         spec = specs.get(rec.get("id"))
         if spec is None:
@@ -101,6 +106,73 @@ def changed_provenance(protocol: Any, meta: Mapping[str, Any]) -> str | None:
         if now != rec.get("sha256"):
             return f"threshold curve {name} changed since the session started (SHA-256 differs)"
     return None
+
+
+def changed_protocol(protocol: Any, meta: Mapping[str, Any]) -> str | None:
+    """Why the session of ``meta`` cannot be resumed with ``protocol``: it started with
+    another protocol file (by SHA-256); else None (also for no metadata: the resume then
+    says what is missing)."""
+    if meta and (meta.get("protocol") or {}).get("sha256") != protocol.sha256:
+        return "the protocol file changed since this session started (SHA-256 differs)"
+    return None
+
+
+#: The flag that sets each field of a simulated participant's record, for the refusal.
+_OBSERVER_FLAGS = {"seed": "--observer-seed", "curve": "--observer-curve"}
+
+
+def _first_difference(was: Any, now: Any, path: str = "") -> str | None:
+    """The dotted path of the first field where two JSON values differ ("" for the values
+    themselves), or None when they are equal."""
+    if isinstance(was, dict) and isinstance(now, dict):
+        for key in sorted({*was, *now}, key=str):
+            found = _first_difference(was.get(key), now.get(key), f"{path}.{key}" if path else key)
+            if found is not None:
+                return found
+        return None
+    return None if was == now else path
+
+
+def changed_settings(
+    meta: Mapping[str, Any], time_scale: float, observer: Mapping[str, Any] | None
+) -> str | None:
+    """How a resume with ``time_scale`` and the simulated participant ``observer`` (its
+    metadata record, None for a person) would run the session of ``meta`` otherwise than
+    it started, or None.
+
+    A session is one run at one time scale: a resume at another would present its trials
+    with other durations (a dry run's ``--time-scale 0.01`` continuing a real session), and
+    one simulated participant answers it throughout (its model, seed and curve). Where the
+    session was answered by a person, or its record is older than the field, nothing is
+    compared.
+    """
+    was = meta.get("time_scale")
+    if isinstance(was, (int, float)) and not isinstance(was, bool) and was != time_scale:
+        return (
+            f"the session ran at --time-scale {was:g}; resuming it at {time_scale:g} would "
+            f"change its timing mid-session; resume with --time-scale {was:g}"
+        )
+    old = (meta.get("responses") or {}).get("observer")
+    if observer is None or not isinstance(old, dict):
+        return None
+    now = json.loads(json.dumps(dict(observer), default=str))
+    field = _first_difference(json.loads(json.dumps(old, default=str)), now)
+    if field is None:
+        return None
+    leaf = field.rsplit(".", 1)[-1]
+    flag = _OBSERVER_FLAGS.get(leaf)
+    how = f"resume with the session's {flag}" if flag else "resume with the session's settings"
+    return (
+        f"the simulated participant differs from the session's ({field}: "
+        f"{_at(old, field)!r} recorded, {_at(now, field)!r} now); {how}"
+    )
+
+
+def _at(record: Mapping[str, Any], path: str) -> Any:
+    value: Any = record
+    for key in path.split(".") if path else ():
+        value = value.get(key) if isinstance(value, Mapping) else None
+    return value
 
 
 def protocol_url(proto: Any, data_dir: str) -> str:

@@ -13,14 +13,24 @@ import errno
 import json
 import os
 import stat
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from experiment.errors import StorageError
 from experiment.fileio import loads_json
-from experiment.session.records import TRIAL_COLUMNS
+from experiment.session.records import TRIAL_COLUMNS, TRIAL_FORMAT_VERSION, format_version
 
-__all__ = ["open_session_file", "read_session_bytes", "read_session_json", "repair_torn_tail"]
+__all__ = [
+    "intact_length",
+    "open_session_file",
+    "read_journal",
+    "read_session_bytes",
+    "read_session_json",
+    "read_trials",
+    "repair_torn_tail",
+    "trial_rows",
+]
 
 #: Largest session metadata file read back (it is a few kB; the protocol copy included).
 MAX_META_BYTES = 16 * 1024 * 1024
@@ -88,18 +98,22 @@ def repair_torn_tail(path: Path, *, kind: str = "csv", n_fields: int | None = No
         os.close(fd)
 
 
+def intact_length(data: bytes, kind: str = "csv", n_fields: int | None = None) -> int:
+    """The length of ``data`` (a session file's bytes) without its torn last line: what
+    :func:`repair_torn_tail` keeps, computed without touching the file."""
+    if not data:
+        return 0
+    if not data.endswith(b"\n"):
+        return data.rfind(b"\n") + 1
+    start = data.rfind(b"\n", 0, len(data) - 1) + 1
+    if not _line_ok(data[start:], kind, n_fields or len(TRIAL_COLUMNS)):
+        return start
+    return len(data)
+
+
 def _cut_torn_tail(fd: int, path: Path, data: bytes, kind: str, n_fields: int) -> str | None:
     """Truncate the open file ``fd`` (holding ``data``) before its torn last line, if any."""
-    if not data:
-        return None
-    cut = len(data)
-    if not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-    else:
-        start = data.rfind(b"\n", 0, len(data) - 1) + 1
-        last = data[start:]
-        if not _line_ok(last, kind, n_fields):
-            cut = start
+    cut = intact_length(data, kind, n_fields)
     if cut == len(data):
         return None
     torn = data[cut:]
@@ -124,3 +138,54 @@ def _line_ok(line: bytes, kind: str, n_fields: int) -> bool:
             return False
     fields = next(csv.reader([text.rstrip("\n")]), [])
     return len(fields) == n_fields
+
+
+def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[dict[str, str]]:
+    """Read a trial CSV as a list of string dicts; the header must match ``columns`` (default
+    :data:`TRIAL_COLUMNS`)."""
+    path = Path(path)
+    fd = open_session_file(path, os.O_RDONLY)
+    with open(fd, encoding="utf-8", newline="") as fh:
+        return trial_rows(fh, path, columns)
+
+
+def trial_rows(lines: Iterable[str], path: Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
+    """The rows of a trial CSV's ``lines`` as string dicts (:func:`read_trials`)."""
+    reader = csv.reader(lines)
+    header = next(reader, None)
+    if header is None:
+        return []
+    if tuple(header) != columns:
+        version = format_version(header)
+        if columns == TRIAL_COLUMNS and version is not None and version != TRIAL_FORMAT_VERSION:
+            raise StorageError(
+                f"written in trial format {version}; this vibrotex writes format "
+                f"{TRIAL_FORMAT_VERSION} and cannot append to it",
+                path=path,
+            )
+        raise StorageError("header does not match the trial columns", path=path)
+    rows = []
+    for lineno, fields in enumerate(reader, start=2):
+        if len(fields) != len(columns):
+            raise StorageError(
+                f"line {lineno}: {len(fields)} fields, expected {len(columns)}",
+                path=path,
+            )
+        rows.append(dict(zip(columns, fields, strict=True)))
+    return rows
+
+
+def read_journal(path: Path) -> list[dict[str, Any]]:
+    """Read a JSON-lines journal (a torn last line is skipped, not an error)."""
+    out = []
+    lines = read_session_bytes(Path(path)).decode("utf-8", "replace").split("\n")
+    for i, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            out.append(loads_json(line))
+        except ValueError as exc:
+            if i == len(lines):
+                break
+            raise StorageError(f"line {i}: not JSON ({exc})", path=path) from exc
+    return out

@@ -30,6 +30,7 @@ tail off on resume and says what it cut. Nothing here ever truncates a complete 
 from __future__ import annotations
 
 import csv
+import glob
 import io
 import json
 import os
@@ -40,13 +41,17 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from experiment.errors import StorageError
-from experiment.fileio import atomic_write, dumps_json, fsync_dir, loads_json
+from experiment.errors import StorageError, VibrotexError
+from experiment.fileio import atomic_write, dumps_json, fsync_dir
 from experiment.session.sessionfiles import (
+    intact_length,
     open_session_file,
+    read_journal,
     read_session_bytes,
     read_session_json,
+    read_trials,
     repair_torn_tail,
+    trial_rows,
 )
 
 __all__ = [
@@ -209,52 +214,6 @@ def _csv_line(row: Mapping[str, str], columns: tuple[str, ...] = TRIAL_COLUMNS) 
 RATING_ROWS = RowFormat(TRIAL_COLUMNS, format_trial_row)
 
 
-def read_trials(path: Path, columns: tuple[str, ...] = TRIAL_COLUMNS) -> list[dict[str, str]]:
-    """Read a trial CSV as a list of string dicts; the header must match ``columns`` (default
-    :data:`TRIAL_COLUMNS`)."""
-    path = Path(path)
-    fd = open_session_file(path, os.O_RDONLY)
-    with open(fd, encoding="utf-8", newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        if header is None:
-            return []
-        if tuple(header) != columns:
-            version = format_version(header)
-            if columns == TRIAL_COLUMNS and version is not None and version != TRIAL_FORMAT_VERSION:
-                raise StorageError(
-                    f"written in trial format {version}; this vibrotex writes format "
-                    f"{TRIAL_FORMAT_VERSION} and cannot append to it",
-                    path=path,
-                )
-            raise StorageError("header does not match the trial columns", path=path)
-        rows = []
-        for lineno, fields in enumerate(reader, start=2):
-            if len(fields) != len(columns):
-                raise StorageError(
-                    f"line {lineno}: {len(fields)} fields, expected {len(columns)}",
-                    path=path,
-                )
-            rows.append(dict(zip(columns, fields, strict=True)))
-    return rows
-
-
-def read_journal(path: Path) -> list[dict[str, Any]]:
-    """Read a JSON-lines journal (a torn last line is skipped, not an error)."""
-    out = []
-    lines = read_session_bytes(Path(path)).decode("utf-8", "replace").split("\n")
-    for i, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            out.append(loads_json(line))
-        except ValueError as exc:
-            if i == len(lines):
-                break
-            raise StorageError(f"line {i}: not JSON ({exc})", path=path) from exc
-    return out
-
-
 def dataset_description(name: str, description: str = "") -> dict[str, Any]:
     """A Psych-DS ``dataset_description.json``: a schema.org Dataset with ``variableMeasured``.
 
@@ -323,10 +282,12 @@ class SessionWriter:
         self._jsonl = os.fdopen(
             open_session_file(paths.journal, flags), "w", encoding="utf-8", newline=""
         )
+        self._resumable = not new  # a session being created has nothing to resume yet
         if new:
             self._write_line(self._csv, rows.header())
             self.write_metadata()
             fsync_dir(paths.data.parent)
+        self._resumable = True
 
     def _write_line(self, fh: io.TextIOBase, line: str) -> None:
         try:
@@ -364,7 +325,16 @@ class SessionWriter:
                 "refusing to write NaN or Infinity into the session metadata (strict JSON)",
                 path=self.paths.meta,
             ) from None
-        atomic_write_text(self.paths.meta, text)
+        try:
+            atomic_write_text(self.paths.meta, text)
+        except VibrotexError as exc:  # disk full, I/O error: the old metadata stays whole
+            if not self._resumable:
+                raise
+            raise StorageError(
+                f"{exc.message}; every earlier trial is on disk. Fix the cause, then continue "
+                "with --resume",
+                path=self.paths.meta,
+            ) from None
 
     def close(self) -> None:
         """Close the files (every line is already on disk)."""
@@ -403,8 +373,10 @@ class Storage:
     def ensure_dataset(self, description: Mapping[str, Any]) -> Path:
         """Create ``DIR/data/`` and write ``dataset_description.json`` if it is missing.
 
-        An existing description is left alone (another study may share the dataset);
-        ``variableMeasured`` is merged so it lists every trial column.
+        An existing description is left alone (another study may share the dataset) but for
+        ``variableMeasured``, which is merged so it lists every column of every task's rows
+        (a threshold study and a rating study in one dataset): rewritten atomically when it
+        gains a column.
         """
         try:
             self.data_dir.mkdir(parents=True, exist_ok=True)
@@ -418,6 +390,12 @@ class Storage:
             current = read_session_json(path)
             if not isinstance(current, dict):
                 raise StorageError("expected a JSON object", path=path)
+            have = current.get("variableMeasured")
+            have = list(have) if isinstance(have, list) else []
+            new = [v for v in description.get("variableMeasured", []) if v not in have]
+            if new:
+                current["variableMeasured"] = have + new
+                atomic_write_text(path, json.dumps(current, indent=2) + "\n")
             return path
         atomic_write_text(path, json.dumps(dict(description), indent=2) + "\n")
         return path
@@ -507,6 +485,31 @@ class Storage:
                 path=p.data,
             )
 
+    def incomplete_sessions(self, study: str, subject: str) -> list[int]:
+        """The numbers of this participant's sessions of ``study`` (of this storage's task)
+        that were started and not completed, in order."""
+        stem = self.paths(study, subject, 1).data.name.split("_session-", 1)[0]
+        found: set[int] = set()
+        if self.data_dir.is_dir():
+            for path in self.data_dir.glob(f"{glob.escape(stem)}_session-*"):
+                m = re.match(r"_session-([1-9][0-9]{0,5})_", path.name[len(stem) :])
+                if m and int(m.group(1)) <= _MAX_SESSION:
+                    found.add(int(m.group(1)))
+        return sorted(n for n in found if self.status(study, subject, n) == "incomplete")
+
+    def _next_step(self, study: str, subject: str, done: int) -> str:
+        """What to run instead of session ``done``, which is complete: resume the latest
+        incomplete session of the participant if there is one, else start the next."""
+        nxt = self.next_free_session(study, subject)
+        pending = [n for n in self.incomplete_sessions(study, subject) if n != done]
+        if pending:
+            k = pending[-1]
+            return (
+                f"session {k} is incomplete: resume it with --session {k} --resume, "
+                f"or start a new session with --session {nxt}"
+            )
+        return f"start a new session with --session {nxt}"
+
     def next_free_session(self, study: str, subject: str) -> int:
         """The smallest session number with no files for this study and participant."""
         for n in range(1, _MAX_SESSION + 1):
@@ -544,7 +547,7 @@ class Storage:
             how = (
                 f"resume it with --resume, or start a new session with --session {nxt}"
                 if state == "incomplete"
-                else f"it is complete; start a new session with --session {nxt}"
+                else f"it is complete; {self._next_step(study, subject, session)}"
             )
             raise StorageError(
                 f"session {session} of participant {subject} already exists "
@@ -577,6 +580,21 @@ class Storage:
         except FileExistsError as exc:  # a race with another process
             raise StorageError(f"session file appeared while creating it: {exc.filename}") from None
 
+    def rows_on_disk(self, study: str, subject: str, session: int) -> list[dict[str, str]]:
+        """The trial rows of a session as :meth:`open_for_resume` will find them (a torn
+        last line left out, as its repair cuts it), read without changing anything: for the
+        checks a resume makes before it touches the device or a file."""
+        p = self.paths(study, subject, session)
+        if not p.data.exists():
+            return []
+        data = read_session_bytes(p.data, _MAX_SESSION_BYTES)
+        data = data[: intact_length(data, "csv", len(self.rows.columns))]
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise StorageError(f"not UTF-8 text (byte {exc.start})", path=p.data) from None
+        return trial_rows(io.StringIO(text, newline=""), p.data, self.rows.columns)
+
     def open_for_resume(
         self, study: str, subject: str, session: int
     ) -> tuple[SessionWriter, list[dict[str, str]], list[str]]:
@@ -593,10 +611,9 @@ class Storage:
                 "nothing to resume (run without --resume to start it)"
             )
         if state == "complete":
-            nxt = self.next_free_session(study, subject)
             raise StorageError(
                 f"session {session} of participant {subject} is already complete; "
-                f"start a new session with --session {nxt}"
+                f"{self._next_step(study, subject, session)}"
             )
         if not p.meta.exists():
             n_rows = p.data.read_bytes().count(b"\n") - 1 if p.data.exists() else 0

@@ -40,10 +40,16 @@ from experiment.session.orchestrate import (
     _record_resume,
     package_versions,
     process_entry,
+    run_settings,
 )
 from experiment.session.plan import Check, SessionResult
 from experiment.session.preflight import device_check, handshake_check, open_checked
-from experiment.session.provenance import protocol_url
+from experiment.session.provenance import (
+    changed_protocol,
+    changed_provenance,
+    changed_settings,
+    protocol_url,
+)
 from experiment.session.responses import KeyboardResponses, Responses
 from experiment.session.storage import RowFormat, Storage, dataset_description, utc_now
 from experiment.session.threshold_plan import plan_trials, track_specs
@@ -51,6 +57,7 @@ from experiment.session.threshold_records import (
     THRESHOLD_COLUMNS,
     THRESHOLD_TASK,
     format_threshold_row,
+    parse_threshold_row,
 )
 from experiment.session.threshold_task import DetectionResponses, ThresholdRunner
 
@@ -110,17 +117,25 @@ def threshold_metadata(
         "time_scale": opts.time_scale,
         "resumes": [],
     }
-    if opts.responses == "simulated":
-        curve = _observer_curve(opts, proto)
-        curves.append(curve_entry("observer", curve))
-        meta["responses"]["observer"] = {
-            "model": "experiment.psychophysics.observer (psychometric detector around a curve)",
-            "seed": proto.seed if opts.observer_seed is None else opts.observer_seed,
-            "curve": curve,
-            "params": DetectionParams().as_dict(),
-        }
+    observer = threshold_observer(proto, opts)
+    if observer is not None:
+        curves.append(curve_entry("observer", observer["curve"]))
+        meta["responses"]["observer"] = observer
     meta["curves"] = curves
     return meta
+
+
+def threshold_observer(proto: ThresholdProtocol, opts: RunOptions) -> dict[str, Any] | None:
+    """The simulated detector of a threshold session as its metadata records it (model,
+    seed, curve, parameters), or None when a person answers."""
+    if opts.responses != "simulated":
+        return None
+    return {
+        "model": "experiment.psychophysics.observer (psychometric detector around a curve)",
+        "seed": proto.seed if opts.observer_seed is None else opts.observer_seed,
+        "curve": _observer_curve(opts, proto),
+        "params": DetectionParams().as_dict(),
+    }
 
 
 def _storage(proto: ThresholdProtocol, opts: RunOptions) -> Storage:
@@ -140,7 +155,26 @@ def _storage(proto: ThresholdProtocol, opts: RunOptions) -> Storage:
     if state == "complete":
         storage.open_for_resume(*key)  # raises
     storage.ensure_idle(*key)
-    _check_responder(storage.read_metadata(*key) or {}, opts)
+    meta = storage.read_metadata(*key) or {}
+    _check_responder(meta, opts)
+    changed = changed_protocol(proto, meta) or changed_provenance(proto, meta)
+    if changed:
+        raise VibrotexError(
+            f"{changed}; the session cannot be resumed exactly; start a new session"
+        )
+    other = changed_settings(meta, opts.time_scale, threshold_observer(proto, opts))
+    if other:
+        raise VibrotexError(f"session {opts.session} of participant {opts.participant}: {other}")
+    # every row the tracks will be fed, checked before the device and any repair
+    name = storage.paths(*key).data.name
+    for i, row in enumerate(storage.rows_on_disk(*key)):
+        try:
+            parse_threshold_row(row, where=f"{name}:{i + 2}")
+        except VibrotexError as exc:
+            raise VibrotexError(
+                f"{exc.message}; the session cannot be resumed from it: restore the file, or "
+                "start a new session"
+            ) from None
     return storage
 
 
@@ -232,12 +266,8 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
             writer, rows, notes = storage.open_for_resume(
                 proto.study, opts.participant, opts.session
             )
-            if writer.metadata.get("protocol", {}).get("sha256") != proto.sha256:
-                raise VibrotexError(
-                    "the protocol file changed since this session started (SHA-256 differs); "
-                    "it cannot be resumed exactly; start a new session"
-                )
-            _record_resume(writer, rows, notes, preflight, caps, responder, out)
+            settings = run_settings(url, opts.time_scale, threshold_observer(proto, opts))
+            _record_resume(writer, rows, notes, preflight, caps, responder, out, settings)
         else:
             meta = threshold_metadata(proto, opts, specs, len(trials), url)
             problems = schemas.errors(_json_safe(meta), "session")
@@ -248,7 +278,13 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
             writer.write_metadata(
                 device={"url": url, "handshake": caps},
                 preflight=preflight,
-                processes=[process_entry("start", responder)],
+                processes=[
+                    process_entry(
+                        "start",
+                        responder,
+                        **run_settings(url, opts.time_scale, threshold_observer(proto, opts)),
+                    )
+                ],
             )
             writer.journal(
                 "session_start",

@@ -235,7 +235,8 @@ class ThresholdRunner(DeviceSteps):
             no = int(rec["trial"])
             attempts[no] = max(attempts.get(no, 0), int(rec["attempt"]))
             if rec["status"] != "completed":
-                self.result.skipped += 1
+                if rec["status"] in ("skipped", "timeout"):  # requeued; not a fault or an abort
+                    self.result.skipped += 1
                 continue
             self.result.completed += 1
             if rec["is_practice"]:
@@ -487,10 +488,9 @@ class ThresholdRunner(DeviceSteps):
             try:
                 row = self._run_trial(t, track, attempt)
             except _Fault as fault:
-                if fault.row is not None:
+                if fault.row is not None:  # counted as a fault (_handle_fault), not a skip
                     fault.row["status"] = "fault"
                     self.writer.append_trial(fault.row)
-                    self.result.skipped += 1
                 self._handle_fault(fault, t)
                 continue  # the trial stays at the head of the queue
             self.writer.append_trial(row)
