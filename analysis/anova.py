@@ -56,10 +56,23 @@ def gg_epsilon(wide: np.ndarray) -> float:
     -----
     With ``S`` the ``k x k`` sample covariance of the cells and ``C`` the double-centring
     matrix, ``eps = tr(CSC)^2 / ((k - 1) tr((CSC)^2))``; ``1/(k-1) <= eps <= 1``.
+
+    With more cells than participants that is computed from the data instead of the
+    ``k x k`` matrices: ``CSC = Z'Z / (n - 1)`` for ``Z`` the double-centred data (each
+    column's mean, then each row's, removed), so ``tr(CSC) = ||Z||^2 / (n - 1)`` and
+    ``tr((CSC)^2) = ||Z Z'||^2 / (n - 1)^2`` (the Frobenius norm of the ``n x n`` product;
+    ``tr((Z'Z)^2) = tr((ZZ')^2)``): O(n^2 k) time and O(n k) memory, against O(k^3) and
+    O(k^2), the same number to rounding (``tests/test_analysis_stats.py``).
     """
-    k = wide.shape[1]
-    if k < 2 or wide.shape[0] < 2:
+    n, k = wide.shape
+    if k < 2 or n < 2:
         return math.nan
+    if k > n:  # a dataset of many levels: a 20,000-level table would need 16 GB below
+        z = wide - wide.mean(axis=0)
+        z = z - z.mean(axis=1, keepdims=True)
+        total = float(np.sum(z * z))
+        den = (k - 1) * float(np.sum((z @ z.T) ** 2))
+        return total**2 / den if den > 0 else math.nan
     s = np.cov(wide, rowvar=False)
     c = np.eye(k) - np.ones((k, k)) / k
     m = c @ s @ c

@@ -156,21 +156,17 @@ def _str_map(doc: Any, where: str, check_keys: bool) -> dict[str, str]:
 
 def load_map(path: str | Path) -> ColumnMap:
     """Read a YAML column map (keys ``columns``, ``values``, ``constants``, ``where``)."""
-    import yaml
+    from experiment.protocol.yamlload import YamlError, loads_yaml_bytes, read_bytes
 
     p = Path(path)
     if not p.is_file():
         raise InputError("--columns: no such file", path=p)
     if p.stat().st_size > MAX_MAP_BYTES:
         raise InputError(f"--columns: map file over {MAX_MAP_BYTES} bytes", path=p)
-    try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InputError(
-            f"--columns: not valid YAML ({str(exc).splitlines()[0]})", path=p
-        ) from None
-    except RecursionError:
-        raise InputError("--columns: not valid YAML (nested too deeply)", path=p) from None
+    try:  # the protocols' reader: no duplicate key, tag, alias bomb or second document
+        doc = loads_yaml_bytes(read_bytes(p), str(p)).data
+    except YamlError as exc:  # FILE:LINE:COL: what
+        raise InputError(f"--columns: not valid YAML: {exc.message}") from None
     if not isinstance(doc, dict):
         raise InputError("--columns: a column map is a YAML mapping", path=p)
     extra = sorted(set(doc) - {"columns", "values", "constants", "where"})

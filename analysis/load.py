@@ -72,11 +72,7 @@ from analysis.multicomp import CORRECTIONS
 from analysis.trialfiles import Rows, read_rows, typed_frames
 from experiment.errors import InputError, VibrotexError
 from experiment.fileio import loads_json, read_bounded
-from experiment.session.records import (
-    TRIAL_FORMAT_VERSION,
-    metadata_responders,
-    session_responder,
-)
+from experiment.session.records import TRIAL_FORMAT_VERSION, metadata_responders, session_responder
 
 __all__ = [
     "Problem",
@@ -85,6 +81,7 @@ __all__ = [
     "Dataset",
     "load_dataset",
     "resolve_settings",
+    "check_setting",
     "grouped",
     "condition_catalogue",
 ]
@@ -313,13 +310,13 @@ def _read_metadata(
     out: dict[str, Any] = {}
     for key, value in ana.items():
         try:
-            out[key] = _check_setting(key, value)
+            out[key] = check_setting(key, value)
         except InputError as exc:
             problems.append(Problem(str(meta), f"analysis.{key}: {exc}; ignored", "warning"))
     return out, status
 
 
-def _check_setting(key: str, value: Any) -> Any:
+def check_setting(key: str, value: Any) -> Any:
     """Validate one analysis setting; raise :class:`InputError` naming the problem."""
     if key == "alpha":
         if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 1:
@@ -380,7 +377,7 @@ def resolve_settings(
             source[key] = "default"
     for key, value in (overrides or {}).items():
         if value is not None:
-            values[key] = _check_setting(key, value)
+            values[key] = check_setting(key, value)
             source[key] = "command line"
     return Settings(**values, source=source)
 
@@ -416,7 +413,7 @@ def _find_data_files(root: Path, problems: list[Problem]) -> list[Path]:
         problems.append(Problem(str(desc), "missing (Psych-DS needs it)", "warning"))
     else:
         _check_description(desc, problems)
-    files = sorted(p for p in data.rglob("*_data.csv") if p.is_file())
+    files = sorted(data.rglob("*_data.csv"))  # links, FIFOs, folders too: the reader names them
     if len(files) > MAX_FILES:
         raise InputError(f"{len(files)} data files, over the limit of {MAX_FILES}", path=data)
     files = _without_other_tasks(files, problems)

@@ -334,6 +334,15 @@ def test_a_bad_value_is_quoted_only_by_its_start(records, tmp_path):
     assert "secret" * 5 not in err["reason"]
 
 
+def test_a_map_with_a_key_twice_is_refused_at_its_line(tmp_path):
+    """The last of two keys would win silently (another column's ratings analysed)."""
+    m = tmp_path / "dup.yaml"
+    m.write_text("columns:\n  subject: participant\n  rating: rating\n  rating: rating_raw\n")
+    with pytest.raises(InputError, match=r"dup\.yaml:4:3: duplicate key 'rating'") as exc:
+        column_map(str(m))
+    assert "\n" not in exc.value.message
+
+
 def test_a_map_nested_too_deeply_is_one_line(tmp_path):
     (tmp_path / "deep.yaml").write_text("[" * 50_000)
     with pytest.raises(InputError, match="not valid YAML") as exc:

@@ -274,10 +274,12 @@ def test_rm_anova_matches_sums_of_squares():
     assert r.p_gg == pytest.approx(stats.f.sf(f, r.gg_epsilon * df1, r.gg_epsilon * df2))
 
 
-def test_gg_epsilon_by_orthonormal_contrasts():
+@pytest.mark.parametrize(("n", "k"), [(12, 5), (5, 5), (4, 30), (3, 400)])
+def test_gg_epsilon_by_orthonormal_contrasts(n, k):
+    """Against the eigenvalues of the contrasts' covariance, with fewer cells than
+    participants (the k x k matrices) and more (computed from the n x k data)."""
     rng = np.random.default_rng(3)
-    y = rng.normal(size=(12, 5)) * np.array([1, 2, 0.5, 1, 3])
-    k = y.shape[1]
+    y = rng.normal(size=(n, k)) * rng.uniform(0.5, 3.0, size=k)
     # Helmert-like orthonormal contrasts: eigenvalues of their covariance give epsilon.
     c = np.linalg.qr(np.vstack([np.ones(k), np.eye(k)[:-1]]).T)[0][:, 1:]
     lam = np.linalg.eigvalsh(c.T @ np.cov(y, rowvar=False) @ c)

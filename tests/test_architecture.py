@@ -74,6 +74,8 @@ ANALYSIS_MAY_IMPORT = frozenset(
         "experiment.schemas",
         "experiment.resources",
         "experiment.session.records",
+        # the bounded, safe YAML reader (column maps are read as protocols are)
+        "experiment.protocol.yamlload",
         # the threshold task's records, and the pure procedures the fit rebuilds
         "experiment.session.threshold_records",
         "experiment.psychophysics",

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from pathlib import Path
 
 import pytest
@@ -169,6 +170,31 @@ def test_a_data_file_that_is_a_link_is_refused(tmp_path, dataset):
     _rejected(ds, "symbolic link")
 
 
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda f, tmp: os.mkfifo(f), "not a regular file"),
+        (lambda f, tmp: f.symlink_to(tmp / "nowhere.csv"), "symbolic link"),
+        (lambda f, tmp: f.symlink_to("/dev/zero"), "symbolic link"),
+        (lambda f, tmp: f.mkdir(), "is a directory"),
+    ],
+    ids=["fifo", "dangling-link", "link-to-a-device", "folder"],
+)
+def test_a_data_file_that_cannot_be_read_is_reported_never_dropped(
+    tmp_path, dataset, capsys, make, match
+):
+    """Each is a participant's session in the dataset's listing: it is left out with its
+    name and reason (fatal under --strict), never silently (issue 10's rule)."""
+    ds = copy_dataset(dataset, tmp_path / "odd")
+    f = first_file(ds)
+    f.unlink()
+    make(f, tmp_path)
+    _rejected(ds, match)
+    assert main(["analyze", str(ds), "-q", "--strict"]) == 2
+    err = capsys.readouterr().err
+    assert f.name in err and match in err and "Traceback" not in err
+
+
 def test_the_flagged_row_is_the_one_explained(tmp_path, dataset):
     ds = copy_dataset(dataset, tmp_path / "late")
     picked = {}
@@ -181,3 +207,13 @@ def test_the_flagged_row_is_the_one_explained(tmp_path, dataset):
 
     edit_rows(first_file(ds), contradict)
     _rejected(ds, f"trial {picked['trial']}: condition 'wood/linear/L4' contradicts")
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "says"),
+    [("--alpha", "2", "between 0 and 1"), ("--margin", "inf", "scale points in (0, 3]")],
+)
+def test_a_bad_setting_names_its_flag(dataset, capsys, flag, value, says):
+    assert main(["analyze", str(dataset), "-q", flag, value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"vibrotex: error: {flag}: ") and says in err[0]

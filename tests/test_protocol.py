@@ -143,6 +143,19 @@ def test_method_left_out_for_a_texture():
     assert "leather/linear/L14" in ids
 
 
+@pytest.mark.parametrize(
+    ("levels", "named"),
+    [("[4, 14, 4]", "4"), ("[16, 16.0, 12]", "16"), ("[4, 14, 14.0, 4]", "4, 14")],
+)
+def test_a_repeated_level_is_named_however_it_is_spelt(levels, named):
+    """JSON Schema's uniqueItems takes 16 and 16.0 for one number: the message names it."""
+    text = MINIMAL.replace("levels: [4, 14]", f"levels: {levels}")
+    with pytest.raises(
+        ProtocolError, match=rf"conditions\.linear\.levels: repeated value\(s\) {named}$"
+    ):
+        loads_protocol(text)
+
+
 # --------------------------------------------------------------------------- broken suite
 
 

@@ -163,6 +163,10 @@ def _models(text: str) -> tuple[str, ...]:
     return tuple(n for n in names if n in parts)
 
 
+#: The flag of each analysis setting that is not spelt as its key.
+_FLAGS = {"equivalence_margin": "--margin"}
+
+
 def _atomic_write(path: Path, text: str) -> None:
     atomic_write(path, text)
 
@@ -170,7 +174,7 @@ def _atomic_write(path: Path, text: str) -> None:
 def run_analyze(args: argparse.Namespace) -> int:
     """Handler of ``vibrotex analyze``."""
     from analysis.columns import column_map, load_export
-    from analysis.load import grouped, load_dataset
+    from analysis.load import check_setting, grouped, load_dataset
     from analysis.plots import PLOT_FORMATS, plot_study
     from analysis.summary import power_rows, summarize
     from analysis.tables import provenance, render
@@ -210,6 +214,12 @@ def run_analyze(args: argparse.Namespace) -> int:
         "alternative": args.alternative,
         "rule": args.rule,
     }
+    for key, value in overrides.items():  # before any file is read; the error names the flag
+        if value is not None:
+            try:
+                check_setting(key, value)
+            except InputError as exc:
+                raise InputError(f"{_FLAGS.get(key, '--' + key)}: {exc.message}") from None
     if cmap is not None:
         ds = load_export(args.data_dir, cmap, overrides=overrides, progress=progress)
     else:

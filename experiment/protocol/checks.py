@@ -123,6 +123,14 @@ def document_problems(doc: Loaded) -> list[Problem]:
     ]
 
 
+def _unique_key(value: Any) -> tuple[str, Any]:
+    """What ``uniqueItems`` compares: numbers by value (16 = 16.0, 0 = -0.0; never a
+    boolean), anything else by its JSON text."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return ("number", value)
+    return ("json", json.dumps(value, sort_keys=True))
+
+
 def _schema_message(err: Any, where: str) -> str:
     """One line for a schema violation that is reported at the instance's own mark."""
     v = err.validator
@@ -153,7 +161,9 @@ def _schema_message(err: Any, where: str) -> str:
         word = "at least" if v == "minItems" else "at most"
         return f"{where}: needs {word} {err.validator_value} item(s), has {len(inst)}"
     if v == "uniqueItems":
-        dup = [x for x, n in Counter(json.dumps(i) for i in inst).items() if n > 1]
+        # equal as JSON Schema compares them: 16 and 16.0, 0 and -0.0 are one number
+        seen: Counter[str] = Counter(_unique_key(i) for i in inst)
+        dup = [json.dumps(i) for i in inst if seen.pop(_unique_key(i), 0) > 1]
         return f"{where}: repeated value(s) {', '.join(dup)}"
     if v == "pattern":
         return f"{where}: {_short(inst)} does not match {err.validator_value}"
