@@ -162,7 +162,7 @@ def _schema_message(err: Any, where: str) -> str:
         return f"{where}: needs {word} {err.validator_value} item(s), has {len(inst)}"
     if v == "uniqueItems":
         # equal as JSON Schema compares them: 16 and 16.0, 0 and -0.0 are one number
-        seen: Counter[str] = Counter(_unique_key(i) for i in inst)
+        seen: Counter[tuple[str, Any]] = Counter(_unique_key(i) for i in inst)
         dup = [json.dumps(i) for i in inst if seen.pop(_unique_key(i), 0) > 1]
         return f"{where}: repeated value(s) {', '.join(dup)}"
     if v == "pattern":
