@@ -179,3 +179,63 @@ def test_upload_is_exact_or_a_typed_error_under_any_faults(seed, drop, corrupt, 
         return
     assert rep["verified"] == "readback"
     assert np.array_equal(core.tables[1].data, table.heights)  # never a wrong table
+
+
+@pytest.mark.filterwarnings("ignore:set(Daemon|Name):DeprecationWarning")  # pyserial 3.5
+def test_an_rfc2217_port_opens_without_a_write_timeout():
+    """pyserial's RFC 2217 client raises NotImplementedError for a write timeout, which
+    escaped as a traceback: a server that completes the negotiation (pyserial's own
+    PortManager) must give an open port."""
+    import socket
+    import threading
+
+    import serial
+    import serial.rfc2217
+
+    from experiment.display.link import open_port
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    url = f"rfc2217://127.0.0.1:{srv.getsockname()[1]}"
+
+    class _Conn:
+        def __init__(self, sock: socket.socket) -> None:
+            self.sock = sock
+
+        def write(self, data: bytes) -> None:
+            self.sock.sendall(data)
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        with conn:
+            mgr = serial.rfc2217.PortManager(serial.serial_for_url("loop://"), _Conn(conn))
+            while data := conn.recv(4096):
+                for _ in mgr.filter(data):
+                    pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    port = open_port(url, timeout=0.05)
+    try:
+        assert port.is_open and port.timeout == 0.05
+    finally:
+        port.close()
+        srv.close()
+
+
+def test_a_flood_of_unsolicited_frames_is_kept_within_bounds(monkeypatch):
+    """Empty telemetry frames are not kept at all; telemetry is bounded by frames as well as
+    records, and fault reports by the newest few (the host raises one at its next request)."""
+    from experiment.display import link as linkmod
+
+    monkeypatch.setattr(linkmod, "_MAX_TELEMETRY_FRAMES", 50)
+    empty = encode_frame(0, m.Telemetry.TYPE, m.Telemetry().encode())
+    one = encode_frame(0, m.Telemetry.TYPE, m.Telemetry(np.zeros(1, m.TELEMETRY_DTYPE)).encode())
+    fault = encode_frame(0, m.FaultReport.TYPE, m.FaultReport(1, "heartbeat").encode())
+
+    def respond(n, fr):
+        return (empty + one + fault) * 200 + ack(fr)
+
+    link = Link(ScriptedPort(respond))
+    link.request(m.Ping())
+    assert len(link.telemetry) == 50 and link.telemetry_records == 50
+    assert len(link.faults) == linkmod._MAX_FAULTS < 200
+    assert link.take_telemetry().size == 50 and link.telemetry_records == 0

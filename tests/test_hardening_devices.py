@@ -199,3 +199,72 @@ def test_a_second_connection_is_refused_and_the_host_keeps_the_device(emulator_u
     again.open()
     again.ping()
     again.close()
+
+
+def test_waiting_for_telemetry_stops_when_none_arrives():
+    """A device that sends no telemetry holds collect_telemetry for ``idle_seconds``, not
+    for the window its claimed refresh rate sets (3,000 s for 1,000 records at 1 Hz)."""
+    d = SerialDisplay("loop://", heartbeat_ms=0)
+    d.open()
+    try:
+        d.set_telemetry(0)  # nothing will come
+        t0 = time.monotonic()
+        rec = d.collect_telemetry(1000, max_seconds=60.0, idle_seconds=0.3)
+        waited = time.monotonic() - t0
+    finally:
+        d.close()
+    assert rec.size == 0 and 0.3 <= waited < 30.0
+
+
+def test_a_display_that_comes_back_otherwise_is_a_failed_reconnect():
+    """A reconnect that reaches a display with fewer slots, a smaller table or another rate
+    is refused (the runner then asks again, or aborts and saves), not taken on until its next
+    upload fails outside the fault handling."""
+    from experiment.display.base import open_display
+    from experiment.errors import VibrotexError
+    from experiment.session.preflight import changed_device, reconnect_checked
+
+    first = open_display("loop://")
+    caps = first.open()
+    first.close()
+    assert changed_device(caps, {**caps, "url": "socket://elsewhere"}) is None
+    for url, field in [
+        ("loop://?slots=2", "slots: 8 at the start, 2 now"),
+        ("loop://?max_table=100", "max_table"),
+        ("loop://?refresh_hz=2000", "refresh_hz: 3000.0 at the start, 2000.0 now"),
+    ]:
+        with pytest.raises(VibrotexError, match=field):
+            reconnect_checked(url, caps)
+    again = reconnect_checked("loop://?seed=5", caps)  # the same display (another noise seed)
+    assert again.state == "idle"
+    again.close()
+
+
+@pytest.mark.parametrize(
+    ("url", "match"),
+    [
+        ("loop://?slots=1", "needs 2 table slots .* the display has 1"),
+        (
+            "loop://?refresh_hz=2000",
+            "refreshes at 2000 Hz, and the protocol's tables are made for 3000",
+        ),
+    ],
+)
+def test_a_display_the_protocol_does_not_describe_fails_the_preflight(tmp_path, url, match):
+    from experiment.errors import VibrotexError
+    from experiment.session.orchestrate import RunOptions, run_protocol
+
+    opts = RunOptions(
+        protocol="protocols/demo.yaml",
+        participant="P01",
+        device=url,
+        responses="simulated",
+        data_dir=str(tmp_path / "ds"),
+        time_scale=0.02,
+        cache_dir=str(tmp_path / "cache"),
+        device_check=False,
+        verbose=False,
+    )
+    with pytest.raises(VibrotexError, match=f"preflight failed: handshake: .*{match}"):
+        run_protocol(opts, out=io.StringIO())
+    assert not (tmp_path / "ds" / "data").exists() or not any((tmp_path / "ds" / "data").iterdir())

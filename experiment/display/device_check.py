@@ -194,6 +194,11 @@ def run_check(
     return CheckResult(_report(url, t_start, samples, raw, max_missed_fraction, max_latency_ms))
 
 
+#: Longest wait for the check's telemetry records, and for the next one (s).
+TELEMETRY_MAX_S = 30.0
+TELEMETRY_IDLE_S = 2.0
+
+
 def _measure(disp: Any, samples: int, say: Callable[[str], None]) -> dict:
     """Handshake, upload with read-back, ``samples`` pings, then ``samples`` telemetry
     records while playing; the device's status before and after; the display closed."""
@@ -211,7 +216,10 @@ def _measure(disp: Any, samples: int, say: Callable[[str], None]) -> dict:
         disp.play()
         refresh = float(caps["refresh_hz"])
         say(f"telemetry x{samples}")
-        rec = disp.collect_telemetry(samples, max_seconds=max(2.0, 3 * samples / refresh))
+        # the device's refresh rate sets the window, within bounds of our own: a device that
+        # claims 1 Hz and sends nothing must not hold the check for 3,000 s
+        window = min(TELEMETRY_MAX_S, max(2.0, 3 * samples / refresh))
+        rec = disp.collect_telemetry(samples, max_seconds=window, idle_seconds=TELEMETRY_IDLE_S)
         disp.set_telemetry(0)
         disp.stop()
         st1 = disp.status()

@@ -64,7 +64,12 @@ class DeviceFault(DeviceError):
 
 
 _REPLY_TYPES = {m.Ack.TYPE, m.Caps.TYPE, m.StatusReport.TYPE, m.TableData.TYPE}
-_MAX_TELEMETRY = 1_000_000  # records kept (13 bytes each)
+#: Unsolicited frames kept until taken: telemetry records and frames (each frame's array
+#: costs about 100 bytes beside its records' 13 each), and fault reports (the newest; the
+#: host raises one at its next request, and a flood needs no more to end the session).
+_MAX_TELEMETRY = 1_000_000
+_MAX_TELEMETRY_FRAMES = 10_000
+_MAX_FAULTS = 64
 
 _EMULATOR_OPTIONS: dict[str, Callable[[str], Any]] = {
     "refresh_hz": float,
@@ -111,9 +116,13 @@ def open_port(url: str, *, timeout: float = 0.02, baudrate: int = 115200):
         return LoopPort(_loop_config(url), timeout=timeout)
     import serial
 
+    # pyserial's RFC 2217 client has no write timeout (it raises NotImplementedError)
+    write_timeout = None if url.lower().startswith("rfc2217://") else 1.0
     try:
-        port = serial.serial_for_url(url, timeout=timeout, write_timeout=1.0, baudrate=baudrate)
-    except (serial.SerialException, OSError, ValueError) as exc:
+        port = serial.serial_for_url(
+            url, timeout=timeout, write_timeout=write_timeout, baudrate=baudrate
+        )
+    except (serial.SerialException, OSError, ValueError, NotImplementedError) as exc:
         raise DeviceDisconnected(f"cannot open display {url}: {exc}") from exc
     sock = getattr(port, "_socket", None)
     if sock is not None:  # socket://: send small frames at once
@@ -168,7 +177,7 @@ class Link:
         self.bytes_sent = 0
         self.telemetry: deque[NDArray] = deque()
         self.telemetry_records = 0
-        self.faults: list[m.FaultReport] = []
+        self.faults: deque[m.FaultReport] = deque(maxlen=_MAX_FAULTS)
         self.last_tx = 0.0
 
     # -- raw I/O ---------------------------------------------------------------------
@@ -210,9 +219,14 @@ class Link:
             self.garbled += 1
             return
         if isinstance(msg, m.Telemetry):
+            if not msg.records.size:
+                return  # nothing to keep (a flood of empty frames must not fill the memory)
             self.telemetry.append(msg.records)
             self.telemetry_records += msg.records.size
-            while self.telemetry_records > _MAX_TELEMETRY and self.telemetry:
+            while self.telemetry and (
+                self.telemetry_records > _MAX_TELEMETRY
+                or len(self.telemetry) > _MAX_TELEMETRY_FRAMES
+            ):
                 self.telemetry_records -= self.telemetry.popleft().size
         elif isinstance(msg, m.FaultReport):
             self.faults.append(msg)

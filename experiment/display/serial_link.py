@@ -410,18 +410,26 @@ class SerialDisplay:
         """Stream one record every ``decimation`` refreshes (0: off)."""
         self._simple(m.TelemetryControl(int(decimation)))
 
-    def collect_telemetry(self, n: int, *, max_seconds: float = 10.0) -> NDArray:
-        """Gather at least ``n`` telemetry records (or what arrives in ``max_seconds``)."""
+    def collect_telemetry(
+        self, n: int, *, max_seconds: float = 10.0, idle_seconds: float | None = None
+    ) -> NDArray:
+        """Gather at least ``n`` telemetry records, or what arrives in ``max_seconds``, or
+        until none has arrived for ``idle_seconds`` (None: no such limit)."""
         link = self._need_link()
         parts, got = [], 0
-        end = time.monotonic() + max_seconds
-        while got < n and time.monotonic() < end:
+        now = time.monotonic()
+        end, last = now + max_seconds, now
+        while got < n and now < end:
             self._guard(lambda: link.pump(0.02))
             self._raise_fault_reports()
             rec = link.take_telemetry()
+            now = time.monotonic()
             if rec.size:
                 parts.append(rec)
                 got += rec.size
+                last = now
+            elif idle_seconds is not None and now - last > idle_seconds:
+                break
         return np.concatenate(parts) if parts else np.zeros(0, m.TELEMETRY_DTYPE)
 
     def clear_fault(self) -> None:
@@ -469,7 +477,7 @@ class SerialDisplay:
     def _raise_fault_reports(self) -> None:
         link = self.link
         if link is not None and link.faults:
-            rep = link.faults.pop(0)
+            rep = link.faults.popleft()
             try:
                 name = m.Fault(rep.fault).name.lower()
             except ValueError:

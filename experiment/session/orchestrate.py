@@ -36,7 +36,6 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, __version__, schemas
-from experiment.display.base import open_display
 from experiment.errors import VibrotexError
 from experiment.protocol.model import Protocol, load_protocol, protocol_task
 from experiment.session import stimuli as st
@@ -50,7 +49,13 @@ from experiment.session.plan import (
     SessionPlan,
     SessionResult,
 )
-from experiment.session.preflight import device_check, handshake_check, open_checked
+from experiment.session.preflight import (
+    device_check,
+    device_mismatch,
+    handshake_check,
+    open_checked,
+    reconnect_checked,
+)
 from experiment.session.provenance import (
     changed_protocol,
     changed_provenance,
@@ -335,6 +340,10 @@ def run_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResul
     if opts.device_check:
         _require_device_check(ready, out)
     display, caps = open_checked(ready.url)
+    problem = device_mismatch(caps, float(ready.protocol.display["refresh_hz"]))
+    if problem:  # before any file is written
+        display.close()
+        raise VibrotexError(f"preflight failed: handshake: {problem}")
     ready.checks.append(handshake_check(caps))
     held = _Held(display)
     try:
@@ -537,9 +546,7 @@ def _make_runner(
     preflight writes no session file."""
 
     def connect() -> Any:
-        d = open_display(ready.url)
-        d.open()
-        return d
+        return reconnect_checked(ready.url, caps)
 
     assert held.responses is not None
     responder = str(getattr(held.responses, "kind", "scripted"))

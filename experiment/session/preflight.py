@@ -23,7 +23,15 @@ from experiment.display.framing import DeviceError
 from experiment.errors import VibrotexError
 from experiment.session.plan import Check
 
-__all__ = ["device_check", "device_found", "handshake_check", "open_checked"]
+__all__ = [
+    "changed_device",
+    "device_check",
+    "device_found",
+    "device_mismatch",
+    "handshake_check",
+    "open_checked",
+    "reconnect_checked",
+]
 
 
 def device_check(url: str, display: Mapping[str, Any] | None = None) -> Check:
@@ -89,3 +97,54 @@ def handshake_check(caps: Mapping[str, Any]) -> Check:
         f"{caps.get('protocol', '?')}, {caps.get('refresh_hz', '?')} Hz, "
         f"{caps.get('slots', '?')} table slots",
     )
+
+
+def device_mismatch(caps: Mapping[str, Any], refresh_hz: float | None = None) -> str | None:
+    """Why the display that answered cannot run a rating session, or None: fewer than the two
+    table slots a trial needs (the reference and its comparison), or a refresh rate other than
+    the protocol's ``display.refresh_hz``, for which its tables are made (a WAV sink renders
+    at its audio rate by design and is not compared)."""
+    slots = caps.get("slots")
+    if isinstance(slots, int) and slots < 2:
+        return (
+            f"this session needs 2 table slots (a reference and its comparison); the display "
+            f"has {slots}"
+        )
+    rate = caps.get("refresh_hz")
+    wav = str(caps.get("url", "")).lower().startswith("wav://")
+    if refresh_hz is None or wav or not isinstance(rate, (int, float)):
+        return None
+    if abs(float(rate) - refresh_hz) > 1e-6 * refresh_hz:
+        return (
+            f"the display refreshes at {rate:g} Hz, and the protocol's tables are made for "
+            f"{refresh_hz:g} Hz (display.refresh_hz): connect the display the protocol "
+            f"describes, or set display.refresh_hz to {rate:g}"
+        )
+    return None
+
+
+def changed_device(first: Mapping[str, Any], now: Mapping[str, Any]) -> str | None:
+    """What differs between the display a session started with and the one that answered a
+    reconnect (every capability of the handshake but the URL), or None."""
+    for key in sorted(set(first) | set(now)):
+        if key != "url" and first.get(key) != now.get(key):
+            return (
+                f"the display that answered is not the session's ({key}: {first.get(key)!r} "
+                f"at the start, {now.get(key)!r} now); connect the session's display"
+            )
+    return None
+
+
+def reconnect_checked(url: str, first: Mapping[str, Any]) -> Any:
+    """A new, opened display of ``url`` for a reconnect, refused (closed, and a one-line
+    :class:`~experiment.errors.VibrotexError`, which the runner counts as a failed reconnect)
+    when it is not the display the session started with (:func:`changed_device`): a device
+    that came back with fewer slots or a smaller table would fail at its next upload, and
+    another rate or name would go into the session unrecorded."""
+    display = open_display(url)
+    caps = display.open()
+    problem = changed_device(first, caps)
+    if problem:
+        display.close()
+        raise VibrotexError(problem)
+    return display

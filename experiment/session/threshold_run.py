@@ -27,7 +27,7 @@ from dataclasses import asdict
 from typing import Any, TextIO
 
 from experiment import CODEC_VERSION, schemas
-from experiment.display.base import open_display, signal_rate_hz
+from experiment.display.base import signal_rate_hz
 from experiment.errors import VibrotexError
 from experiment.protocol.model import load_protocol
 from experiment.protocol.threshold import ThresholdProtocol, contactor_area_cm2
@@ -43,7 +43,12 @@ from experiment.session.orchestrate import (
     run_settings,
 )
 from experiment.session.plan import Check, SessionResult
-from experiment.session.preflight import device_check, handshake_check, open_checked
+from experiment.session.preflight import (
+    device_check,
+    handshake_check,
+    open_checked,
+    reconnect_checked,
+)
 from experiment.session.provenance import (
     changed_protocol,
     changed_provenance,
@@ -297,9 +302,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
             )
 
         def connect() -> Any:
-            d = open_display(url)
-            d.open()
-            return d
+            return reconnect_checked(url, caps)
 
         runner = ThresholdRunner(
             proto,
