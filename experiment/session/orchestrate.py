@@ -60,14 +60,14 @@ from experiment.session.provenance import (
     changed_protocol,
     changed_provenance,
     changed_settings,
+    check_resume_rows,
+    check_rows_on_disk,
     condition_catalogue,
     protocol_url,
     texture_provenance,
 )
 from experiment.session.records import (
     TRIAL_FORMAT_VERSION,
-    identity_errors,
-    parse_row,
     session_responder,
 )
 from experiment.session.responses import KeyboardResponses, Prompt, Responses, SimulatedResponses
@@ -251,25 +251,6 @@ def _json_safe(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
 
-def _check_resume_rows(
-    rows: Sequence[Mapping[str, str]], plan: SessionPlan, next_session: int | None = None
-) -> None:
-    how = (
-        "start a new session instead"
-        if next_session is None
-        else (f"start a new session with --session {next_session}")
-    )
-    by_no = {int(t["trial"]): t for t in plan.trials}
-    for r in rows:
-        t = by_no.get(int(r["trial"]))
-        if t is None or r["condition"] != t["condition"] or r["stimulus_a"] != t["stimulus_a"]:
-            raise VibrotexError(
-                f"trial {r['trial']} on disk does not match the schedule (condition "
-                f"{r['condition']!r}); the protocol, textures or codec changed since the session "
-                f"started, so it cannot be resumed exactly; {how}"
-            )
-
-
 # --------------------------------------------------------------------------- run_protocol
 
 
@@ -397,31 +378,9 @@ def _prepare(opts: RunOptions) -> _Ready:
     )
     plan = build_plan(proto, records, opts.session)
     if opts.resume:  # before the device: a resume refused later would have repaired files
-        _check_rows_on_disk(storage, proto.study, opts, plan)
+        check_rows_on_disk(storage, (proto.study, opts.participant, opts.session), plan)
     url = opts.device or protocol_url(proto, opts.data_dir)
     return _Ready(proto, storage, prepared, records, plan, url, checks)
-
-
-def _check_rows_on_disk(storage: Storage, study: str, opts: RunOptions, plan: SessionPlan) -> None:
-    """Refuse a resume from rows that are not the valid trial records of this schedule (an
-    edited cell, a status the schema does not know, a trial twice), read without changing
-    anything: the queue of the resumed session is a function of these rows."""
-    key = (study, opts.participant, opts.session)
-    rows = storage.rows_on_disk(*key)
-    name = storage.paths(*key).data.name
-    where = [f"{name}:{i + 2}" for i in range(len(rows))]
-    nxt = storage.next_free_session(study, opts.participant)
-    how = f"restore the file, or start a new session with --session {nxt}"
-    try:
-        typed = [parse_row(r, where=w) for r, w in zip(rows, where, strict=True)]
-    except VibrotexError as exc:
-        raise VibrotexError(
-            f"{exc.message}; the session cannot be resumed from it: {how}"
-        ) from None
-    problems = identity_errors(typed, where)
-    if problems:
-        raise VibrotexError(f"{problems[0]}; the session cannot be resumed from it: {how}")
-    _check_resume_rows(rows, plan, nxt)
 
 
 def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
@@ -587,7 +546,7 @@ def _reopen_session(
     writer, rows, notes = storage.open_for_resume(proto.study, opts.participant, opts.session)
     held.writer = writer
     nxt = storage.next_free_session(proto.study, opts.participant)
-    _check_resume_rows(rows, ready.plan, nxt)  # checked before the device too (_prepare)
+    check_resume_rows(rows, ready.plan, nxt)  # checked before the device too (_prepare)
     return writer, rows, notes
 
 

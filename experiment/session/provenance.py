@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,8 @@ __all__ = [
     "changed_protocol",
     "changed_provenance",
     "changed_settings",
+    "check_resume_rows",
+    "check_rows_on_disk",
     "condition_catalogue",
     "protocol_url",
     "sha256_file",
@@ -202,3 +204,48 @@ def protocol_url(proto: Any, data_dir: str) -> str:
         return sandbox.wav_in_data_dir(url, Path(data_dir), traj_path)
     except ValueError as exc:
         raise VibrotexError(f"display.url: {exc}") from None
+
+
+def check_resume_rows(
+    rows: Sequence[Mapping[str, str]], plan: Any, next_session: int | None = None
+) -> None:
+    """Refuse a resume whose rows on disk are not trials of this schedule (``plan``, a
+    :class:`~experiment.session.plan.SessionPlan`): the protocol, textures or codec changed."""
+    how = (
+        "start a new session instead"
+        if next_session is None
+        else (f"start a new session with --session {next_session}")
+    )
+    by_no = {int(t["trial"]): t for t in plan.trials}
+    for r in rows:
+        t = by_no.get(int(r["trial"]))
+        if t is None or r["condition"] != t["condition"] or r["stimulus_a"] != t["stimulus_a"]:
+            raise VibrotexError(
+                f"trial {r['trial']} on disk does not match the schedule (condition "
+                f"{r['condition']!r}); the protocol, textures or codec changed since the session "
+                f"started, so it cannot be resumed exactly; {how}"
+            )
+
+
+def check_rows_on_disk(storage: Any, key: tuple[str, str, int], plan: Any) -> None:
+    """Refuse a resume from rows that are not the valid trial records of this schedule (an
+    edited cell, a status the schema does not know, a trial twice), read without changing
+    anything (:meth:`~experiment.session.storage.Storage.rows_on_disk`; ``key`` is study,
+    participant and session): the queue of the resumed session is a function of these rows."""
+    from experiment.session.records import identity_errors, parse_row
+
+    rows = storage.rows_on_disk(*key)
+    name = storage.paths(*key).data.name
+    where = [f"{name}:{i + 2}" for i in range(len(rows))]
+    nxt = storage.next_free_session(key[0], key[1])
+    how = f"restore the file, or start a new session with --session {nxt}"
+    try:
+        typed = [parse_row(r, where=w) for r, w in zip(rows, where, strict=True)]
+    except VibrotexError as exc:
+        raise VibrotexError(
+            f"{exc.message}; the session cannot be resumed from it: {how}"
+        ) from None
+    problems = identity_errors(typed, where)
+    if problems:
+        raise VibrotexError(f"{problems[0]}; the session cannot be resumed from it: {how}")
+    check_resume_rows(rows, plan, nxt)
