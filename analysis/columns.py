@@ -262,6 +262,14 @@ def _condition_id(rec: Mapping[str, Any]) -> str:
     return f"{t}/{m}/b{b:g}-L{L}"
 
 
+#: Fields :func:`_fill` gives a default (an export leaves their cell empty where it does not
+#: apply: a data size for the threshold rows only, say).
+_DEFAULTED = frozenset(
+    {"study", "session", "is_practice", "status", "is_control", "pair_order", "quantizer"}
+    | {"levels", "shift_db", "data_size_ratio"}
+)
+
+
 def _fill(rec: dict[str, Any], where: str) -> None:
     """Defaults and derived fields of one typed record (see the module docstring)."""
     m = rec["method"]
@@ -345,6 +353,8 @@ def map_rows(
             continue
         rec: dict[str, Any] = {}
         for f, text in raw.items():
+            if text == "" and f in _DEFAULTED:
+                continue  # an empty cell takes the field's default, as a missing column does
             try:
                 rec[f] = _typed(f, text, props[f])
             except ValueError as exc:

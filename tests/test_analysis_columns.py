@@ -13,6 +13,7 @@ import contextlib
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -219,6 +220,30 @@ def test_jspsych_export_through_a_spec(records, reference, tmp_path):
     )
     _same_results(got, reference)
     assert len(got["provenance"]["files"]) == len(records)  # one file, one session each
+
+
+@pytest.mark.slow
+def test_an_empty_cell_takes_the_documented_default(records, reference, tmp_path):
+    """An export fills the data size only where it must (the threshold rows): an empty
+    cell of a reference or linear/log row is 1 or log2(L)/16, as a missing column is."""
+    _jspsych(records, tmp_path / "experiment_data.csv")
+    with open(tmp_path / "experiment_data.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    col = rows[0].index("data_size_ratio")
+    method, levels = rows[0].index("method"), rows[0].index("levels")
+    blanked = 0
+    for r in rows[1:]:
+        if r[method] == "none" or r[method] in ("linear", "log"):
+            want = 1.0 if r[method] == "none" else math.log2(int(r[levels])) / 16.0
+            if float(r[col]) == want:
+                r[col], blanked = "", blanked + 1
+    assert blanked > 0
+    with open(tmp_path / "experiment_data.csv", "w", newline="") as fh:
+        csv.writer(fh, quoting=csv.QUOTE_ALL, lineterminator="\r\n").writerows(rows)
+    got = _json(
+        str(tmp_path / "experiment_data.csv"), "--columns", "subject=subject_id,rating=response"
+    )
+    _same_results(got, reference)
 
 
 @pytest.mark.slow

@@ -65,7 +65,10 @@ def _paths(ds: Path, session: int = 1):
     [
         ({"time_scale": 0.05}, "ran at --time-scale 0.02; resuming it at 0.05"),
         ({"observer_curve": "vcpwq-shape"}, "params.curve: 'fingertip-default' recorded"),
-        ({"observer_seed": 7}, "resume with the session's --observer-seed"),
+        (
+            {"observer_seed": 7},
+            r"\(seed: 1 recorded, 7 now\); resume with the session's observer seed",
+        ),
     ],
 )
 def test_a_resume_that_would_run_the_session_otherwise_is_refused_untouched(

@@ -428,6 +428,7 @@ def test_a_device_that_misses_its_deadlines_fails_the_preflight_and_the_check(tm
     assert "a missed deadline is a refresh whose output came later" in fail[0]
     (err,) = run.stderr.strip().splitlines()
     assert err.startswith("vibrotex: error: preflight failed: device check")
+    assert err.endswith("for a dry run on the emulator, pass --no-device-check")
     assert not list((tmp_path / "ds").rglob("*_data.csv"))  # no session file
     assert check.returncode == 1
     assert "FAIL: " in check.stdout and "more than display.max_missed_fraction 1 %" in check.stdout

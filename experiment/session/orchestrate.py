@@ -50,6 +50,7 @@ from experiment.session.plan import (
     SessionResult,
 )
 from experiment.session.preflight import (
+    DRY_RUN_HINT,
     device_check,
     device_mismatch,
     handshake_check,
@@ -450,7 +451,7 @@ def _require_device_check(ready: _Ready, out: TextIO) -> None:
     if not chk.ok:
         for c in ready.checks:
             _say(out, c.line())
-        raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}")
+        raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}; {DRY_RUN_HINT}")
 
 
 def _run_on_display(

@@ -24,6 +24,7 @@ from experiment.errors import VibrotexError
 from experiment.session.plan import Check
 
 __all__ = [
+    "DRY_RUN_HINT",
     "changed_device",
     "device_check",
     "device_found",
@@ -32,6 +33,10 @@ __all__ = [
     "open_checked",
     "reconnect_checked",
 ]
+
+
+#: Appended to a failed device check of ``vibrotex run``: the way past it for a dry run.
+DRY_RUN_HINT = "for a dry run on the emulator, pass --no-device-check"
 
 
 def device_check(url: str, display: Mapping[str, Any] | None = None) -> Check:

@@ -120,7 +120,7 @@ def changed_protocol(protocol: Any, meta: Mapping[str, Any]) -> str | None:
 
 
 #: The flag that sets each field of a simulated participant's record, for the refusal.
-_OBSERVER_FLAGS = {"seed": "--observer-seed", "curve": "--observer-curve"}
+_OBSERVER_FLAGS = {"curve": "--observer-curve", "seed": "observer seed"}
 
 
 def _first_difference(was: Any, now: Any, path: str = "") -> str | None:

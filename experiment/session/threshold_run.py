@@ -44,6 +44,7 @@ from experiment.session.orchestrate import (
 )
 from experiment.session.plan import Check, SessionResult
 from experiment.session.preflight import (
+    DRY_RUN_HINT,
     device_check,
     handshake_check,
     open_checked,
@@ -250,7 +251,7 @@ def run_threshold_protocol(opts: RunOptions, *, out: TextIO | None = None) -> Se
         if not chk.ok:
             for c in checks:
                 _say(out, c.line())
-            raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}")
+            raise VibrotexError(f"preflight failed: {chk.name}: {chk.found}; {DRY_RUN_HINT}")
     display, caps = open_checked(url)
     writer = None
     responses: Responses | None = None
