@@ -130,12 +130,47 @@ def test_bad_options_are_clear_errors(url, match):
 def test_clipping_and_order_errors(tmp_path, table):
     d = open_display(f"wav://{tmp_path}/x.wav?volts_per_um=10")
     d.open()
+    # a 2 um cosine at 10 V/um is 20 V: refused at upload (the preflight), with what fits
+    with pytest.raises(
+        InputError, match=r"peaks at 20 V, over the full scale 1 V; .* at most 0\.5$"
+    ):
+        d.upload(0, table)
+    d = open_display(f"wav://{tmp_path}/x.wav?counts_per_um=20000")
+    d.open()
+    with pytest.raises(
+        InputError, match=r"peaks at 3999\d counts, over int16; .* at most 1\.638e\+04"
+    ):
+        d.upload(0, table)
+    d = open_display(f"wav://{tmp_path}/x.wav?volts_per_um=0.45")  # 0.9 V: within full scale
+    d.open()
     d.upload(0, table)
     with pytest.raises(DeviceError, match="select"):
         d.play()
     d.select(0)
-    with pytest.raises(InputError, match="full scale"):
-        d.play()
-    assert not list(tmp_path.iterdir())  # nothing partial written
+    d.play()
+    assert [p.name for p in sorted(tmp_path.iterdir())] == ["x.wav", "x.wav.json"]
     with pytest.raises(DeviceError):
         d.select(7)
+
+
+def test_a_calibration_too_strong_for_a_stimulus_fails_the_preflight(tmp_path):
+    """Every stimulus is uploaded in the preflight (a WAV sink holds them all), so a
+    calibration too strong for one of them stops the session before any file is written."""
+    from experiment.resources import shipped_protocols
+    from experiment.session.orchestrate import RunOptions, run_protocol
+
+    url = f"wav://{tmp_path}/plays/{{n}}.wav?velocity=50&rate=8000&volts_per_um=10"
+    opts = RunOptions(
+        protocol=str(shipped_protocols()["demo"]),
+        participant="P01",
+        device=url,
+        responses="simulated",
+        data_dir=str(tmp_path / "ds"),
+        time_scale=0.01,
+        cache_dir=str(tmp_path / "cache"),
+        device_check=False,
+        verbose=False,
+    )
+    with pytest.raises(InputError, match=r"table '[0-9a-f]{16}' peaks at .* V, over the full"):
+        run_protocol(opts)
+    assert not (tmp_path / "ds").exists() and not (tmp_path / "plays").exists()

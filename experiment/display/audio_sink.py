@@ -71,14 +71,19 @@ def render_stroke(
     The table is refined ``REFINE``-fold with :func:`experiment.codec.dct.resample` (exact for its
     components) and then interpolated linearly, played mirrored as on the device.
     """
+    fine, factor = _refined(table)
+    return sample_mirrored(fine, table.dx_um / factor, positions_um) * table.um_per_count
+
+
+def _refined(table: DisplayTable) -> tuple[NDArray[np.float64], int]:
+    """The table's counts refined ``factor``-fold (band-limited) and the factor: what
+    :func:`render_stroke` interpolates, so no stroke leaves the range of these samples."""
     n = table.n
     factor = max(1, min(REFINE, MAX_REFINED // n))
     counts = table.heights.astype(np.float64)
     if factor > 1:
-        fine = _dct.resample(_dct.dct(counts), n, n * factor)
-    else:
-        fine = counts
-    return sample_mirrored(fine, table.dx_um / factor, positions_um) * table.um_per_count
+        return _dct.resample(_dct.dct(counts), n, n * factor), factor
+    return counts, factor
 
 
 def write_wav_atomic(path: Path, rate: int, data: NDArray) -> None:
@@ -184,6 +189,7 @@ class WavDisplay:
             "trajectory": self._trajectory,
             "calibration": self._calibration(),
             "refresh_hz": float(self.rate),
+            "slots": 256,  # any number of tables: every stimulus is checked in the preflight
             "features": ["time_signal"],
             "signal_rate_hz": self.rate,
         }
@@ -194,6 +200,7 @@ class WavDisplay:
         if not 0 <= int(slot) <= 255:
             raise InputError(f"wav display: slot {slot} out of range 0..255")
         t0 = time.perf_counter()
+        self._check_peak(table)  # at upload, in the preflight: not at trial 1's playback
         self._tables[int(slot)] = table
         raw = int(table.meta.get("raw_bytes", table.nbytes))
         return {
@@ -332,6 +339,29 @@ class WavDisplay:
         self._state = "closed"
 
     # -- internals --------------------------------------------------------------------
+    def _check_peak(self, table: DisplayTable) -> None:
+        """Refuse a table whose stroke would exceed the calibration's range: its refined
+        samples' peak (a stroke interpolates between them, :func:`render_stroke`) against
+        the full scale of ``volts_per_um`` or the int16 range of ``counts_per_um``."""
+        if self.volts_per_um is None and self.counts_per_um is None:
+            return  # the table's own counts: clipped and counted at playback
+        fine, _ = _refined(table)
+        peak_um = float(np.max(np.abs(fine))) * table.um_per_count if fine.size else 0.0
+        name = str(table.meta.get("source") or table.name)  # a stimulus's id, where it has one
+        if self.volts_per_um is not None:
+            volts = peak_um * self.volts_per_um
+            if volts > self.full_scale_v:
+                raise InputError(
+                    f"wav display: table {name!r} peaks at {volts:.3g} V, over the full "
+                    f"scale {self.full_scale_v:g} V; set volts_per_um to at most "
+                    f"{self.full_scale_v / peak_um:.3g}"
+                )
+        elif self.counts_per_um is not None and round(peak_um * self.counts_per_um) > 32767:
+            raise InputError(
+                f"wav display: table {name!r} peaks at {peak_um * self.counts_per_um:.0f} "
+                f"counts, over int16; set counts_per_um to at most {32767 / peak_um:.4g}"
+            )
+
     def _encode(self, y_um: NDArray[np.float64], um_per_count: float) -> tuple[NDArray, int]:
         """WAV samples of a displacement (um) under the calibration; how many were clipped."""
         clipped = 0
