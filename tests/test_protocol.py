@@ -299,6 +299,8 @@ def test_protocol_new_from_each(tmp_path, source):
     out = tmp_path / "x.yaml"
     assert main(["protocol", "new", "--from", source, "-o", str(out), "--name", "s1"]) == 0
     assert load_protocol(out).study == "s1"
+    # its comments name no path of the repository a wheel's user does not have
+    assert "protocols/" not in out.read_text() and "validate THIS_FILE" in out.read_text()
 
 
 def test_protocol_new_unknown_source(tmp_path, capsys):

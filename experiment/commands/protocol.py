@@ -230,8 +230,11 @@ def template_text(source: str, name: str) -> str:
     header = (
         f"# New vibrotex protocol, made by 'vibrotex protocol new --from {source}'.\n"
         "# Edit it, then check it with: vibrotex protocol validate THIS_FILE\n"
-        "# Every field is documented in data_schema/protocol.schema.json.\n"
+        "# Every field is documented in the docs' protocol reference (reference/protocol) and\n"
+        "# its JSON Schema (data_schema/protocol.schema.json in the vibrotex source).\n"
     )
+    # the shipped file's own "check it with" names its path in the repository
+    text = re.sub(r" Check it with: +vibrotex protocol validate \S+", "", text)
     text, count = re.subn(r"(?m)^(  name: ).*$", lambda m: f"{m.group(1)}{name}", text, count=1)
     if not count:
         raise InputError(f"--from {source!r}: no study name line to replace")
