@@ -233,8 +233,8 @@ def template_text(source: str, name: str) -> str:
         "# Every field is documented in the docs' protocol reference (reference/protocol) and\n"
         "# its JSON Schema (data_schema/protocol.schema.json in the vibrotex source).\n"
     )
-    # the shipped file's own "check it with" names its path in the repository
-    text = re.sub(r" Check it with: +vibrotex protocol validate \S+", "", text)
+    # the shipped file's comments name its path in the repository, which a wheel's user has not
+    text = re.sub(r"(?m)^(#.*?)protocols/[\w.-]+\.yaml", r"\1THIS_FILE", text)
     text, count = re.subn(r"(?m)^(  name: ).*$", lambda m: f"{m.group(1)}{name}", text, count=1)
     if not count:
         raise InputError(f"--from {source!r}: no study name line to replace")
