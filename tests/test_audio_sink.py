@@ -156,21 +156,12 @@ def test_clipping_and_order_errors(tmp_path, table):
 def test_a_calibration_too_strong_for_a_stimulus_fails_the_preflight(tmp_path):
     """Every stimulus is uploaded in the preflight (a WAV sink holds them all), so a
     calibration too strong for one of them stops the session before any file is written."""
-    from experiment.resources import shipped_protocols
-    from experiment.session.orchestrate import RunOptions, run_protocol
+    from test_runner_fakes import run_options
+
+    from experiment.session.orchestrate import run_protocol
 
     url = f"wav://{tmp_path}/plays/{{n}}.wav?velocity=50&rate=8000&volts_per_um=10"
-    opts = RunOptions(
-        protocol=str(shipped_protocols()["demo"]),
-        participant="P01",
-        device=url,
-        responses="simulated",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.01,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
+    opts = run_options(tmp_path, device=url)
     with pytest.raises(InputError, match=r"table '[0-9a-f]{16}' peaks at .* V, over the full"):
         run_protocol(opts)
     assert not (tmp_path / "ds").exists() and not (tmp_path / "plays").exists()

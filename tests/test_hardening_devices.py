@@ -11,7 +11,7 @@ import sys
 import time
 
 import pytest
-from test_runner_fakes import FakeStimulus, make_stimuli, make_trials
+from test_runner_fakes import FakeStimulus, make_stimuli, make_trials, run_options
 
 from experiment.display import messages as m
 from experiment.display.emulator import EmulatorConfig, LoopPort
@@ -252,19 +252,9 @@ def test_a_display_that_comes_back_otherwise_is_a_failed_reconnect():
 )
 def test_a_display_the_protocol_does_not_describe_fails_the_preflight(tmp_path, url, match):
     from experiment.errors import VibrotexError
-    from experiment.session.orchestrate import RunOptions, run_protocol
+    from experiment.session.orchestrate import run_protocol
 
-    opts = RunOptions(
-        protocol="protocols/demo.yaml",
-        participant="P01",
-        device=url,
-        responses="simulated",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.02,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
+    opts = run_options(tmp_path, device=url)
     with pytest.raises(VibrotexError, match=f"preflight failed: handshake: .*{match}"):
         run_protocol(opts, out=io.StringIO())
     assert not (tmp_path / "ds" / "data").exists() or not any((tmp_path / "ds" / "data").iterdir())

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from test_runner_fakes import run_options
 
 from experiment.errors import StorageError, VibrotexError
 from experiment.session import storage as storage_mod
@@ -26,18 +27,7 @@ DEMO = ROOT / "protocols" / "demo.yaml"
 
 
 def _opts(tmp_path: Path, protocol: Path = DEMO, **kw) -> RunOptions:
-    base = dict(
-        protocol=str(protocol),
-        participant="R01",
-        device="loop://",
-        responses="simulated",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.02,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
-    return RunOptions(**{**base, **kw})
+    return run_options(tmp_path, protocol=str(protocol), **kw)
 
 
 def _digest(folder: Path) -> dict[str, str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 import pytest
-from test_runner_fakes import FakeDisplay, make_stimuli, make_trials
+from test_runner_fakes import FakeDisplay, make_stimuli, make_trials, run_options
 
 from experiment.errors import VibrotexError
 from experiment.session.plan import SessionPlan, remaining_queue
@@ -348,26 +348,17 @@ def test_resume_refuses_a_changed_protocol_and_names_the_next_session(tmp_path):
     import shutil
     from pathlib import Path
 
-    from experiment.session.orchestrate import RunOptions, run_protocol
+    from experiment.session.orchestrate import run_protocol
 
     proto = tmp_path / "p.yaml"
     shutil.copy(Path(__file__).resolve().parent.parent / "protocols" / "demo.yaml", proto)
-    common = dict(
-        protocol=str(proto),
-        participant="C01",
-        responses="simulated",
-        device="loop://",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.02,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
-    first = run_protocol(RunOptions(**common, script={(3, "present"): ["Q"]}), out=io.StringIO())
+    common = dict(protocol=str(proto), participant="C01")
+    opts = run_options(tmp_path, **common, script={(3, "present"): ["Q"]})
+    first = run_protocol(opts, out=io.StringIO())
     assert first.status == "aborted" and first.completed == 2
     proto.write_text(proto.read_text() + "# edited after the session started\n")
     with pytest.raises(VibrotexError, match=r"SHA-256 differs.*--session 2"):
-        run_protocol(RunOptions(**common, resume=True), out=io.StringIO())
+        run_protocol(run_options(tmp_path, **common, resume=True), out=io.StringIO())
     # nothing was appended, and the session is still resumable with the original protocol
     rows = read_trials(Storage(tmp_path / "ds").paths("demo", "C01", 1).data)
     assert [(r["trial"], r["status"]) for r in rows] == [
@@ -393,25 +384,13 @@ def test_simulated_explorer_feels_both_textures_within_the_time_limit(tmp_path, 
 def test_a_failed_upload_preflight_writes_no_session_file(tmp_path):
     """A display too small for the stimuli fails the preflight before any file is written,
     so the same command works once the display is fixed (no 'session exists')."""
-    from pathlib import Path
+    from experiment.session.orchestrate import run_protocol
 
-    from experiment.session.orchestrate import RunOptions, run_protocol
-
-    demo = Path(__file__).resolve().parent.parent / "protocols" / "demo.yaml"
-    common = dict(
-        protocol=str(demo),
-        participant="U01",
-        responses="simulated",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.02,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
+    small = run_options(tmp_path, participant="U01", device="loop://?max_table=100")
     with pytest.raises(VibrotexError):
-        run_protocol(RunOptions(**common, device="loop://?max_table=100"), out=io.StringIO())
+        run_protocol(small, out=io.StringIO())
     assert not (tmp_path / "ds").exists() or not any((tmp_path / "ds").rglob("*_data.csv"))
-    done = run_protocol(RunOptions(**common, device="loop://"), out=io.StringIO())
+    done = run_protocol(run_options(tmp_path, participant="U01"), out=io.StringIO())
     assert done.status == "completed"
 
 

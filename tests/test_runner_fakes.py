@@ -3,12 +3,35 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from experiment.codec.textures import Texture
 from experiment.display.serial_link import DeviceDisconnected
+
+DEMO = Path(__file__).resolve().parent.parent / "protocols" / "demo.yaml"
+
+
+def run_options(tmp_path: Path, **kw: Any) -> Any:
+    """``RunOptions`` of a quick simulated session of the demo protocol on the in-process
+    emulator (participant R01, time scale 0.02, no device check), its dataset and stimulus
+    cache under ``tmp_path``; ``kw`` overrides any field."""
+    from experiment.session.orchestrate import RunOptions
+
+    base = dict(
+        protocol=str(DEMO),
+        participant="R01",
+        device="loop://",
+        responses="simulated",
+        data_dir=str(tmp_path / "ds"),
+        time_scale=0.02,
+        cache_dir=str(tmp_path / "cache"),
+        device_check=False,
+        verbose=False,
+    )
+    return RunOptions(**{**base, **kw})
 
 
 def device_error_type() -> type[Exception]:

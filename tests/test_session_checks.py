@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_runner_fakes import run_options
 
 from analysis.load import load_dataset
 from analysis.summary import summarize
@@ -28,7 +29,7 @@ from experiment.demo import start_emulator
 from experiment.display.device_check import MISSED_DEADLINE_HELP, missed_verdict, verdict
 from experiment.errors import InputError, StorageError, VibrotexError
 from experiment.session import orchestrate
-from experiment.session.orchestrate import RunOptions, run_protocol
+from experiment.session.orchestrate import run_protocol
 from experiment.session.records import V1_COLUMNS
 from experiment.session.responses import ScriptedResponses
 from experiment.session.storage import Storage, read_journal, read_trials
@@ -48,19 +49,7 @@ def _digest(folder: Path) -> dict[str, str]:
     }
 
 
-def _opts(tmp_path, **kw):
-    base = dict(
-        protocol=str(DEMO),
-        participant="R01",
-        device="loop://",
-        responses="simulated",
-        data_dir=str(tmp_path / "ds"),
-        time_scale=0.02,
-        cache_dir=str(tmp_path / "cache"),
-        device_check=False,
-        verbose=False,
-    )
-    return RunOptions(**{**base, **kw})
+_opts = run_options  # a quick simulated demo session of R01 (tests/test_runner_fakes.py)
 
 
 class _KeysAtATerminal(ScriptedResponses):
