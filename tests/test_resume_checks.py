@@ -213,3 +213,14 @@ def test_a_metadata_write_that_fails_mid_session_says_how_to_resume(tmp_path, mo
     writer.close()
     with pytest.raises(StorageError, match=r"No space left on device$"):  # while creating
         store.create_session("demo", "R01", 2, {"status": "running"})
+
+
+def test_a_session_whose_metadata_is_a_link_is_not_called_resumable(tmp_path):
+    store = Storage(tmp_path / "ds")
+    _session(store, 1, "completed")
+    meta = store.paths("demo", "R01", 1).meta
+    real = tmp_path / "elsewhere.json"
+    meta.rename(real)
+    meta.symlink_to(real)
+    with pytest.raises(StorageError, match="metadata file is a symbolic link.*--session 2$"):
+        store.ensure_new("demo", "R01", 1)

@@ -406,6 +406,20 @@ def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
     storage.ensure_idle(*key)  # before the device
     storage.ensure_current_format(*key)
     meta = storage.read_metadata(*key) or {}
+    refuse_changed(storage, proto, meta, opts, observer_record(proto, opts))
+    return storage
+
+
+def refuse_changed(
+    storage: Storage,
+    proto: Any,
+    meta: Mapping[str, Any],
+    opts: RunOptions,
+    observer: Mapping[str, Any] | None,
+) -> None:
+    """Refuse a resume (before the device) of a session that another responder answered, or
+    whose protocol file, textures or curves changed, or that would run with other settings
+    (``observer``: this process's simulated participant, as its metadata records it)."""
     _check_responder(meta, opts)
     changed = changed_protocol(proto, meta) or changed_provenance(proto, meta)
     if changed:
@@ -414,10 +428,9 @@ def _open_storage(proto: Protocol, opts: RunOptions) -> Storage:
             f"{changed}; the session cannot be resumed exactly; restore it, or start a new "
             f"session with --session {nxt}"
         )
-    other = changed_settings(meta, opts.time_scale, observer_record(proto, opts))
+    other = changed_settings(meta, opts.time_scale, observer)
     if other:  # says which flag to give
         raise VibrotexError(f"session {opts.session} of participant {opts.participant}: {other}")
-    return storage
 
 
 def _check_responder(meta: Mapping[str, Any], opts: RunOptions) -> None:

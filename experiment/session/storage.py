@@ -549,6 +549,11 @@ class Storage:
                 if state == "incomplete"
                 else f"it is complete; {self._next_step(study, subject, session)}"
             )
+            if p.meta.is_symlink():  # unreadable, so "incomplete"; a resume would be refused
+                how = (
+                    "its metadata file is a symbolic link, which vibrotex never follows: "
+                    f"restore the session's own file, or start a new session with --session {nxt}"
+                )
             raise StorageError(
                 f"session {session} of participant {subject} already exists "
                 f"({state}, {p.data}); refusing to overwrite: {how}"

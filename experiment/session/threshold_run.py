@@ -35,11 +35,11 @@ from experiment.psychophysics.observer import DetectionObserver, DetectionParams
 from experiment.session.curves import curve_entry
 from experiment.session.orchestrate import (
     RunOptions,
-    _check_responder,
     _json_safe,
     _record_resume,
     package_versions,
     process_entry,
+    refuse_changed,
     run_settings,
 )
 from experiment.session.plan import Check, SessionResult
@@ -51,9 +51,6 @@ from experiment.session.preflight import (
     reconnect_checked,
 )
 from experiment.session.provenance import (
-    changed_protocol,
-    changed_provenance,
-    changed_settings,
     protocol_url,
 )
 from experiment.session.responses import KeyboardResponses, Responses
@@ -161,16 +158,9 @@ def _storage(proto: ThresholdProtocol, opts: RunOptions) -> Storage:
     if state == "complete":
         storage.open_for_resume(*key)  # raises
     storage.ensure_idle(*key)
-    meta = storage.read_metadata(*key) or {}
-    _check_responder(meta, opts)
-    changed = changed_protocol(proto, meta) or changed_provenance(proto, meta)
-    if changed:
-        raise VibrotexError(
-            f"{changed}; the session cannot be resumed exactly; start a new session"
-        )
-    other = changed_settings(meta, opts.time_scale, threshold_observer(proto, opts))
-    if other:
-        raise VibrotexError(f"session {opts.session} of participant {opts.participant}: {other}")
+    refuse_changed(
+        storage, proto, storage.read_metadata(*key) or {}, opts, threshold_observer(proto, opts)
+    )
     # every row the tracks will be fed, checked before the device and any repair
     name = storage.paths(*key).data.name
     for i, row in enumerate(storage.rows_on_disk(*key)):
