@@ -67,10 +67,7 @@ from experiment.session.provenance import (
     protocol_url,
     texture_provenance,
 )
-from experiment.session.records import (
-    TRIAL_FORMAT_VERSION,
-    session_responder,
-)
+from experiment.session.records import TRIAL_FORMAT_VERSION, parse_row, session_responder
 from experiment.session.responses import KeyboardResponses, Prompt, Responses, SimulatedResponses
 from experiment.session.runner import SessionRunner
 from experiment.session.schedule import build_schedule, with_sizes
@@ -379,7 +376,7 @@ def _prepare(opts: RunOptions) -> _Ready:
     )
     plan = build_plan(proto, records, opts.session)
     if opts.resume:  # before the device: a resume refused later would have repaired files
-        check_rows_on_disk(storage, (proto.study, opts.participant, opts.session), plan)
+        check_rows_on_disk(storage, (proto.study, opts.participant, opts.session), parse_row, plan)
     url = opts.device or protocol_url(proto, opts.data_dir)
     return _Ready(proto, storage, prepared, records, plan, url, checks)
 

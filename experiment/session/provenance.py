@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -123,16 +123,16 @@ def changed_protocol(protocol: Any, meta: Mapping[str, Any]) -> str | None:
 _OBSERVER_FLAGS = {"curve": "--observer-curve", "seed": "observer seed"}
 
 
-def _first_difference(was: Any, now: Any, path: str = "") -> str | None:
+def _first_difference(was: Any, now: Any, path: str = "") -> tuple[str, Any, Any] | None:
     """The dotted path of the first field where two JSON values differ ("" for the values
-    themselves), or None when they are equal."""
+    themselves) and its two values, or None when they are equal."""
     if isinstance(was, dict) and isinstance(now, dict):
         for key in sorted({*was, *now}, key=str):
             found = _first_difference(was.get(key), now.get(key), f"{path}.{key}" if path else key)
             if found is not None:
                 return found
         return None
-    return None if was == now else path
+    return None if was == now else (path, was, now)
 
 
 def changed_settings(
@@ -157,24 +157,19 @@ def changed_settings(
     old = (meta.get("responses") or {}).get("observer")
     if observer is None or not isinstance(old, dict):
         return None
-    now = json.loads(json.dumps(dict(observer), default=str))
-    field = _first_difference(json.loads(json.dumps(old, default=str)), now)
-    if field is None:
+    found = _first_difference(
+        json.loads(json.dumps(old, default=str)),
+        json.loads(json.dumps(dict(observer), default=str)),
+    )
+    if found is None:
         return None
-    leaf = field.rsplit(".", 1)[-1]
-    flag = _OBSERVER_FLAGS.get(leaf)
+    field, recorded, given = found
+    flag = _OBSERVER_FLAGS.get(field.rsplit(".", 1)[-1])
     how = f"resume with the session's {flag}" if flag else "resume with the session's settings"
     return (
-        f"the simulated participant differs from the session's ({field}: "
-        f"{_at(old, field)!r} recorded, {_at(now, field)!r} now); {how}"
+        f"the simulated participant differs from the session's ({field}: {recorded!r} "
+        f"recorded, {given!r} now); {how}"
     )
-
-
-def _at(record: Mapping[str, Any], path: str) -> Any:
-    value: Any = record
-    for key in path.split(".") if path else ():
-        value = value.get(key) if isinstance(value, Mapping) else None
-    return value
 
 
 def protocol_url(proto: Any, data_dir: str) -> str:
@@ -227,12 +222,18 @@ def check_resume_rows(
             )
 
 
-def check_rows_on_disk(storage: Any, key: tuple[str, str, int], plan: Any) -> None:
-    """Refuse a resume from rows that are not the valid trial records of this schedule (an
-    edited cell, a status the schema does not know, a trial twice), read without changing
+def check_rows_on_disk(
+    storage: Any,
+    key: tuple[str, str, int],
+    parse: Callable[..., Mapping[str, Any]],
+    plan: Any = None,
+) -> None:
+    """Refuse a resume from rows that are not valid records (``parse``: the session kind's
+    row parser; an edited cell, a status the schema does not know), read without changing
     anything (:meth:`~experiment.session.storage.Storage.rows_on_disk`; ``key`` is study,
-    participant and session): the queue of the resumed session is a function of these rows."""
-    from experiment.session.records import identity_errors, parse_row
+    participant and session): the queue of the resumed session is a function of these rows.
+    With the rating session's ``plan``, also a trial twice and a row not of its schedule."""
+    from experiment.session.records import identity_errors
 
     rows = storage.rows_on_disk(*key)
     name = storage.paths(*key).data.name
@@ -240,11 +241,13 @@ def check_rows_on_disk(storage: Any, key: tuple[str, str, int], plan: Any) -> No
     nxt = storage.next_free_session(key[0], key[1])
     how = f"restore the file, or start a new session with --session {nxt}"
     try:
-        typed = [parse_row(r, where=w) for r, w in zip(rows, where, strict=True)]
+        typed = [parse(r, where=w) for r, w in zip(rows, where, strict=True)]
     except VibrotexError as exc:
         raise VibrotexError(
             f"{exc.message}; the session cannot be resumed from it: {how}"
         ) from None
+    if plan is None:
+        return
     problems = identity_errors(typed, where)
     if problems:
         raise VibrotexError(f"{problems[0]}; the session cannot be resumed from it: {how}")

@@ -50,9 +50,7 @@ from experiment.session.preflight import (
     open_checked,
     reconnect_checked,
 )
-from experiment.session.provenance import (
-    protocol_url,
-)
+from experiment.session.provenance import check_rows_on_disk, protocol_url
 from experiment.session.responses import KeyboardResponses, Responses
 from experiment.session.storage import RowFormat, Storage, dataset_description, utc_now
 from experiment.session.threshold_plan import plan_trials, track_specs
@@ -161,16 +159,7 @@ def _storage(proto: ThresholdProtocol, opts: RunOptions) -> Storage:
     refuse_changed(
         storage, proto, storage.read_metadata(*key) or {}, opts, threshold_observer(proto, opts)
     )
-    # every row the tracks will be fed, checked before the device and any repair
-    name = storage.paths(*key).data.name
-    for i, row in enumerate(storage.rows_on_disk(*key)):
-        try:
-            parse_threshold_row(row, where=f"{name}:{i + 2}")
-        except VibrotexError as exc:
-            raise VibrotexError(
-                f"{exc.message}; the session cannot be resumed from it: restore the file, or "
-                "start a new session"
-            ) from None
+    check_rows_on_disk(storage, key, parse_threshold_row)  # the rows the tracks will be fed
     return storage
 
 
