@@ -7,7 +7,7 @@ For each transport (in-process ``loop://``, TCP and a pty to a ``vibrotex emulat
 process, and TCP with 5 % drops and 5 % corruption) it reports the figures of
 ``vibrotex device check`` (command round trip, position-to-output latency p50/p99/max,
 missed deadlines, retries) and the upload time of one stimulus: the scene-sized table
-(2,000 samples, 4 kB) and the raw 20,000-sample profile (40 kB). Over TCP it also times the
+(8,000 samples, 16 kB) and the raw 20,000-sample profile (40 kB). Over TCP it also times the
 upload of every stimulus of each shipped protocol (``protocols/*.yaml``), per protocol. It also measures what
 *streaming* from the host would cost: the time from a position sample on the device to the
 moment a host reply to that sample's telemetry reaches the device, plus the device's output
@@ -71,7 +71,7 @@ def tables() -> dict[str, DisplayTable]:
         name="raw",
         meta={"raw_bytes": 40000},
     )
-    return {"scene 2000 smp": scene, "raw 20000 smp": raw}
+    return {"scene 8000 smp": scene, "raw 20000 smp": raw}
 
 
 def streaming_latency(url: str, n: int) -> dict:
@@ -79,7 +79,7 @@ def streaming_latency(url: str, n: int) -> dict:
     d = SerialDisplay(url)
     caps = d.open()
     try:
-        d.upload(0, tables()["scene 2000 smp"])
+        d.upload(0, tables()["scene 8000 smp"])
         d.select(0)
         d.set_telemetry(30)  # 100 Hz of records
         d.play()
@@ -210,7 +210,7 @@ def markdown(rows: list[dict]) -> str:
 
     out = [
         "| transport | RTT p50/p99/max ms | pos->out p50/p99/max ms | missed | retries "
-        "| upload 4 kB / 40 kB ms | streaming p50/p99 ms | emulator CPU % |",
+        "| upload scene / raw table ms | streaming p50/p99 ms | emulator CPU % |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -224,11 +224,16 @@ def markdown(rows: list[dict]) -> str:
             f"| {r['transport']} | {f(a['p50'])} / {f(a['p99'])} / {f(a['max'])} "
             f"| {f(b['p50'])} / {f(b['p99'])} / {f(b['max'])} "
             f"| {r['missed_deadlines']} / {r['refreshes']} | {r['retries']} "
-            f"| {f(u['scene 2000 smp'])} / {f(u['raw 20000 smp'])} "
+            f"| {f(_scene_upload(u))} / {f(u['raw 20000 smp'])} "
             f"| {f(s['p50']) if s else '-'} / {f(s['p99']) if s else '-'} "
             f"| {f(r['emulator_cpu_percent'])} |"
         )
     return "\n".join(out)
+
+
+def _scene_upload(upload_ms: dict) -> float | None:
+    """The scene table's upload time (its key names its size, which follows the table's grid)."""
+    return next((v for k, v in upload_ms.items() if k.startswith("scene ")), None)
 
 
 def report_markdown(result: dict) -> str:

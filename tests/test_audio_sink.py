@@ -138,7 +138,7 @@ def test_clipping_and_order_errors(tmp_path, table):
     d = open_display(f"wav://{tmp_path}/x.wav?counts_per_um=20000")
     d.open()
     with pytest.raises(
-        InputError, match=r"peaks at 3999\d counts, over int16; .* at most 1\.638e\+04"
+        InputError, match=r"peaks at (3999\d|40000) counts, over int16; .* at most 1\.638e\+04"
     ):
         d.upload(0, table)
     d = open_display(f"wav://{tmp_path}/x.wav?volts_per_um=0.45")  # 0.9 V: within full scale

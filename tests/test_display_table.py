@@ -41,10 +41,78 @@ def test_resolution_closed_form():
 
 
 def test_paper_profile_upload_size_against_raw():
+    # the Nyquist grid of 100 /mm (5 um, 2,000 samples), four times finer
     t = make_table(cosine_texture(7.0), v_min_mm_s=10, v_max_mm_s=200)
-    assert (t.n, t.dx_um, t.nbytes) == (2000, 5.0, 4000)
-    assert t.meta["raw_bytes"] == 40000 and t.meta["size_ratio"] == pytest.approx(0.1)
+    assert (t.n, t.dx_um, t.nbytes) == (8000, 1.25, 16000)
+    assert t.meta["raw_bytes"] == 40000 and t.meta["size_ratio"] == pytest.approx(0.4)
     assert t.length_um == pytest.approx(N * DX)
+    # components k = 0 .. 2 L u_max = 2 * 10 mm * 100 /mm: the band edge included
+    assert t.meta["band_components"] == 2001
+
+
+def _device_output(table, v_mm_s, f_hz, refresh_hz=3000.0, seconds=4.0):
+    """Amplitude at ``f_hz`` of what the device plays at constant velocity: the table sampled
+    at the hand position every refresh (linear interpolation, as the emulator and the
+    firmware), projected on cos and sin at f (a whole number of periods)."""
+    t = np.arange(int(seconds * refresh_hz)) / refresh_hz
+    y = table.sample_um(1000.0 + v_mm_s * 1000.0 * t)
+    y = y - y.mean()
+    c, s = np.cos(2 * np.pi * f_hz * t), np.sin(2 * np.pi * f_hz * t)
+    return float(np.hypot(2 * np.mean(y * c), 2 * np.mean(y * s)))
+
+
+@pytest.mark.parametrize("f_hz", [125.0, 250.0, 500.0, 750.0, 1000.0])
+def test_the_device_plays_every_in_band_component_at_its_amplitude(f_hz):
+    """A 1 um cosine of f = v u, played as the device plays a table (linear interpolation at
+    the hand position, 3 kHz), keeps its amplitude within the interpolation's sinc^2 gain
+    (OVERSAMPLING) less the images folded onto it: at the paper's 50 mm/s and a 1 kHz band
+    the band edge keeps 0.93 (on the Nyquist grid it kept 0.41 and 500 Hz 0.79)."""
+    from experiment.display.table import interpolation_gain
+
+    v = 50.0
+    t = make_table(cosine_texture(f_hz / v), v_min_mm_s=v, v_max_mm_s=v, band_hz=1000.0)
+    amp = _device_output(t, v, f_hz)
+    gain = interpolation_gain(f_hz / v, t.dx_um)
+    assert gain >= 0.949
+    assert gain - 0.02 <= amp <= 1.0 + 1e-3
+
+
+def test_interpolation_gain_is_the_linear_interpolants_fundamental():
+    """sinc^2(u dx) against a second method: the fundamental of a sampled cosine's linear
+    interpolant, evaluated on a fine grid over whole periods and projected on the cosine."""
+    from experiment.display.table import interpolation_gain
+
+    # (at 2 samples a period the first image lies on the component itself)
+    for samples_per_period in (2.5, 3.0, 4.0, 8.0, 16.0):
+        dx, u = 1.0, 1.0 / samples_per_period  # um, cycles/um
+        centres = (np.arange(4096) + 0.5) * dx
+        x = np.linspace(64.0, 64.0 + 64.0 / u, 2**16, endpoint=False)  # inside the samples
+        y = np.interp(x, centres, np.cos(2 * np.pi * u * centres + 0.3))
+        got = np.hypot(
+            2 * np.mean(y * np.cos(2 * np.pi * u * x)), 2 * np.mean(y * np.sin(2 * np.pi * u * x))
+        )
+        assert interpolation_gain(u * 1000.0, dx) == pytest.approx(got, abs=2e-4)
+
+
+def test_the_table_keeps_the_codecs_band():
+    """The table holds the components the codec's band limit K counts (k <= 2 L u_max, the
+    band edge included) and none above, however much finer its grid is."""
+    from experiment.codec.pipeline import CodecParams
+    from experiment.codec.scene import band_limit
+
+    tex = cosine_texture(3.0)
+    params = CodecParams("linear", 14, skin_limit_hz=1000.0, velocity_mm_s=50.0)
+    t = make_table(tex, v_min_mm_s=50.0, v_max_mm_s=50.0, band_hz=1000.0)
+    assert t.meta["band_components"] == band_limit(tex, params) == 401
+    assert t.n == 4 * 400
+    edge = make_table(cosine_texture(20.0), v_min_mm_s=50, v_max_mm_s=50, band_hz=1000.0)
+    above = make_table(cosine_texture(20.05), v_min_mm_s=50, v_max_mm_s=50, band_hz=1000.0)
+    x = (np.arange(edge.n) + 0.5) * edge.dx_um  # 20 /mm = 1 kHz, k = 400: kept
+    want = np.cos(2 * np.pi * 20.0 * x / 1000.0)
+    assert np.max(np.abs(edge.heights_um() - want)) <= edge.um_per_count * 0.5 + 1e-9
+    # 20.05 /mm is k = 401, the first component above the band: nothing of it is left (the
+    # round-off that is left is scaled to full range, so its micrometres are compared)
+    assert np.max(np.abs(above.heights_um() - above.offset_um)) < 1e-9
 
 
 @pytest.mark.parametrize("u", [1.0, 7.0, 50.0, 90.0])
@@ -143,10 +211,11 @@ def test_cli_device_table_reports_the_derivation(capsys):
 
     assert main(["device", "table", "synthetic:wood:1", "--v-min", "20", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["dx_um"] == pytest.approx(20 / (2 * 1000) * 1000)  # v_min / (2 band), in um
-    assert (info["samples"], info["bytes"], info["raw_bytes"]) == (1000, 2000, 40000)
+    assert info["dx_um"] == pytest.approx(20 / (8 * 1000) * 1000)  # v_min / (8 band), in um
+    assert (info["samples"], info["bytes"], info["raw_bytes"]) == (4000, 8000, 40000)
     assert main(["device", "table", "synthetic:wood"]) == 0
-    assert "10 % of the raw profile" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "40 % of the raw profile" in out and "the band edge 0.45 dB down" in out
     assert main(["device", "table", "synthetic:nope"]) == 2
 
 

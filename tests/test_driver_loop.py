@@ -62,8 +62,8 @@ def test_session_upload_play_stop(opened, table):
     d = opened()
     assert d.state == "idle" and d.capabilities()["refresh_hz"] == 3000.0
     rep = d.upload(3, table, readback=True)
-    assert rep["verified"] == "readback" and rep["bytes"] == table.nbytes == 4000
-    assert rep["raw_bytes"] == 40000 and rep["size_ratio"] == pytest.approx(0.1)
+    assert rep["verified"] == "readback" and rep["bytes"] == table.nbytes == 16000
+    assert rep["raw_bytes"] == 40000 and rep["size_ratio"] == pytest.approx(0.4)
     assert np.array_equal(core_of(d).tables[3].data, table.heights)
     d.select(3)
     d.play()

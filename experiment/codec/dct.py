@@ -65,13 +65,16 @@ def peak_amplitude(c: NDArray[np.floating], n: int) -> NDArray[np.float64]:
     return a
 
 
-def resample(c: NDArray[np.floating], n: int, n_out: int) -> NDArray[np.float64]:
+def resample(
+    c: NDArray[np.floating], n: int, n_out: int, *, keep: int | None = None
+) -> NDArray[np.float64]:
     """Band-limited resampling of the signal whose spectrum is ``c`` (of an N-sample signal).
 
     Returns ``n_out`` samples at the cell centres of a grid with spacing N/n_out times the
     original, i.e. at fractional original indices (m + 1/2) N / n_out - 1/2. Components
     ``k >= n_out`` cannot be represented and are dropped (anti-aliasing by truncation
-    in the DCT domain, which is exact for the components that remain).
+    in the DCT domain, which is exact for the components that remain); so are those
+    ``k >= keep`` when ``keep`` is given (a band limit below the new grid's).
 
     Notes
     -----
@@ -80,6 +83,6 @@ def resample(c: NDArray[np.floating], n: int, n_out: int) -> NDArray[np.float64]
     n_out. Hence x_m = IDCT_{n_out}(C * sqrt(n_out / N)).
     """
     c = np.asarray(c, dtype=np.float64)
-    k = min(c.size, n_out)
+    k = min(c.size, n_out) if keep is None else min(c.size, n_out, keep)
     scaled = c[:k] * np.sqrt(n_out / n)  # a new array: the transform may work in place
     return sfft.idct(scaled, type=2, norm="ortho", n=n_out, overwrite_x=True)

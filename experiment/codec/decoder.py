@@ -317,13 +317,19 @@ class Rendered:
 
 
 def render_at(
-    header: Header, spectrum: NDArray[np.float64], side: pq.Side | None, n_out: int
+    header: Header,
+    spectrum: NDArray[np.float64],
+    side: pq.Side | None,
+    n_out: int,
+    *,
+    keep: int | None = None,
 ) -> NDArray[np.float64]:
     """The signal of a decoded spectrum at N_out cell centres, t_m = (m + 1/2) N / N_out - 1/2.
 
     ``resample(C, N, N_out)`` = IDCT_{N_out}(C_0..C_{N_out - 1} sqrt(N_out / N)): exact for
     the components below the new grid's Nyquist limit, the others dropped (anti-aliasing by
-    truncation in the DCT domain). The perceptual envelope g is evaluated at t_m and
+    truncation in the DCT domain); with ``keep``, only C_0..C_{keep - 1} (a display table's
+    band, finer than its grid's limit). The perceptual envelope g is evaluated at t_m and
     multiplied in after resampling; g varies over tens of milliseconds, so the spectrum it
     adds above the new limit (which exact resampling of g u would drop) is negligible.
     The header's removed trend (:mod:`experiment.codec.detrend`) is added back at t_m:
@@ -331,9 +337,9 @@ def render_at(
     """
     n = header.n
     trend = header_trend(header)
-    if n_out == n:
+    if n_out == n and (keep is None or keep >= min(n, spectrum.size)):
         return restore_trend(synthesize(spectrum, n, side), trend)
-    values = dctmod.resample(spectrum, n, n_out)
+    values = dctmod.resample(spectrum, n, n_out, keep=keep)
     if side is not None and side.has_envelope:
         values *= pq.gain_at(side.gains, side.block, _cell_centres(n, n_out))
     if trend.kind != "none":

@@ -89,8 +89,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="show the display table of a texture for a scene: resolution, size vs raw",
         description="Resample a texture into the int16 table vibrotex would upload for a "
         "scene (refresh rate, hand velocity range, perceptual band) and report the "
-        "derivation: dx = v_min / (2 min(band, refresh/2)), samples, bytes against the raw "
-        "profile, and the speed up to which no kept component aliases.",
+        "derivation: dx = v_min / (8 min(band, refresh/2)) (four times the band's Nyquist "
+        "rate, for the device's linear interpolation), samples, bytes against the raw "
+        "profile, the interpolation's loss at the band edge, and the speed up to which no "
+        "kept component aliases.",
     )
     t.add_argument(
         "texture",
@@ -304,7 +306,9 @@ def run_table(args: argparse.Namespace) -> int:
         f"scene: refresh {m['refresh_hz']:g} Hz, v {m['v_min_mm_s']:g}-{m['v_max_mm_s']:g} mm/s, "
         f"band {m['band_hz']:g} Hz{', alias-free' if m['alias_free'] else ''}\n"
         f"kept up to {m['u_max_per_mm']:.4g} cycles/mm -> dx {tab.dx_um:.4g} um, {tab.n} samples, "
-        f"{tab.nbytes} bytes = {100 * m['size_ratio']:.3g} % of the raw profile\n"
+        f"{tab.nbytes} bytes = {100 * m['size_ratio']:.3g} % of the raw profile; "
+        f"{m['band_components']} components, the band edge "
+        f"{m['interpolation_loss_db']:.2f} dB down after linear interpolation\n"
         f"alias-free up to {m['alias_free_up_to_mm_s']:.4g} mm/s; the hand moves at most "
         f"{m['max_step_per_refresh_um']:.4g} um per refresh; {tab.um_per_count:.4g} um per count"
     )

@@ -16,9 +16,20 @@ A spatial component of u cycles/mm is felt at f = v u Hz when the hand moves at 
   highest spatial frequency that still matters is ``u_max = f_b / v_min`` cycles/mm, so the
   band-limited profile needs ``2 f_b / v_min`` samples per mm (Nyquist), i.e.
 
-      dx = v_min / (2 f_b).
+      dx_N = v_min / (2 f_b).
 
-  Finer tables carry only components that are never felt inside the band.
+  The table keeps the components up to u_max (inclusive, as the codec's band limit counts
+  them) and no others.
+* Interpolation. The device interpolates the table linearly at the hand position. Linear
+  interpolation of a grid of spacing dx is a convolution with a triangle of half-width dx:
+  a component of u cycles/mm comes out with the gain ``sinc^2(u dx)`` (sinc(z) =
+  sin(pi z) / (pi z)) and with images at ``m / dx +- u`` (m >= 1) of gain
+  ``sinc^2(m - u dx)``. On the Nyquist grid (u_max dx = 1/2) the band edge would lose
+  7.8 dB, and 500 Hz of a 1 kHz band 1.8 dB with an image of 9 %. So the table is
+  :data:`OVERSAMPLING` times finer than the Nyquist grid, dx = dx_N / 4: the band edge
+  loses at most 0.45 dB (sinc^2(1/8) = 0.950), 500 Hz 0.11 dB, and every image is below
+  2 % of its component (sinc^2(7/8) = 0.019). The WAV sink refines its tables further
+  (8-fold) before the same interpolation.
 * Refresh. Between two refreshes the hand moves at most ``v_max / refresh`` mm. At v_max,
   components above ``refresh / (2 v_max)`` cycles/mm alias in time; the codec drops them
   already (``CodecParams.refresh_hz``), and ``make_table(..., alias_free=True)`` drops them
@@ -29,8 +40,10 @@ A spatial component of u cycles/mm is felt at f = v u Hz when the hand moves at 
 
 The resampling is band-limited DCT resampling (:func:`experiment.codec.dct.resample`): components
 above the new grid's Nyquist limit are dropped before the grid changes, which is exact
-anti-aliasing for what remains. With the paper's 10 mm at 0.5 um (20,000 samples, 40,000
-bytes as int16), v in [10, 200] mm/s and a 1 kHz band, dx = 5 um: 2,000 samples, 4,000 bytes.
+anti-aliasing for what remains; on the finer grid the components above u_max are dropped as
+well. With the paper's 10 mm at 0.5 um (20,000 samples, 40,000 bytes as int16), v in
+[10, 200] mm/s and a 1 kHz band, dx_N = 5 um and dx = 1.25 um: 8,000 samples, 16,000 bytes;
+at the paper's 50 mm/s, dx = 6.25 um: 1,600 samples, 3,200 bytes.
 
 Playback geometry
 -----------------
@@ -56,7 +69,7 @@ from experiment.errors import InputError
 
 #: Version of the table layout and resampling. Bump it whenever a table could change for the
 #: same texture and scene; stimulus caches are keyed by it (with the codec version).
-TABLE_VERSION = "2"
+TABLE_VERSION = "3"
 
 __all__ = [
     "DisplayTable",
@@ -66,9 +79,14 @@ __all__ = [
     "table_resolution_um",
     "sample_mirrored",
     "INT16_MAX",
+    "OVERSAMPLING",
+    "interpolation_gain",
 ]
 
 INT16_MAX = 32767
+#: Table samples per sample of the band's Nyquist grid (module docstring, "Interpolation"):
+#: the device's linear interpolation then loses at most 0.45 dB inside the band.
+OVERSAMPLING = 4
 #: Largest table vibrotex will build (samples); a device reports its own limit.
 MAX_TABLE_SAMPLES = 1 << 20
 
@@ -175,13 +193,14 @@ def table_resolution_um(
     band_hz: float,
     alias_free: bool = False,
 ) -> tuple[float, float]:
-    """Grid spacing dx (um) and highest kept spatial frequency u_max (cycles/mm).
+    """Nyquist spacing dx_N (um) and highest kept spatial frequency u_max (cycles/mm).
 
     Notes
     -----
     ``f_b = min(band_hz, refresh_hz / 2)``; ``u_max = f_b / v_min`` (and, with
-    ``alias_free``, at most ``refresh_hz / (2 v_max)``); ``dx = 1 / (2 u_max)`` mm, i.e.
-    ``2 u_max`` samples per mm. See the module docstring for the derivation.
+    ``alias_free``, at most ``refresh_hz / (2 v_max)``); ``dx_N = 1 / (2 u_max)`` mm, i.e.
+    ``2 u_max`` samples per mm. The table's own grid is :data:`OVERSAMPLING` times finer
+    (:func:`make_table`). See the module docstring for the derivation.
     """
     for label, value in (
         ("refresh_hz", refresh_hz),
@@ -240,10 +259,11 @@ def make_table(
 
     Notes
     -----
-    dx = max(texture.dx, 1000 / (2 u_max)) with u_max from :func:`table_resolution_um`;
-    N_out = round(L / dx) and the grid is stretched slightly so that N_out dx = L exactly.
-    Heights are ``resample(dct(h), N, N_out)`` (band-limited), mean removed, scaled and
-    rounded to int16.
+    The table has N_out = min(4 round(L / max(texture.dx, dx_N)), N) samples
+    (:data:`OVERSAMPLING`), with dx_N = 1000 / (2 u_max) from :func:`table_resolution_um`,
+    its grid stretched slightly so that N_out dx = L exactly. It keeps the K components up to
+    u_max, k <= 2 L u_max. Heights are ``resample(dct(h), N, N_out, keep=K)``
+    (band-limited), mean removed, scaled and rounded to int16.
 
     Examples
     --------
@@ -252,20 +272,20 @@ def make_table(
     >>> tex = Texture(np.sin(np.arange(20000) * 0.01), dx_um=0.5)
     >>> t = make_table(tex, v_min_mm_s=10, v_max_mm_s=200)
     >>> t.n, t.dx_um, t.nbytes
-    (2000, 5.0, 4000)
+    (8000, 1.25, 16000)
     """
     if texture.kind != "profile" or texture.dx_um is None:
         raise InputError(
             f"texture {texture.name!r}: a display table needs a height profile (kind='profile')"
         )
     scene = _Scene(refresh_hz, v_min_mm_s, v_max_mm_s, band_hz, alias_free)
-    u_max, n_out, dx = scene.grid(texture.n, texture.dx_um, texture.name, max_samples)
-    if n_out == texture.n:
+    grid = scene.grid(texture.n, texture.dx_um, texture.name, max_samples)
+    if grid.n_out == texture.n and grid.keep == texture.n:
         values = texture.values.astype(np.float64)
     else:
-        values = _dct.resample(_dct.dct(texture.values), texture.n, n_out)
+        values = _dct.resample(_dct.dct(texture.values), texture.n, grid.n_out, keep=grid.keep)
     src = (texture.source, texture.n, texture.dx_um)
-    return _finish(values, dx, um_per_count, texture.name, scene, u_max, *src)
+    return _finish(values, grid, um_per_count, texture.name, scene, *src)
 
 
 def table_from_vtc(
@@ -331,9 +351,9 @@ def table_from_parts(
     if header.kind != "profile":
         raise InputError(f"{name!r}: a display table needs a height profile, not a time signal")
     scene = _Scene(refresh_hz, v_min_mm_s, v_max_mm_s, band_hz, alias_free)
-    u_max, n_out, dx = scene.grid(header.n, header.spacing, name, max_samples)
-    values = render_at(header, spectrum, side, n_out)
-    return _finish(values, dx, um_per_count, name, scene, u_max, source, header.n, header.spacing)
+    grid = scene.grid(header.n, header.spacing, name, max_samples)
+    values = render_at(header, spectrum, side, grid.n_out, keep=grid.keep)
+    return _finish(values, grid, um_per_count, name, scene, source, header.n, header.spacing)
 
 
 @dataclass(frozen=True)
@@ -346,33 +366,51 @@ class _Scene:
     band_hz: float
     alias_free: bool
 
-    def grid(self, n_src: int, dx_src: float, name: str, max_samples: int):
-        """(u_max, N_out, dx) of a source of N samples at ``dx_src`` in this scene."""
-        dx_target, u_max = table_resolution_um(
+    def grid(self, n_src: int, dx_src: float, name: str, max_samples: int) -> _Grid:
+        """The table grid of a source of N samples at ``dx_src`` in this scene."""
+        dx_nyquist, u_max = table_resolution_um(
             refresh_hz=self.refresh_hz,
             v_min_mm_s=self.v_min_mm_s,
             v_max_mm_s=self.v_max_mm_s,
             band_hz=self.band_hz,
             alias_free=self.alias_free,
         )
-        n_out, dx = _grid(n_src, dx_src, dx_target, name, max_samples)
-        return u_max, n_out, dx
+        return _grid(n_src, dx_src, dx_nyquist, u_max, name, max_samples)
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """A table's grid: ``keep`` leading DCT components (those up to u_max: the Nyquist
+    grid's size) rendered at ``n_out`` samples of spacing ``dx`` (um)."""
+
+    u_max: float
+    keep: int
+    n_out: int
+    dx: float
+
+
+def interpolation_gain(u_per_mm: float, dx_um: float) -> float:
+    """Gain of the device's linear interpolation for a component of ``u_per_mm`` cycles/mm
+    on a grid of ``dx_um``: ``sinc^2(u dx)``, the Fourier transform of the triangle kernel
+    (module docstring, "Interpolation")."""
+    z = u_per_mm * dx_um / 1000.0
+    return 1.0 if z == 0.0 else (math.sin(math.pi * z) / (math.pi * z)) ** 2
 
 
 def _finish(
     values: NDArray[np.float64],
-    dx: float,
+    grid: _Grid,
     um_per_count: float | None,
     name: str,
     scene: _Scene,
-    u_max: float,
     source: str,
     n_src: int,
     dx_src: float,
 ) -> DisplayTable:
     """Scale to int16 and record how the table was derived."""
     counts, scale, offset = _to_counts(values, um_per_count, name)
-    n_out = values.size
+    n_out, dx, u_max = values.size, grid.dx, grid.u_max
+    u_top = min(u_max, 500.0 / dx)  # the highest component the table holds
     raw_bytes = 2 * n_src
     meta = {
         "source": source,
@@ -387,7 +425,9 @@ def _finish(
         "band_hz": scene.band_hz,
         "alias_free": scene.alias_free,
         "u_max_per_mm": u_max,
-        "alias_free_up_to_mm_s": scene.refresh_hz / (2.0 * min(u_max, 500.0 / dx)),
+        "alias_free_up_to_mm_s": scene.refresh_hz / (2.0 * u_top),
+        "band_components": grid.keep,
+        "interpolation_loss_db": -20.0 * math.log10(interpolation_gain(u_top, dx)),
         "max_step_per_refresh_um": 1000.0 * scene.v_max_mm_s / scene.refresh_hz,
     }
     return DisplayTable(
@@ -396,19 +436,22 @@ def _finish(
 
 
 def _grid(
-    n_src: int, dx_src: float, dx_target: float, name: str, max_samples: int
-) -> tuple[int, float]:
-    """Table size N_out = round(L / dx) (no finer than the source) and its spacing L / N_out."""
+    n_src: int, dx_src: float, dx_nyquist: float, u_max: float, name: str, max_samples: int
+) -> _Grid:
+    """The table: N_out = :data:`OVERSAMPLING` round(L / dx_N) samples (no finer than the
+    source) of spacing L / N_out, holding the components k = 0 .. floor(2 L u_max) (those up to
+    u_max inclusive, as the codec's band limit counts them), at most N_out."""
     length = n_src * dx_src
-    dx_target = max(dx_target, dx_src)
-    n_out = max(2, int(round(length / dx_target)))
-    n_out = min(n_out, n_src) if n_src >= 2 else n_out
+    n_nyquist = max(2, int(round(length / max(dx_nyquist, dx_src))))
+    n_out = min(OVERSAMPLING * n_nyquist, n_src) if n_src >= 2 else n_nyquist
+    top = 2.0 * u_max * length / 1000.0  # the index of the component at u_max
+    keep = min(n_out, math.floor(top * (1 + 1e-12)) + 1) if math.isfinite(top) else n_out
     if n_out > max_samples:
         raise InputError(
             f"texture {name!r}: the table would need {n_out} samples, more than the "
             f"limit of {max_samples}; raise v_min_mm_s or lower band_hz"
         )
-    return n_out, length / n_out
+    return _Grid(u_max, keep, n_out, length / n_out)
 
 
 def _to_counts(
