@@ -31,6 +31,8 @@ codec:
   entropy: huffman               # paper: Huffman coding after the lossy step
   skin_limit_hz: null            # paper comparison: keep every component
   curve: fingertip-default       # our choice: default curve; its absolute anchor is an assumption
+  log_range_db: 60               # our choice (the paper gives none): log levels span 60 dB below
+                                 # each sign's largest |C_k|; smaller amplitudes are sent as zero
 
 conditions:
   linear:

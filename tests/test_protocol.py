@@ -87,6 +87,9 @@ def test_paper_protocols_follow_the_paper(name):
             per_method[c.method] = per_method.get(c.method, 0) + 1
     assert all(5 <= n <= 7 for n in per_method.values()), per_method  # paper: 5-7 levels
     assert ("log" in per_method) == (name != "leather")  # paper: no log for leather
+    if "log" in per_method:  # the paper gives no log range: the protocol states its choice
+        assert proto.data["codec"]["log_range_db"] == 60
+        assert all(c.codec["log_range_db"] == 60.0 for c in proto.conditions if c.method == "log")
     assert any(c.is_control for c in proto.conditions)
     text = (REPO / "protocols" / f"okamoto2013-{name}.yaml").read_text()
     assert "paper:" in text and "our choice:" in text
@@ -126,6 +129,35 @@ def test_condition_codec_params_map_to_codecparams():
         assert params.method == c.method
         assert params.levels == c.levels and params.shift_db == c.shift_db
         assert CodecParams(**c.reference_codec).method == "none"
+
+
+def test_log_range_reaches_the_log_conditions_only():
+    """``codec.log_range_db`` goes to the log quantizer's conditions, and every other stimulus
+    keeps its id (the ids hash the codec's keyword arguments)."""
+    from experiment.codec.pipeline import CodecParams, encode
+    from experiment.session.stimuli import stimulus_ids
+
+    base = MINIMAL.replace(
+        "  linear: {levels: [4, 14]}\n", "  linear: {levels: [4]}\n  log: {levels: [8]}\n"
+    )
+    plain = loads_protocol(base)
+    ranged = loads_protocol(base.replace("conditions:", "codec: {log_range_db: 40}\nconditions:"))
+    by_id = {c.id: c for c in ranged.conditions}
+    assert by_id["wood/log/L8"].codec["log_range_db"] == 40.0
+    assert "log_range_db" not in by_id["wood/linear/L4"].codec
+    a, b = stimulus_ids(plain), stimulus_ids(ranged)
+    assert a["wood/linear/L4"] == b["wood/linear/L4"] and a["wood/log/L8"] != b["wood/log/L8"]
+    # 40 dB is what the encoder is given: fewer stored components than its default 60 dB
+    tex = ranged.load_texture("wood")
+    at40 = encode(tex, CodecParams(**by_id["wood/log/L8"].codec)).stats.as_dict()
+    at60 = encode(tex, CodecParams(**{**by_id["wood/log/L8"].codec, "log_range_db": 60.0}))
+    default = encode(tex, CodecParams(**{**by_id["wood/log/L8"].codec, "log_range_db": None}))
+    assert at60.data == default.data  # the default is 60 dB
+    assert at40["nonzero_components"] < at60.stats.as_dict()["nonzero_components"]
+    for bad in ("0", "-3", "2000", "'60'"):
+        text = base.replace("conditions:", f"codec: {{log_range_db: {bad}}}\nconditions:")
+        with pytest.raises(ProtocolError, match="log_range_db"):
+            loads_protocol(text)
 
 
 def test_method_left_out_for_a_texture():

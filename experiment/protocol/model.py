@@ -291,7 +291,7 @@ def _codec_kwargs(
     disp = data["display"]
     codec = data["codec"]
     vr = disp["velocity_range_mm_s"]
-    return {
+    kwargs = {
         "method": method,
         "levels": levels
         if method in ("linear", "log", "threshold+linear", "threshold+log")
@@ -309,6 +309,11 @@ def _codec_kwargs(
         if method.startswith("threshold")
         else "fingertip-default",
     }
+    # only where the protocol sets it and a log quantizer uses it: every other stimulus keeps
+    # its id (the ids hash these keyword arguments)
+    if method.endswith("log") and codec.get("log_range_db") is not None:
+        kwargs["log_range_db"] = float(codec["log_range_db"])
+    return kwargs
 
 
 def _resolve_curve(curve: str, base: Path) -> str:
