@@ -524,16 +524,22 @@ def _provenance(
 def curve_csv(result: CurveResult) -> str:
     """The curve file: ``# source:`` and provenance comments, header, one row per frequency."""
     prov = result.provenance
-    who = (
-        "participant"
-        if len(result.participants) == 1
-        else f"{len(result.participants)} participants"
-    )
+    count = len(result.participants)
+    who = "1 participant" if count == 1 else f"{count} participants"
     lines = [
         f"# source: vibrotex thresholds: detection thresholds measured on this lab's display, "
         f"{who}{' (simulated)' if result.simulated else ''}",
         *(f"# {k}: {v}" for k, v in prov.items()),
         f"# ci: {result.ci}",
+        *(
+            [
+                f"# range: measured {result.points[0].frequency_hz:g}-"
+                f"{result.points[-1].frequency_hz:g} Hz; the codec holds the end thresholds "
+                "beyond it"
+            ]
+            if result.points
+            else []
+        ),
         "# units: frequency_hz in Hz; threshold_db_re_1um = 20 log10(peak displacement / 1 um) "
         "at the skin; n = participants",
         "frequency_hz,threshold_db_re_1um,ci_low_db,ci_high_db,n",

@@ -143,8 +143,12 @@ def test_curve_file_loads_validates_and_states_its_provenance(dataset, tmp_path,
     out, png = tmp_path / "curve.csv", tmp_path / "curve.png"
     rc = main(["thresholds", str(dataset["questplus"]), "-o", str(out), "--plot", str(png)])
     assert rc == 0 and png.stat().st_size > 10_000
-    assert "group" in capsys.readouterr().out
+    said = capsys.readouterr()
+    assert "group" in said.out
+    # the curve stops at 250 Hz, below the codec's 1 kHz band edge: said, and in the file
+    assert "note: the curve ends at 250 Hz, below the codec's band edge of 1000 Hz" in said.err
     text = out.read_text()
+    assert "# range: measured 100-250 Hz; the codec holds the end thresholds beyond it" in text
     curve = load_curve(out)  # what the codec reads
     assert list(curve.frequency_hz) == [100.0, 250.0]
     # the group value is the median of the participants' fits
@@ -167,6 +171,32 @@ def test_curve_file_loads_validates_and_states_its_provenance(dataset, tmp_path,
     vtc = tmp_path / "wood.vtc"
     rc = main(["compress", "synthetic:wood", "-o", str(vtc), "--shift", "0", "--curve", str(out)])
     assert rc == 0 and vtc.stat().st_size > 0
+    err = capsys.readouterr().err  # and says where the curve is held beyond its end
+    assert "note: the curve" in err and "ends at 250 Hz but the band reaches 1000 Hz" in err
+
+
+def test_curve_coverage_note_names_the_band_above_the_curve(tmp_path) -> None:
+    """The note appears exactly when a curve-using method's band (its top component at the
+    fastest velocity) lies above the curve's last knot."""
+    from experiment.codec.pipeline import CodecParams
+    from experiment.codec.scene import curve_coverage_note
+    from experiment.codec.textures import synthetic
+
+    lab = tmp_path / "lab.csv"
+    lab.write_text("# source: test\nfrequency_hz,threshold_db_re_1um\n20,-2\n250,-20\n500,-11\n")
+    tex = synthetic("wood")
+
+    def note(**kw):
+        return curve_coverage_note(tex, CodecParams(**({"curve": str(lab)} | kw)))
+
+    assert "ends at 500 Hz but the band reaches 1000 Hz" in note(method="threshold", shift_db=0)
+    assert "ends at 500 Hz" in note(method="perceptual", step=0.3)
+    assert note(method="threshold", shift_db=0, skin_limit_hz=450.0) is None
+    assert note(method="linear", levels=8) is None  # no curve in use
+    assert note(method="threshold", shift_db=0, curve="fingertip-default") is None  # to 5 kHz
+    # with a velocity range the band's top is felt at the fastest velocity
+    ranged = note(method="threshold", shift_db=0, skin_limit_hz=450.0, velocity_range_mm_s=(40, 60))
+    assert ranged is not None and "band reaches 675 Hz" in ranged
 
 
 def test_bad_files_are_named_and_left_out(dataset, tmp_path, capsys) -> None:

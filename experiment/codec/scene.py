@@ -29,6 +29,7 @@ DEFAULT_LOG_RANGE_DB = 60.0
 __all__ = [
     "DEFAULT_LOG_RANGE_DB",
     "band_limit",
+    "curve_coverage_note",
     "log_range_db",
     "scene_threshold_db",
     "supra_threshold",
@@ -55,6 +56,32 @@ def band_limit(texture: Texture, params: CodecParams) -> int:
         k_lim = min(nyquist, params.skin_limit_hz) * 2.0 * n / texture.fs
     k_max = math.floor(k_lim * (1 + 1e-12))
     return int(min(n, k_max + 1))
+
+
+def curve_coverage_note(texture: Texture, params: CodecParams) -> str | None:
+    """One line when the band reaches above the last knot of the threshold curve that the
+    method uses (threshold truncation, the perceptual quantizer), else None.
+
+    Beyond its end rows a curve is held constant (:meth:`ThresholdCurve.at`), while skin
+    thresholds rise by about 9 dB per octave above some 250 Hz (Verrillo 1966): a measured
+    curve that stops at 500 Hz then sets the thresholds of the band's top components too low,
+    and the truncation keeps components there that the skin may not feel.
+    """
+    if not (params.method.startswith("threshold") or params.method == "perceptual"):
+        return None
+    k = band_limit(texture, params)
+    if k < 2:
+        return None
+    curve = load_curve(params.curve)
+    top = float(_frequencies(texture, np.array([k - 1]), params.velocities[1])[0])
+    last = float(curve.frequency_hz[-1])
+    if top <= last * (1 + 1e-9):
+        return None
+    return (
+        f"the curve {curve.name} ends at {last:g} Hz but the band reaches {top:.4g} Hz: above "
+        f"{last:g} Hz its last threshold ({curve.threshold_db[-1]:.1f} dB) is held, where the "
+        "skin's threshold rises (about 9 dB per octave); measure the curve up to the band edge"
+    )
 
 
 def _frequencies(texture: Texture, k: NDArray[np.int64], v: float) -> NDArray[np.float64]:

@@ -324,6 +324,11 @@ def _compress(args: argparse.Namespace) -> int:
         raise CodecError(_in_user_terms(exc.message, asked, method), path=args.input) from None
     quality = _quality(texture, report, params)
     atomic_write(args.output, report.encoded.data)
+    from experiment.codec.scene import curve_coverage_note
+
+    note = curve_coverage_note(texture, params)
+    if note is not None:
+        print(f"vibrotex compress: note: {note}", file=sys.stderr)
     d = report.as_dict() | quality.as_dict()
     if target is not None:
         d["rate_control"] = outcome.as_dict(target)

@@ -91,6 +91,9 @@ def run_thresholds(args: argparse.Namespace) -> int:
     if not args.quiet:
         for line in grouped(list(result.problems)):
             print(f"vibrotex: {line}", file=sys.stderr)
+        note = _band_note(result)
+        if note:
+            print(f"vibrotex: note: {note}", file=sys.stderr)
     if args.json:
         print(json.dumps(result_json(result, args.output), indent=1, allow_nan=False))
     else:
@@ -104,6 +107,23 @@ def run_thresholds(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _band_note(result) -> str | None:  # noqa: ANN001 - analysis.thresholds.CurveResult
+    """A note when the curve stops below the codec's default band edge (its skin limit):
+    above its last frequency the codec holds that threshold
+    (:func:`experiment.codec.scene.curve_coverage_note` says so again where it is used)."""
+    from experiment.codec.pipeline import CodecParams
+
+    edge = CodecParams("linear", 4).skin_limit_hz
+    if not result.points or edge is None or result.points[-1].frequency_hz >= edge:
+        return None
+    last = result.points[-1].frequency_hz
+    return (
+        f"the curve ends at {last:g} Hz, below the codec's band edge of {edge:g} Hz: above "
+        f"{last:g} Hz the codec holds its last threshold, where the skin's rises; measure up "
+        f"to {edge:g} Hz to truncate there by measurement"
+    )
 
 
 def _print(result) -> None:  # noqa: ANN001 - analysis.thresholds.CurveResult
