@@ -178,17 +178,17 @@ def run_analyze(args: argparse.Namespace) -> int:
     from analysis.plots import PLOT_FORMATS, plot_study
     from analysis.summary import power_rows, summarize
     from analysis.tables import provenance, render
+    from experiment.outputs import check_outputs
 
     if args.plot and Path(args.plot).suffix.lower() not in PLOT_FORMATS:
         raise InputError(f"--plot file must end in {' or '.join(PLOT_FORMATS)}", path=args.plot)
-    for flag, name in (("--out", args.out), ("--plot", args.plot)):
-        # Checked before any work, so that one output is never written without the other.
-        if name and not Path(name).resolve().parent.is_dir():
-            raise InputError(f"{flag}: cannot write: the folder does not exist", path=name)
-        if name and Path(name).is_dir():
-            raise InputError(f"{flag}: is a directory", path=name)
-    if args.out and args.plot and Path(args.out).resolve() == Path(args.plot).resolve():
-        raise InputError("--out and --plot name the same file", path=args.out)
+    # Checked before any work, so that one output is never written without the other, and
+    # none replaces what is read (an imported file, the column map, a session's files).
+    check_outputs(
+        (("--out", args.out), ("--plot", args.plot)),
+        inputs=(args.data_dir, args.columns),
+        datasets=(args.data_dir,),
+    )
     fmt = output_format(args.format, args.out)
     if not (args.dz > 0 and args.dz < 100):
         raise InputError(f"--dz must be a positive effect size, got {args.dz}")

@@ -295,7 +295,9 @@ def _compress(args: argparse.Namespace) -> int:
     from experiment.codec.pipeline import CodecParams, compress
     from experiment.errors import CodecError
     from experiment.fileio import atomic_write
+    from experiment.outputs import check_outputs
 
+    check_outputs((("-o", args.output),), inputs=(args.input,))
     texture = load_input(args.input, dx_um=args.dx, rate_hz=args.rate, unit=args.unit)
     method = resolve_method(args.method, args.levels, args.shift, args.step)
     target = None
@@ -440,9 +442,11 @@ def _read_vtc(path: str, max_expansion: float | None = None):
 def _decompress(args: argparse.Namespace) -> int:
     from experiment.codec import textures
     from experiment.errors import InputError
+    from experiment.outputs import check_outputs
 
     if not args.output.lower().endswith((".csv", ".npy")):
         raise InputError("output must end in .csv or .npy", path=args.output)
+    check_outputs((("-o", args.output),), inputs=(args.input,))
     dec = _read_vtc(args.input, args.max_expansion)
     textures.save(dec.texture, args.output)
     print(f"{args.output}: {dec.texture.n} samples ({dec.header.method}, K={dec.header.k})")

@@ -52,18 +52,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _check_outputs(args: argparse.Namespace) -> None:
     """Refuse unwritable outputs before any work."""
     from analysis.threshold_plots import PLOT_FORMATS
+    from experiment.outputs import check_outputs
 
     if not args.output.lower().endswith(".csv"):
         raise InputError("-o: the curve file must end in .csv", path=args.output)
     if args.plot and Path(args.plot).suffix.lower() not in PLOT_FORMATS:
         raise InputError(f"--plot file must end in {' or '.join(PLOT_FORMATS)}", path=args.plot)
-    for flag, name in (("-o", args.output), ("--plot", args.plot)):
-        if name and not Path(name).resolve().parent.is_dir():
-            raise InputError(f"{flag}: cannot write: the folder does not exist", path=name)
-        if name and Path(name).is_dir():
-            raise InputError(f"{flag}: is a directory", path=name)
-    if args.plot and Path(args.plot).resolve() == Path(args.output).resolve():
-        raise InputError("-o and --plot name the same file", path=args.output)
+    check_outputs(
+        (("-o", args.output), ("--plot", args.plot)),
+        inputs=(args.data_dir, args.reference),
+        datasets=(args.data_dir,),
+    )
 
 
 def run_thresholds(args: argparse.Namespace) -> int:
