@@ -25,6 +25,18 @@ class InputError(VibrotexError):
     """A file or argument the user gave is unreadable, malformed or out of range."""
 
 
+class CalibrationError(InputError):
+    """A display's calibration is too strong for a stimulus: ``setting`` (a URL option such
+    as ``volts_per_um``) must be at most ``limit`` for it to fit."""
+
+    def __init__(
+        self, message: str, *, setting: str, limit: float, path: str | Path | None = None
+    ) -> None:
+        super().__init__(message, path=path)
+        self.setting = setting
+        self.limit = limit
+
+
 class CodecError(VibrotexError):
     """A bitstream is corrupt, truncated or implausible, or parameters cannot be encoded."""
 

@@ -2,9 +2,13 @@
 gives a tone of f = v / lambda with the texture's amplitude times the calibration."""
 
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.io import wavfile
 
 from experiment.codec.textures import Texture
@@ -111,6 +115,40 @@ def test_numbered_plays_and_no_temporary_files_left(tmp_path, table):
     ]
 
 
+def test_a_second_process_numbers_its_plays_after_the_first(tmp_path, table):
+    """A resumed session (another process, the same URL) continues the numbering: the
+    first process's plays and sidecars are left as they were (the wheel audit: plays 1-13
+    were written over)."""
+    import hashlib
+
+    url = f"wav://{tmp_path}/r[1]/{{n}}.wav?duration=0.05"
+    (tmp_path / "r[1]").mkdir()
+    for _ in range(3):
+        play(url, table)  # each a new display, as each process of a session opens its own
+    first = {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in (tmp_path / "r[1]").iterdir()
+    }
+    assert sorted(first) == sorted(f"{i}.wav{j}" for i in (1, 2, 3) for j in ("", ".json"))
+    (tmp_path / "r[1]" / "10b.wav").write_bytes(b"")  # not a number of ours: not counted
+    d = play(url, table)
+    assert [Path(w).name for w in d.written] == ["4.wav"]
+    for name, digest in first.items():
+        assert hashlib.sha256((tmp_path / "r[1]" / name).read_bytes()).hexdigest() == digest
+    (tmp_path / "r[1]" / "12.wav").write_bytes(b"")  # a gap: after the highest
+    assert [Path(w).name for w in play(url, table).written] == ["13.wav"]
+
+
+def test_last_play_number_reads_every_n_of_the_template(tmp_path):
+    from experiment.display.audio_sink import last_play_number
+
+    for name in ("s2/p2.wav", "s3/p4.wav", "s7/p7.wav", "s9/x9.wav"):
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_bytes(b"")
+    assert last_play_number(f"{tmp_path}/s{{n}}/p{{n}}.wav") == 7  # s3/p4 is no play of it
+    assert last_play_number(f"{tmp_path}/none{{n}}.wav") == 0
+    assert last_play_number(f"{tmp_path}/s2/p2.wav") == 0  # no {n}: one file, overwritten
+
+
 @pytest.mark.parametrize(
     ("url", "match"),
     [
@@ -132,13 +170,13 @@ def test_clipping_and_order_errors(tmp_path, table):
     d.open()
     # a 2 um cosine at 10 V/um is 20 V: refused at upload (the preflight), with what fits
     with pytest.raises(
-        InputError, match=r"peaks at 20 V, over the full scale 1 V; .* at most 0\.5$"
+        InputError, match=r"peaks at 20 V, over the full scale 1 V; .* at most 0\.(5|499)$"
     ):
         d.upload(0, table)
     d = open_display(f"wav://{tmp_path}/x.wav?counts_per_um=20000")
     d.open()
     with pytest.raises(
-        InputError, match=r"peaks at (3999\d|40000) counts, over int16; .* at most 1\.638e\+04"
+        InputError, match=r"peaks at (3999\d|40000) counts, over int16; .* at most 1638\d$"
     ):
         d.upload(0, table)
     d = open_display(f"wav://{tmp_path}/x.wav?volts_per_um=0.45")  # 0.9 V: within full scale
@@ -162,6 +200,31 @@ def test_a_calibration_too_strong_for_a_stimulus_fails_the_preflight(tmp_path):
 
     url = f"wav://{tmp_path}/plays/{{n}}.wav?velocity=50&rate=8000&volts_per_um=10"
     opts = run_options(tmp_path, device=url)
-    with pytest.raises(InputError, match=r"table '[0-9a-f]{16}' peaks at .* V, over the full"):
+    with pytest.raises(InputError, match=r"table '[0-9a-f]{16}' peaks at .* V, over the full") as e:
         run_protocol(opts)
     assert not (tmp_path / "ds").exists() and not (tmp_path / "plays").exists()
+    # every stimulus was checked, and the one suggestion fits them all (the wheel audit: the
+    # first table's suggestion, rounded up, was refused again, then the next table's ...)
+    message = str(e.value)
+    assert re.match(
+        r"1[0-9] of 1[0-9] stimuli are too strong for the display's calibration", message
+    )
+    limit = float(message.rsplit("at most ", 1)[1])
+    opts = run_options(tmp_path, device=url.replace("volts_per_um=10", f"volts_per_um={limit}"))
+    assert run_protocol(opts).status == "completed"
+
+
+@settings(derandomize=True, max_examples=300, deadline=None)
+@given(st.floats(1e-12, 1e12), st.integers(1, 6))
+def test_a_suggested_limit_never_exceeds_the_limit(x, digits):
+    from experiment.display.audio_sink import at_most
+
+    got = at_most(x, digits)
+    assert got <= x and got >= x * (1 - 10.0 ** (1 - digits)) * (1 - 1e-15)
+
+
+def test_at_most_rounds_down():
+    from experiment.display.audio_sink import at_most
+
+    assert at_most(0.03849, 3) == 0.0384 and at_most(16383.5, 4) == 16380.0
+    assert at_most(0.0384, 3) <= 0.0384 and at_most(2.0, 3) == 2.0

@@ -17,7 +17,8 @@ Query options
 pass over the table), ``start_mm`` (default 0), ``trajectory`` (CSV path), and the
 calibration: ``counts_per_um`` (int16 WAV) or ``volts_per_um`` with ``full_scale_v``
 (float32 WAV, +-1.0 = +-full_scale_v, default 1 V). Without a calibration the WAV holds
-the table's own counts (int16). ``{n}`` in PATH numbers the plays (1, 2, ...).
+the table's own counts (int16). ``{n}`` in PATH numbers the plays (1, 2, ...), after the
+highest number already on disk (a resumed session never writes over a play).
 
 Time signals (the threshold task's sinusoid bursts, :mod:`experiment.display.signal`): the sink
 announces the time-signal mode at its own sample rate (``signal_rate_hz`` = ``rate``), and
@@ -27,7 +28,9 @@ calibration.
 
 from __future__ import annotations
 
+import glob
 import math
+import re
 import time
 import urllib.parse
 from pathlib import Path
@@ -40,10 +43,10 @@ from experiment.codec import dct as _dct
 from experiment.display.framing import DeviceError
 from experiment.display.signal import SignalTable
 from experiment.display.table import DisplayTable, sample_mirrored
-from experiment.errors import InputError
+from experiment.errors import CalibrationError, InputError
 from experiment.fileio import atomic_write, dumps_json
 
-__all__ = ["WavDisplay", "render_stroke", "write_wav_atomic"]
+__all__ = ["WavDisplay", "last_play_number", "render_stroke", "write_wav_atomic"]
 
 MAX_SAMPLES = 50_000_000  # 17 min at 48 kHz
 REFINE = 8
@@ -84,6 +87,31 @@ def _refined(table: DisplayTable) -> tuple[NDArray[np.float64], int]:
     if factor > 1:
         return _dct.resample(_dct.dct(counts), n, n * factor), factor
     return counts, factor
+
+
+def at_most(x: float, digits: int) -> float:
+    """``x`` rounded down to ``digits`` significant digits: a limit to suggest, which a value
+    rounded to nearest could exceed (0.03845 suggested as 0.0385 fails the same check)."""
+    from decimal import ROUND_FLOOR, Decimal
+
+    d = Decimal(repr(float(x)))
+    q = d.quantize(Decimal(1).scaleb(d.adjusted() - digits + 1), rounding=ROUND_FLOOR)
+    out = float(q)
+    return out if out <= x else math.nextafter(out, 0.0)
+
+
+def last_play_number(template: str) -> int:
+    """The highest n of the existing files that ``template`` names with ``{n}`` (every
+    ``{n}`` of it the same number), 0 if there are none or the template has no ``{n}``."""
+    if "{n}" not in template:
+        return 0
+    pattern = re.compile(re.escape(template).replace(re.escape("{n}"), r"([0-9]+)") + r"\Z")
+    best = 0
+    for name in glob.iglob(glob.escape(template).replace("{n}", "*")):
+        m = pattern.match(name)
+        if m and len(set(m.groups())) == 1:
+            best = max(best, int(m.group(1)))
+    return best
 
 
 def write_wav_atomic(path: Path, rate: int, data: NDArray) -> None:
@@ -179,7 +207,11 @@ class WavDisplay:
         return self._state
 
     def open(self) -> dict:
-        """Nothing to connect; return what the sink will do."""
+        """Nothing to connect; return what the sink will do. With ``{n}`` in the path the
+        plays are numbered after the highest number already on disk, so that a resumed
+        session (or the next participant given the same URL) never writes over a play."""
+        if self._state == "closed":
+            self.plays = max(self.plays, last_play_number(self.path))
         self._state = "idle"
         return {
             "url": f"wav://{self.path}",
@@ -351,15 +383,20 @@ class WavDisplay:
         if self.volts_per_um is not None:
             volts = peak_um * self.volts_per_um
             if volts > self.full_scale_v:
-                raise InputError(
-                    f"wav display: table {name!r} peaks at {volts:.3g} V, over the full "
-                    f"scale {self.full_scale_v:g} V; set volts_per_um to at most "
-                    f"{self.full_scale_v / peak_um:.3g}"
+                limit = at_most(self.full_scale_v / peak_um, 3)
+                raise CalibrationError(
+                    f"wav display: table {name!r} peaks at {volts:.4g} V, over the full "
+                    f"scale {self.full_scale_v:g} V; set volts_per_um to at most {limit:g}",
+                    setting="volts_per_um",
+                    limit=limit,
                 )
         elif self.counts_per_um is not None and round(peak_um * self.counts_per_um) > 32767:
-            raise InputError(
+            limit = at_most(32767 / peak_um, 4)
+            raise CalibrationError(
                 f"wav display: table {name!r} peaks at {peak_um * self.counts_per_um:.0f} "
-                f"counts, over int16; set counts_per_um to at most {32767 / peak_um:.4g}"
+                f"counts, over int16; set counts_per_um to at most {limit:g}",
+                setting="counts_per_um",
+                limit=limit,
             )
 
     def _encode(self, y_um: NDArray[np.float64], um_per_count: float) -> tuple[NDArray, int]:

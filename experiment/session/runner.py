@@ -47,7 +47,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, TextIO
 
-from experiment.errors import VibrotexError
+from experiment.errors import CalibrationError, VibrotexError
 from experiment.session.console import Console, status_text
 from experiment.session.faults import DeviceFault, DeviceSteps, FaultStorm, SessionAborted
 from experiment.session.plan import (
@@ -65,7 +65,7 @@ from experiment.session.plan import (
 )
 from experiment.session.records import presentation_record
 from experiment.session.responses import Prompt, Responses
-from experiment.session.slots import Slots, upload_summary
+from experiment.session.slots import Slots, calibration_summary, upload_summary
 from experiment.session.storage import SessionWriter, utc_now
 
 __all__ = ["SessionRunner", "Stimulus"]
@@ -217,11 +217,17 @@ class SessionRunner(DeviceSteps):
             )
         )
         t0 = time.monotonic()
+        refused: list[CalibrationError] = []
         try:
             for sid in ids[: self.slots.count]:
-                self._slot_for(sid)
+                try:
+                    self._slot_for(sid)
+                except CalibrationError as exc:  # a WAV sink's calibration: check the rest too
+                    refused.append(exc)
         except _Fault as exc:
             return Check("upload", False, f"device error during upload: {exc}")
+        if refused:
+            raise calibration_summary(refused, len(ids[: self.slots.count]))
         n = min(len(ids), self.slots.count)
         return Check("upload", True, upload_summary(n, len(ids), self.slots, time.monotonic() - t0))
 

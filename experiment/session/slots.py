@@ -12,7 +12,9 @@ from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["Slots", "upload_summary"]
+from experiment.errors import CalibrationError
+
+__all__ = ["Slots", "calibration_summary", "upload_summary"]
 
 
 class Slots:
@@ -56,3 +58,19 @@ def upload_summary(uploaded: int, total: int, slots: Slots, seconds: float) -> s
     if total > uploaded:
         found += f"; the other {total - uploaded} are uploaded when needed ({slots.count} slots)"
     return found
+
+
+def calibration_summary(refused: list[CalibrationError], checked: int) -> CalibrationError:
+    """One error for every stimulus a display's calibration refused in the preflight: the
+    strongest one's message (whose limit fits them all), and how many others there were, so
+    that one change of the setting fits the whole session."""
+    worst = min(refused, key=lambda e: e.limit)
+    if len(refused) == 1:
+        return worst
+    return CalibrationError(
+        f"{len(refused)} of {checked} stimuli are too strong for the display's calibration; "
+        f"the strongest: {worst.message}",
+        setting=worst.setting,
+        limit=worst.limit,
+        path=worst.path,
+    )
