@@ -135,3 +135,25 @@ def test_check_outputs_rules(tmp_path):
         with pytest.raises(InputError, match="file of the dataset"):
             check_outputs((("-o", bad),), datasets=(ds,))
     check_outputs((("-o", ds / "results.md"),), datasets=(ds,))
+
+
+def test_a_failed_write_is_the_one_line_compress_prints(tmp_path, capsys, monkeypatch):
+    """The note that the metrics are unavailable comes after the file is written: a write
+    that fails prints its error alone (the wheel audit saw the note, then the error)."""
+    import experiment.codec.metrics as metrics
+    import experiment.fileio as fileio
+
+    monkeypatch.setattr(
+        metrics,
+        "objective_quality",
+        lambda *a, **k: metrics.Quality(None, None, "pip install 'vibrotex[metrics]'"),
+    )
+    out = tmp_path / "w.vtc"
+    assert main(["compress", "synthetic:wood", "-o", str(out), "--levels", "14"]) == 0
+    assert "no ST-SIM/SPQI" in capsys.readouterr().err
+
+    def refuse(path, *a, **k):
+        raise InputError("cannot write: No space left on device", path=path)
+
+    monkeypatch.setattr(fileio, "atomic_write", refuse)
+    _refused(capsys, ["compress", "synthetic:wood", "-o", str(out), "--levels", "14"], "No space")

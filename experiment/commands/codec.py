@@ -326,6 +326,9 @@ def _compress(args: argparse.Namespace) -> int:
         raise CodecError(_in_user_terms(exc.message, asked, method), path=args.input) from None
     quality = _quality(texture, report, params)
     atomic_write(args.output, report.encoded.data)
+    # notes after the file is written: a failed write is the one line a failure prints
+    if quality.stsim is None:
+        print(f"vibrotex compress: no ST-SIM/SPQI: {quality.reason}", file=sys.stderr)
     from experiment.codec.scene import curve_coverage_note
 
     note = curve_coverage_note(texture, params)
@@ -373,13 +376,10 @@ def _searchable(fields: dict) -> dict:
 
 
 def _quality(texture, report, params):
-    """ST-SIM and SPQI of the decoded signal; a one-line note on stderr where unavailable."""
+    """ST-SIM and SPQI of the decoded signal (None, with the reason, where unavailable)."""
     from experiment.codec.metrics import objective_quality
 
-    q = objective_quality(texture, report.decoded, params.velocity_mm_s)
-    if q.stsim is None:
-        print(f"vibrotex compress: no ST-SIM/SPQI: {q.reason}", file=sys.stderr)
-    return q
+    return objective_quality(texture, report.decoded, params.velocity_mm_s)
 
 
 def _print_summary(args, texture, report, quality, rate_control) -> None:
