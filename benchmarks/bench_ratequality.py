@@ -4,7 +4,8 @@ Size is the whole ``.vtc`` file (header included) as a percentage of the 16-bit 
 bytes a sample); quality is ST-SIM, with SPQI and the SNR beside it (vibromaf at 8 kHz,
 :mod:`experiment.codec.metrics`), and, for the synthetic profiles, the simulated
 participant's pooled difference D in JNDs (:func:`experiment.session.observer.perceived_difference`;
-D >= 1 is detectable, the model's rule that its ratings let a t-test find).
+D < 1, no band a JND apart, is the criterion: stricter than the model's own t-test, whose felt
+difference S = (D / D_0)^gamma stays near zero until D comes near D_0 = 4.75).
 
 Textures: the real recording (a 10 kHz acceleration time signal of the LMT database) and the
 synthetic ``wood``, ``sandpaper`` and ``leather`` (seed 0, played at 50 mm/s); every
@@ -163,7 +164,8 @@ def _params(base: dict[str, Any], parameter: str, value: float) -> Any:
 
 
 def _undetectable(texture: Any, base: dict[str, Any], parameter: str) -> dict[str, Any] | None:
-    """The coarsest setting on the rate-control grid with observer D < 1 (a bisection)."""
+    """The coarsest setting on the rate-control grid with observer D < 1 (a bisection): no
+    band a JND apart, a stricter criterion than the model's rated difference."""
     from experiment.codec import ratecontrol
 
     probe = _params(base, parameter, base[parameter])
@@ -351,7 +353,7 @@ def report_markdown(result: dict[str, Any]) -> str:
         f"{prov['utc']}. Every component kept (band limit none). Size = the whole .vtc file "
         "(header included) / the 16-bit original. ST-SIM and SPQI: vibromaf at 8 kHz "
         "(profiles played at 50 mm/s). D: the simulated participant's pooled difference in "
-        "JNDs (D >= 1 detectable).",
+        "JNDs (criterion D < 1, stricter than the simulated participant's t-test).",
         "",
     ]
     for s in result["skipped"]:

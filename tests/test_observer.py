@@ -386,3 +386,23 @@ def test_only_the_band_model_grows_as_the_quantizer_coarsens():
     assert shipped[6] < shipped[8]
     unshifted = ds(ObserverParams(model="channels", threshold_offset_db=0.0))
     assert unshifted[8] < unshifted[10]
+
+
+def test_one_jnd_is_a_strict_criterion_for_the_simulated_participant():
+    """The rate-quality benchmark calls D < 1 undetectable: a criterion stricter than the
+    model's own t-test (the scientific audit: the docs said D >= 1 was what its ratings let a
+    t-test find). At D = 1 the predicted p is at chance and the power at alpha; only near
+    D_0 does a t-test find the difference."""
+    from experiment.session import detection
+    from experiment.session.detection import DEFAULT_DESIGN
+    from experiment.session.observer import ObserverParams, felt, rating_model
+
+    params = ObserverParams()
+    model = rating_model(params)
+
+    def p_of(d):
+        return detection.predicted_p(felt(d, params), model, DEFAULT_DESIGN)
+
+    assert p_of(1.0) > 0.45 and p_of(0.999) >= p_of(1.0)
+    assert p_of(2.0) > DEFAULT_DESIGN.alpha
+    assert p_of(params.d0_jnd) < DEFAULT_DESIGN.alpha  # near D_0 it is found

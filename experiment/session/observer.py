@@ -348,7 +348,9 @@ def perceived_difference(
     """Pooled supra-threshold difference D (in JNDs) between two textures.
 
     D = (sum_b d_b^p)^(1/p) over the bands of :func:`band_differences`. Symmetric in its
-    arguments; zero for identical textures; D >= 1 means detectable.
+    arguments; zero for identical textures; D >= 1 is at least one JND. What a participant
+    feels of it is S = (D / D_0)^gamma (:func:`felt`): with the defaults (D_0 = 4.75,
+    gamma = 5) a difference of a few JNDs is rated like none.
     """
     _, d = band_differences(reference, other, params=params, threshold_db=threshold_db)
     if d.size == 0:
