@@ -86,6 +86,6 @@ def threshold_in_unit_db(
     --------
     >>> import numpy as np
     >>> round(float(threshold_in_unit_db(np.array([-20.0]), "m/s2", np.array([250.0]))[0]), 2)
-    -42.12
+    -12.16
     """
     return np.asarray(threshold_um_db, dtype=np.float64) + um_to_unit_db(unit, f_hz)
