@@ -383,3 +383,25 @@ def test_a_fill_level_that_overflows_is_rejected(wood):
     crafted = replace(h, fill=14, base=0.0, step=1.4e307)  # level 12 finite, level 13 inf
     with pytest.raises(CodecError, match="non-finite"):
         fill_value(crafted)
+
+
+def test_paper_accounting_counts_every_method_against_the_band(wood):
+    """Under a band limit every method is counted against the K in-band components: a
+    truncation that keeps them all is the original size (it was K/N, 2 %, beside linear
+    quantization's log2(L)/16 of the same band), and a combination multiplies its survivors'
+    share by log2(L)/16 (the scientific audit)."""
+    everything = encode(wood, CodecParams("threshold", shift_db=-400.0))  # nothing truncated
+    k = everything.header.k
+    assert k == 401 < wood.n and np.count_nonzero(everything.spectrum) == k
+    assert everything.stats.paper_ratio == 1.0
+    thr = encode(wood, CodecParams("threshold", shift_db=0.0))
+    survivors = np.count_nonzero(thr.spectrum)  # the decoded spectrum: what was stored
+    assert 0 < survivors < k and thr.stats.paper_ratio == pytest.approx(survivors / k)
+    comb = encode(wood, CodecParams("threshold+linear", 8, shift_db=0.0))
+    assert comb.stats.paper_ratio == pytest.approx(survivors / k * 3 / 16)
+    lin = encode(wood, CodecParams("linear", 14))
+    assert lin.stats.paper_ratio == pytest.approx(math.log2(14) / 16)
+    # without a band limit K = N: the paper's case, unchanged
+    full = encode(wood, CodecParams("threshold", shift_db=0.0, skin_limit_hz=None))
+    assert full.header.k == wood.n
+    assert full.stats.paper_ratio == pytest.approx(np.count_nonzero(full.spectrum) / wood.n)

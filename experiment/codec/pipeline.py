@@ -207,17 +207,21 @@ def _positive(what: str, value: float) -> None:
         raise CodecError(f"{what} must be a positive finite number, got {value!r}")
 
 
-def paper_ratio(params: CodecParams, n: int, m: int) -> float | None:
-    """Data size in the paper's accounting, relative to N components of 16 bits.
+def paper_ratio(params: CodecParams, n: int, m: int, k: int | None = None) -> float | None:
+    """Data size in the paper's accounting, relative to the K in-band components of 16 bits
+    (K = N without a band limit, the paper's case).
 
     Quantization to L levels costs log2(L) bits per component (log2(L)/16 of the original);
-    truncation keeps M of N components. Combinations multiply.
+    truncation keeps M of the K components. Combinations multiply. Every method counts
+    against the same K, so that the band limit, which is no method's saving, credits none of
+    them (the scientific audit: truncation was counted against N, the quantizers against K,
+    so that under the 1 kHz band threshold b0 = 0 came out at 0.3 % beside L = 14's 23.8 %).
     """
     if params.method == "perceptual":
         return None  # no fixed bits per component to count
     ratio = 1.0
     if params.method.startswith("threshold"):
-        ratio *= m / n
+        ratio *= m / (n if k is None else k)
     if params.levels is not None:
         ratio *= math.log2(params.levels) / 16.0
     return ratio
@@ -592,7 +596,7 @@ def _stats(
         compressed_bytes=total,
         ratio=total / (2 * n),
         ratio_in_band=total / (2 * k),
-        paper_ratio=paper_ratio(params, n, m),
+        paper_ratio=paper_ratio(params, n, m, k),
         kept_components=k,
         dropped_components=n - k,
         nonzero_components=_nonzero(stage, k),
