@@ -75,23 +75,7 @@ def test_analyze_never_replaces_an_import_or_a_session_file(tmp_path, capsys):
     )
     assert _digest(imported) == before and columns.read_text() == "subject: subject_id\n"
 
-    data = tmp_path / "ds"
-    run = [
-        "run",
-        str(REPO / "protocols" / "demo.yaml"),
-        "--participant",
-        "P01",
-        "--responses",
-        "simulated",
-        "--time-scale",
-        "0.01",
-        "--no-device-check",
-        "--data",
-        str(data),
-        "-q",
-    ]
-    assert main(run) == 0
-    capsys.readouterr()
+    data = _dataset(tmp_path)
     rows = next((data / "data").glob("*_data.csv"))
     kept = _digest(rows)
     for flag in ("--out", "--plot"):
@@ -110,6 +94,48 @@ def test_analyze_never_replaces_an_import_or_a_session_file(tmp_path, capsys):
     assert _digest(rows) == kept
     # beside the dataset is fine
     assert main(["analyze", str(data), "--out", str(data / "results.md"), "-q"]) == 0
+
+
+def test_an_interrupted_analysis_leaves_no_new_tables_beside_an_old_figure(
+    tmp_path, capsys, monkeypatch
+):
+    """The figure is written before the tables: Ctrl-C while it is drawn (exit 130) leaves
+    neither new file (the wheel audit: new tables, and the figure of an earlier analysis)."""
+    import analysis.plots
+
+    data = _dataset(tmp_path)
+    out, fig = tmp_path / "results.md", tmp_path / "fig.png"
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analysis.plots, "plot_study", interrupted)
+    argv = ["analyze", str(data), "--out", str(out), "--plot", str(fig), "-q"]
+    assert main(argv) == 130
+    assert not out.exists() and not fig.exists()
+    monkeypatch.undo()
+    assert main(argv) == 0 and out.stat().st_size > 0 and fig.stat().st_size > 0
+
+
+def _dataset(tmp_path: Path) -> Path:
+    """A one-participant simulated session of the demo protocol."""
+    data = tmp_path / "ds"
+    run = [
+        "run",
+        str(REPO / "protocols" / "demo.yaml"),
+        "--participant",
+        "P01",
+        "--responses",
+        "simulated",
+        "--time-scale",
+        "0.01",
+        "--no-device-check",
+        "--data",
+        str(data),
+        "-q",
+    ]
+    assert main(run) == 0
+    return data
 
 
 def test_check_outputs_rules(tmp_path):

@@ -240,14 +240,18 @@ def run_analyze(args: argparse.Namespace) -> int:
     pw = power_rows(result, target_dz=args.dz, power=args.target_power) if args.power else None
     prov = provenance(ds)
     text = render(fmt, result, prov, ds.problems, pw)
+    # the figure first (the slow part), then the tables: an interrupted analysis leaves
+    # either neither new file or both, never new tables beside an old figure
+    if args.plot:
+        plot_study(result, args.plot)
     if args.out:
         _atomic_write(Path(args.out), text)
     else:
         sys.stdout.write(text)
-    if args.plot:
-        plot_study(result, args.plot)
-        if not args.quiet:
-            print(f"vibrotex: wrote {args.plot}", file=sys.stderr)
+    if not args.quiet:
+        for written in (args.plot, args.out):
+            if written:
+                print(f"vibrotex: wrote {written}", file=sys.stderr)
     if not args.quiet:
         n_sub = len({s.subject for s in ds.sessions})
         print(
