@@ -158,6 +158,13 @@ def session_origin(responders: Iterable[str]) -> str:
     return "mixed" if "keyboard" in kinds else "simulated"
 
 
+def _origin_label(s: SessionFile) -> str:
+    """``P02 session 1 (simulated)``, or with the responders where they say more than the
+    origin: ``P03 session 1 (mixed: keyboard+simulated)``."""
+    who = "+".join(s.responders)
+    return f"{s.label()} ({s.origin}{f': {who}' if who and who != s.origin else ''})"
+
+
 def check_responders(
     sessions: Sequence[SessionFile], include_simulated: bool = False
 ) -> tuple[str, tuple[str, ...]]:
@@ -168,11 +175,7 @@ def check_responders(
     :class:`InputError` naming them, unless ``include_simulated``: then the origin is
     ``mixed`` and they are returned to be named in the outputs.
     """
-    sims = tuple(
-        f"{s.label()} ({s.origin}: {'+'.join(s.responders)})"
-        for s in sessions
-        if s.origin != "people"
-    )
+    sims = tuple(_origin_label(s) for s in sessions if s.origin != "people")
     people = sum(1 for s in sessions if s.origin == "people")
     mixed = any(s.origin == "mixed" for s in sessions)
     if not sims:

@@ -329,3 +329,19 @@ def test_dataset_description_checked(ds_dir):
     assert len(ds.sessions) == 4  # a warning only
     desc.unlink()
     assert any("missing" in p.reason for p in load_dataset(ds_dir).problems)
+
+
+def test_a_simulated_session_is_named_without_repeating_its_origin():
+    """``P02 session 1 (simulated)``, not ``(simulated: simulated)`` (the wheel audit); the
+    responders appear where they say more than the origin."""
+    from analysis.checks import _origin_label
+    from analysis.load import SessionFile
+
+    def session(origin, *responders):
+        return SessionFile("x", "s", "P02", 1, 1, 1, "0", None, None, responders, origin)
+
+    assert _origin_label(session("simulated", "simulated")) == "P02 session 1 (simulated)"
+    assert _origin_label(session("mixed", "keyboard", "simulated")) == (
+        "P02 session 1 (mixed: keyboard+simulated)"
+    )
+    assert _origin_label(session("simulated", "script")) == "P02 session 1 (simulated: script)"

@@ -293,6 +293,27 @@ def test_timestamps_stay_text():
     assert loads_yaml("d: 2013-01-01\n").data == {"d": "2013-01-01"}
 
 
+def test_a_missing_protocol_names_a_close_file_beside_it(tmp_path, capsys):
+    """``protocol validate mystdy`` next to ``mystudy.yaml``: the name without its suffix or
+    with a typo gets a hint (the wheel audit: a bare "no such file")."""
+    (tmp_path / "mystudy.yaml").write_text(MINIMAL)
+    for typed in ("mystdy", "mystudy", "mystudy.yml"):
+        _, problems = check_protocol(tmp_path / typed)
+        want = f"no such file; did you mean {str(tmp_path / 'mystudy.yaml')!r}?"
+        assert problems[0].message == want, typed
+    _, problems = check_protocol(tmp_path / "unrelated-name.yaml")
+    assert problems[0].message == "no such file"
+
+
+def test_opening_a_display_that_is_not_there_says_so_once():
+    from experiment.errors import VibrotexError
+    from experiment.session.preflight import open_checked
+
+    with pytest.raises(VibrotexError) as e:
+        open_checked("socket://127.0.0.1:1")
+    assert str(e.value).count("cannot open") == 1 and "socket://127.0.0.1:1" in str(e.value)
+
+
 def test_missing_protocol_file_and_directory(tmp_path):
     _, problems = check_protocol(tmp_path / "nope.yaml")
     assert problems[0].message == "no such file"

@@ -287,7 +287,10 @@ def test_rating_session_records_its_curves_and_the_rater_uses_the_observer_curve
     )
     assert proc.returncode == 0, proc.stderr
     assert "threshold-task session, not a rating session: left out" in proc.stderr
-    assert "1 file(s) left out" not in proc.stderr  # a warning, not a bad file
+    assert "1 bad file(s) left out" not in proc.stderr  # a warning, not a bad file
+    # and the count says which kind it counts (the wheel audit: "0 file(s) left out" under
+    # the warning that a file was left out read as a contradiction)
+    assert "; 0 bad file(s) left out" in proc.stderr
 
 
 def test_preview_counts_the_components_the_encoder_keeps(capsys) -> None:

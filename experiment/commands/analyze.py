@@ -256,7 +256,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         n_sub = len({s.subject for s in ds.sessions})
         print(
             f"vibrotex: analysed {len(ds.sessions)} session(s) of {n_sub} participant(s); "
-            f"{len(bad)} file(s) left out",
+            f"{len(bad)} bad file(s) left out",
             file=sys.stderr,
         )
         if ds.origin_text():

@@ -320,7 +320,29 @@ def read_bytes(path: str | Path, *, source: str | None = None) -> bytes:
     try:
         return read_bounded(path, MAX_BYTES)
     except InputError as exc:
-        raise YamlError(name, None, exc.message) from None
+        hint = _did_you_mean(Path(path)) if exc.message == "no such file" else ""
+        raise YamlError(name, None, exc.message + hint) from None
+
+
+def _did_you_mean(path: Path) -> str:
+    """``; did you mean 'mystudy.yaml'?`` for a missing file with a YAML file of a close name
+    beside it (a typo, or the name without its suffix), else ``""``."""
+    import difflib
+
+    try:
+        folder = path.parent if str(path.parent) else Path(".")
+        names = sorted(
+            p.name for p in folder.iterdir() if p.suffix in (".yaml", ".yml") and p.is_file()
+        )[:1000]
+    except OSError:
+        return ""
+    close = [n for n in names if Path(n).stem == path.name] or difflib.get_close_matches(
+        path.name, names, n=1, cutoff=0.6
+    )
+    if not close:
+        return ""
+    shown = close[0] if str(path.parent) in ("", ".") else str(folder / close[0])
+    return f"; did you mean {shown!r}?"
 
 
 def loads_yaml_bytes(raw: bytes, source: str) -> Loaded:

@@ -89,7 +89,13 @@ def open_checked(url: str) -> tuple[Any, dict[str, Any]]:
         display = open_display(url)
         caps = display.open()
     except (DeviceError, OSError) as exc:
-        raise VibrotexError(f"cannot open the display {url}: {exc}") from None
+        text = str(exc)  # the link's own message may name the display already
+        said = (
+            text
+            if text.startswith("cannot open display")
+            else f"cannot open the display {url}: {text}"
+        )
+        raise VibrotexError(said) from None
     return display, caps
 
 
