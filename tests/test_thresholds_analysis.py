@@ -317,6 +317,27 @@ def test_preview_counts_the_components_the_encoder_keeps(capsys) -> None:
     assert "threshold truncation" in out and f"b0=0: {kept[0]}/{rows[0]['in_band']}" in out
 
 
+def test_preview_notes_a_curve_that_stops_below_the_band(tmp_path, capsys) -> None:
+    """A lab curve measured to 500 Hz under the default 1 kHz band: the preview says where it
+    is held constant (the scientific audit: 5-14 dB too low a threshold up there)."""
+    (tmp_path / "lab.csv").write_text(
+        "# source: test\nfrequency_hz,threshold_db_re_1um\n20,-2\n250,-20\n500,-11\n"
+    )
+    (tmp_path / "p.yaml").write_text(
+        "format: vibrotex-protocol/1\nstudy: {name: mini}\n"
+        "textures:\n  - {id: wood, synthetic: wood, seed: 1}\n"
+        "codec: {curve: lab.csv}\nconditions:\n  threshold: {shift_db: [0, 4]}\n"
+        "randomisation: {seed: 3}\n"
+    )
+    args = ["protocol", "preview", str(tmp_path / "p.yaml"), "--participant", "P1"]
+    assert main([*args, "--no-prepare"]) == 0
+    out = capsys.readouterr().out
+    assert "note: the curve" in out and "ends at 500 Hz but the band reaches 1000 Hz" in out
+    assert main([*args, "--no-prepare", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["truncation"]
+    assert len(rows) == 2 and all("ends at 500 Hz" in r["note"] for r in rows)
+
+
 @pytest.mark.parametrize("damage", ["data link", "metadata link", "metadata deep", "metadata fifo"])
 def test_hostile_threshold_files_are_named_and_left_out(dataset, tmp_path, damage) -> None:
     """As the rating loader (issue 10): no symbolic link is followed in a data folder, no FIFO

@@ -346,6 +346,9 @@ def _print_truncation(rows: list[dict[str, Any]]) -> None:
             for r in sorted(rs, key=lambda r: r["shift_db"])
         )
         print(f"  {tex} ({curve}): {cells}")
+        note = next((r["note"] for r in rs if r.get("note")), None)
+        if note:
+            print(f"    note: {note}")
 
 
 def preview_document(

@@ -25,11 +25,13 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
 
     Each row: ``texture``, ``curve``, ``shift_db``, ``in_band`` (vibration components the
     display and skin limits keep, K - 1), ``kept`` (of those, the supra-threshold ones) and
-    ``methods`` (the threshold methods with this b0).
+    ``methods`` (the threshold methods with this b0) and ``note``
+    (:func:`experiment.codec.scene.curve_coverage_note`: the band reaching above the curve's
+    last knot, or None).
     """
     from experiment.codec import dct
     from experiment.codec.pipeline import CodecParams, band_limit
-    from experiment.codec.scene import supra_threshold, threshold_db
+    from experiment.codec.scene import curve_coverage_note, supra_threshold, threshold_db
     from experiment.codec.threshold import load_curve
 
     rows: dict[tuple[str, str, float], dict[str, Any]] = {}
@@ -58,5 +60,6 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
             "in_band": int(k - 1),
             "kept": int(np.count_nonzero(mask[1:])),
             "methods": [c.method],
+            "note": curve_coverage_note(tex, params),
         }
     return list(rows.values())
