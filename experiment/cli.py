@@ -31,10 +31,45 @@ class _VersionAction(argparse._VersionAction):
 
 
 class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose usage errors exit with code 2 and one line, like ours."""
+    """ArgumentParser whose usage errors exit with code 2 and one line, like ours, and name a
+    mistyped flag: argparse reports a missing required argument before an unknown one, so
+    ``--particpant P01`` said only that ``--participant`` is required."""
+
+    _argv: list[str] = []
+    #: The innermost parser of the command line being parsed: the one whose flags a
+    #: mistyped flag is compared with (the top-level parser reports the leftovers).
+    _innermost: _Parser | None = None
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201
+        self._argv = list(sys.argv[1:] if args is None else args)
+        _Parser._innermost = self
+        return super().parse_known_args(args, namespace)
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        where = _Parser._innermost or self
+        unknown = where._unknown_flags()
+        if unknown and message.startswith(("the following arguments are required", "unrecognized")):
+            self.exit(2, f"{where.prog}: error: unrecognized argument {', '.join(unknown)}\n")
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def _unknown_flags(self) -> list[str]:
+        """The long flags of the command line that this parser does not know (nor as an
+        abbreviation), each with the closest known one."""
+        import difflib
+
+        known = [o for o in self._option_string_actions if o.startswith("--")]
+        out = []
+        for token in self._argv:
+            if token == "--":
+                break
+            flag = token.split("=", 1)[0]
+            if not flag.startswith("--") or flag in known:
+                continue
+            if any(o.startswith(flag) for o in known):  # an abbreviation argparse accepts
+                continue
+            close = difflib.get_close_matches(flag, known, n=1, cutoff=0.6)
+            out.append(f"{flag} (did you mean {close[0]}?)" if close else flag)
+        return out
 
 
 def build_parser() -> argparse.ArgumentParser:

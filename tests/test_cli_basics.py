@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from experiment import __version__
 from experiment.cli import main
 
@@ -23,3 +25,25 @@ def test_unknown_command_exits_2():
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
+
+
+def test_a_mistyped_flag_is_named_with_the_closest_one(capsys):
+    """argparse reports a missing required argument before an unknown one: ``--particpant``
+    said only that ``--participant`` is required (the wheel audit)."""
+    from experiment.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["protocol", "preview", "demo", "--particpant", "P01"])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and err == (
+        "vibrotex protocol preview: error: unrecognized argument --particpant "
+        "(did you mean --participant?)"
+    )
+    with pytest.raises(SystemExit):
+        main(["compress", "synthetic:wood", "-o", "x.vtc", "--levls=4"])
+    assert "compress: error: unrecognized argument --levls (did you mean --levels?)" in (
+        capsys.readouterr().err
+    )
+    with pytest.raises(SystemExit):  # a missing argument alone is still said so
+        main(["compress", "synthetic:wood"])
+    assert "required: -o/--output" in capsys.readouterr().err
