@@ -545,3 +545,19 @@ def test_preview_refuses_a_participant_id_that_run_would_refuse():
     proc = _run_cli("protocol", "preview", "protocols/demo.yaml", "--participant", "P_01")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "letters and digits" in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    ("written", "read_as"), [("04", 4), ("010", 8), ("1:30", 90), ("0x1f", 31), ("0b11", 3)]
+)
+def test_integers_not_written_in_decimal_are_refused_at_their_place(written, read_as):
+    """YAML 1.1 reads ``010`` as octal 8 and ``1:30`` as 90: ``levels: [04, 010]`` became L4
+    and L8 without a word (the input audit)."""
+    text = MINIMAL.replace("levels: [4, 14]", f"levels: [4, {written}]")
+    with pytest.raises(YamlError) as e:
+        loads_yaml(text, "p.yaml")
+    assert str(e.value).startswith("p.yaml:6:24:")  # the line and column of the value
+    assert f"is not decimal: YAML 1.1 reads it as {read_as}" in str(e.value)
+    assert loads_yaml(MINIMAL.replace("seed: 3", "seed: 1_000")).data["randomisation"] == {
+        "seed": 1000
+    }

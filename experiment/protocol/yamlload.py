@@ -19,6 +19,7 @@ Every problem raises :class:`YamlError`, whose text is ``FILE:LINE:COL: message`
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,6 +203,13 @@ class _Builder:
                 if len(node.value) > _MAX_INT_CHARS:  # int() of it could take seconds
                     raise ValueError(f"more than {_MAX_INT_CHARS} characters")
                 value = self._scalars.construct_yaml_int(node)
+                if not _DECIMAL.match(node.value):
+                    raise self.fail(
+                        node,
+                        f"integer {quote_start(node.value)} is not decimal: YAML 1.1 reads it "
+                        f"as {value} (a leading 0 is octal, a colon base 60); write {value} if "
+                        "that is meant",
+                    )
                 if not -(1 << 63) <= value < (1 << 64):
                     raise ValueError("out of range (more than 64 bits)")
                 return value
@@ -215,6 +223,12 @@ class _Builder:
             raise self.fail(
                 node, f"bad {tag.rsplit(':', 1)[-1]} value {quote_start(node.value)}: {what}"
             ) from None
+
+
+#: The integers a protocol may write: decimal, with ``_`` between digits allowed. YAML 1.1
+#: also reads ``010`` (octal 8), ``1:30`` (base 60: 90), ``0x1f`` and ``0b11`` as integers,
+#: which a person editing ``levels: [04, 010]`` never means.
+_DECIMAL = re.compile(r"[-+]?(0|[1-9][0-9_]*)\Z")
 
 
 class _TooManyNodes(Exception):
