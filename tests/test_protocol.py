@@ -561,3 +561,41 @@ def test_integers_not_written_in_decimal_are_refused_at_their_place(written, rea
     assert loads_yaml(MINIMAL.replace("seed: 3", "seed: 1_000")).data["randomisation"] == {
         "seed": 1000
     }
+
+
+@pytest.mark.parametrize(
+    ("key", "why"),
+    [
+        ("44", "is not one key"),
+        ("\\r", "is not one key"),
+        (" ", "is not one key"),
+        ("P", "is a session key"),
+        ("u", "is a session key"),
+        ("enter", "is a session key"),
+        ("a", "is a session key"),
+    ],
+)
+def test_a_rating_key_nobody_can_press_is_refused_at_its_line(key, why):
+    """``key: "44"`` validated, and the keyboard then never produced it: the participant could
+    not give that rating (the input audit); session keys were refused only by ``run``."""
+    text = MINIMAL + (
+        "rating:\n  points:\n    - {value: 0, label: same, key: '1'}\n"
+        "    - {value: 1, label: probably same, key: '2'}\n"
+        "    - {value: 2, label: probably different, key: '3'}\n"
+        f'    - {{value: 3, label: different, key: "{key}"}}\n'
+    )
+    with pytest.raises(ProtocolError) as e:
+        loads_protocol(text)
+    assert "rating.points[3].key" in str(e.value) and why in str(e.value)
+    assert str(e.value).startswith("<string>:13:41:")  # the line and column of that key
+
+
+def test_keys_a_keyboard_gives_are_accepted():
+    text = MINIMAL + (
+        "rating:\n  points:\n    - {value: 0, label: same, key: 'space'}\n"
+        "    - {value: 1, label: probably same, key: 'é'}\n"
+        "    - {value: 2, label: probably different, key: 'escape'}\n"
+        "    - {value: 3, label: different, key: 'D'}\n"
+    )
+    proto = loads_protocol(text)
+    assert [p["key"] for p in proto.rating_points] == ["space", "é", "escape", "D"]

@@ -201,7 +201,7 @@ def test_free_exploration_switches_and_answers(tmp_path):
 
 
 def test_keys_must_not_clash():
-    with pytest.raises(VibrotexError, match="clash"):
+    with pytest.raises(VibrotexError, match="is a session key"):
         from experiment.session.plan import RatingPoint
 
         _plan([], points=(RatingPoint(0, "same", "S"), RatingPoint(1, "x", "2")))

@@ -458,9 +458,16 @@ def _finite_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
 
 
 def _rating_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
-    """No two rating points share a value, a key or a label (the first clash of each)."""
+    """No two rating points share a value, a key or a label (the first clash of each), and
+    every key is one a participant can press (:func:`experiment.session.plan.rating_key_problem`)."""
+    from experiment.session.plan import rating_key_problem
+
     out: list[Problem] = []
     points = data["rating"]["points"]
+    for j, pt in enumerate(points):
+        why = rating_key_problem(str(pt["key"]))
+        if why:
+            out.append(_at(doc, ("rating", "points", j, "key"), f"rating.points[{j}].key: {why}"))
     for what in ("value", "key", "label"):
         counts = Counter(str(pt[what]) for pt in points)
         for j, pt in enumerate(points):

@@ -54,6 +54,29 @@ ABORT_CONFIRM_KEYS: dict[str, str] = {"Q": "abort", "y": "abort", "n": "continue
 CONFIRM_KEYS: dict[str, str] = {"enter": "confirm", "u": "undo", "backspace": "undo"}
 CONTINUE_KEYS: dict[str, str] = {"space": "continue", "enter": "continue"}
 EXPLORE_KEYS: dict[str, str] = {"a": "show:A", "b": "show:B", "tab": "switch", "enter": "answer"}
+#: What a key press can give besides one printable character
+#: (:class:`experiment.session.responses.KeyDecoder`).
+NAMED_KEYS = frozenset({"enter", "space", "tab", "escape", "backspace"})
+#: The keys the session takes for itself, in every prompt.
+RESERVED_KEYS = frozenset(EXPERIMENTER_KEYS) | frozenset(CONFIRM_KEYS) | frozenset(EXPLORE_KEYS)
+
+
+def rating_key_problem(key: str) -> str | None:
+    """Why ``key`` cannot give a rating, or None: a rating key is one printable character
+    (not a space: the terminal's space is the key ``space``) or a key name the keyboard
+    produces, and none of the session's own keys. ``"44"`` or ``"\r"`` would validate and
+    then never match a key press, so that nobody could give that rating."""
+    if key in RESERVED_KEYS:
+        return (
+            f"{key!r} is a session key (experimenter P R S Q ?; confirm enter, undo u "
+            "backspace; explore a b tab)"
+        )
+    if key in NAMED_KEYS:
+        return None
+    if len(key) != 1 or not key.isprintable() or key == " ":
+        names = ", ".join(sorted(NAMED_KEYS - RESERVED_KEYS))
+        return f"{key!r} is not one key: give one printable character, or {names}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -114,13 +137,10 @@ class SessionPlan:
         keys = [p.key for p in self.points]
         if len(set(keys)) != len(keys):
             raise VibrotexError(f"rating keys must differ, got {keys}")
-        reserved = set(EXPERIMENTER_KEYS) | set(CONFIRM_KEYS) | set(EXPLORE_KEYS)
-        clash = sorted(set(keys) & reserved)
-        if clash:
-            raise VibrotexError(
-                f"rating key(s) {clash} clash with session keys "
-                f"(experimenter P R S Q ?; confirm Enter, undo u; explore a b Tab)"
-            )
+        for key in keys:
+            why = rating_key_problem(key)
+            if why:
+                raise VibrotexError(f"rating key {why}")
         numbers = [int(t["trial"]) for t in self.trials]
         if len(set(numbers)) != len(numbers):
             raise VibrotexError("schedule has duplicate trial numbers")
