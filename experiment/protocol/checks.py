@@ -28,6 +28,7 @@ from typing import Any
 
 from experiment import schemas
 from experiment.fileio import quote_start
+from experiment.protocol.keys import rating_key_problem
 from experiment.protocol.model import (
     MAX_TRIALS,
     Condition,
@@ -459,9 +460,7 @@ def _finite_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
 
 def _rating_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
     """No two rating points share a value, a key or a label (the first clash of each), and
-    every key is one a participant can press (:func:`experiment.session.plan.rating_key_problem`)."""
-    from experiment.session.plan import rating_key_problem
-
+    every key is one a participant can press (:func:`experiment.protocol.keys.rating_key_problem`)."""
     out: list[Problem] = []
     points = data["rating"]["points"]
     for j, pt in enumerate(points):
