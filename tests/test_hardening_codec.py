@@ -14,11 +14,13 @@ the call (NumPy reports its buffers to it), against the bounds stated here:
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import subprocess
 import sys
 import tracemalloc
+import warnings
 
 import numpy as np
 import pytest
@@ -246,3 +248,84 @@ def test_a_genuine_file_beyond_the_bound_decodes_with_max_expansion(tmp_path, ca
     want = decode(data, max_expansion=None).texture.values
     assert got.size == 1 << 18 and np.array_equal(got, want)
     assert main(["decompress", str(f), "-o", str(out), "--max-expansion", "1500"]) == 2
+
+
+_SCALES = (1e-300, 1e-150, 1e150, 1e160, 1e300)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"method": "linear", "levels": 8},
+        {"method": "linear", "levels": 8, "quantizer": "midtread"},
+        {"method": "log", "levels": 8},
+    ],
+    ids=["linear", "midtread", "log"],
+)
+def test_quantizers_errors_and_snr_do_not_depend_on_the_scale(kw):
+    """A texture at 1e-300 or 1e300 um decodes to the unit texture's decoding times the
+    scale, with its SNR and RMS error (the input audit: at 1e-300 the error's squares
+    underflowed, "SNR exact", and --target snr picked L = 2; above 1e154 the log
+    quantizer's floor overflowed and the file decoded to silence)."""
+    from experiment.codec.pipeline import CodecParams, compress
+    from experiment.codec.textures import Texture, synthetic
+
+    wood = synthetic("wood")
+    params = CodecParams(skin_limit_hz=None, **kw)
+    unit = compress(wood, params)
+    ref = unit.decoded.values
+    for s in _SCALES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # and no RuntimeWarning on the way
+            got = compress(Texture(wood.values * s, dx_um=wood.dx_um), params)
+        assert got.errors.snr_db == pytest.approx(unit.errors.snr_db, abs=1e-9), s
+        assert got.errors.rms_error / s == pytest.approx(unit.errors.rms_error, rel=1e-9), s
+        assert np.max(np.abs(got.decoded.values / s - ref)) <= 1e-9 * np.max(np.abs(ref)), s
+        d = got.errors.as_dict()
+        assert all(v is None or math.isfinite(v) for v in d.values() if isinstance(v, float))
+
+
+def test_the_perceptual_method_refuses_magnitudes_its_energies_cannot_hold():
+    from experiment.codec.pipeline import CodecParams, compress
+    from experiment.codec.textures import Texture, synthetic
+    from experiment.errors import CodecError
+
+    wood = synthetic("wood")
+    params = CodecParams("perceptual", step=0.3, skin_limit_hz=None)
+    unit = compress(wood, params).errors.snr_db
+    assert compress(Texture(wood.values * 1e-140, dx_um=0.5), params).errors.snr_db == (
+        pytest.approx(unit, abs=1e-9)
+    )
+    for s in (1e-300, 1e160):
+        with pytest.raises(CodecError, match=r"outside 1e-150\.\.1e\+150"):
+            compress(Texture(wood.values * s, dx_um=0.5), params)
+
+
+def test_rate_control_for_snr_finds_the_same_level_at_any_scale(tmp_path, capsys):
+    from experiment.cli import main
+    from experiment.codec.textures import Texture, save, synthetic
+
+    wood = synthetic("wood")
+    chosen = []
+    for s in (1.0, 1e-300):
+        path = tmp_path / f"w{s:g}.csv"
+        save(Texture(wood.values * s, dx_um=wood.dx_um), path)
+        argv = ["compress", str(path), "-o", str(tmp_path / "w.vtc"), "--method", "linear"]
+        argv += ["--band-hz", "none"]
+        assert main([*argv, "--target", "snr:20", "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        chosen.append(doc["rate_control"]["value"])
+        assert doc["snr_db"] >= 20
+    assert chosen[0] == chosen[1]
+
+
+def test_compress_json_of_a_huge_texture_is_valid_json(tmp_path, capsys):
+    from experiment.cli import main
+    from experiment.codec.textures import Texture, save, synthetic
+
+    path = tmp_path / "huge.csv"
+    save(Texture(synthetic("wood").values * 1e300, dx_um=0.5), path)
+    assert main(["compress", str(path), "-o", str(tmp_path / "h.vtc"), "--json"]) == 0
+    said = capsys.readouterr()
+    doc = json.loads(said.out)  # no NaN, no inf, no traceback
+    assert doc["rms_error"] > 1e290 and "Warning" not in said.err

@@ -12,11 +12,14 @@ amplitude is |C_k| sqrt(2/N) for k >= 1 (and |C_0| / sqrt(N) for the mean).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy import fft as sfft
 
 __all__ = [
+    "root_sum_squares",
     "dct",
     "idct",
     "spatial_frequency_per_mm",
@@ -52,6 +55,30 @@ def temporal_frequency_hz(
 def time_signal_frequency_hz(k: NDArray[np.integer] | int, n: int, rate_hz: float) -> NDArray:
     """Frequency f_k = k fs / (2N) of component k of a time signal sampled at fs."""
     return np.asarray(k, dtype=np.float64) * rate_hz / (2.0 * n)
+
+
+#: The smallest normal float64: a sum of squares below it has lost its precision.
+_TINY = float(np.finfo(np.float64).tiny)
+
+
+def root_sum_squares(c: NDArray[np.floating], divisor: float = 1.0) -> float:
+    """sqrt(sum c^2 / divisor), without overflow or underflow.
+
+    Where the plain sum of squares is a normal float64 it is used as it stands (so the
+    result is bit for bit the plain formula); where it overflows (|c| above about 1e154) or
+    underflows (below about 1e-154) the values are first divided by max |c|, and the scale
+    multiplied back: sqrt(sum c^2) = m sqrt(sum (c / m)^2).
+    """
+    a = np.asarray(c, dtype=np.float64)
+    with np.errstate(over="ignore", under="ignore"):
+        s = float(np.sum(a * a))
+    if _TINY <= s < math.inf:
+        return math.sqrt(s / divisor)
+    peak = float(np.max(np.abs(a))) if a.size else 0.0
+    if peak == 0.0 or not math.isfinite(peak):
+        return peak
+    scaled = a / peak
+    return peak * math.sqrt(float(np.sum(scaled * scaled)) / divisor)
 
 
 def peak_amplitude(c: NDArray[np.floating], n: int) -> NDArray[np.float64]:

@@ -46,9 +46,13 @@ class ErrorStats:
 
     def as_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self)}  # flat: no deep copy
-        for key in ("snr_db", "snr_in_band_db"):
+        for key in ("snr_db", "snr_in_band_db", "max_abs_error", "rms_error"):
             if d[key] is not None and not math.isfinite(d[key]):
                 d[key] = None  # exact reconstruction: infinite SNR, JSON has no inf
+        if d["perceptual_error_energy"] is not None and not math.isfinite(
+            d["perceptual_error_energy"]
+        ):
+            d["perceptual_error_energy"] = None  # its mean square overflowed
         return d
 
 
@@ -79,17 +83,15 @@ def evaluate(original: Texture, encoded: Encoded, decoded: Texture | None = None
     k = encoded.header.k
     c_dec = encoded.spectrum if encoded.side is None else dctmod.dct(remove_trend(xr, trend))[:k]
     e_band = c[:k] - c_dec
-    # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine
-    sig = float(np.sum(ac * ac))
-    noise = float(np.sum(err * err))
-    sig_band = float(np.sum(c[:k] * c[:k]))
-    noise_band = float(np.sum(e_band * e_band))
+    # plain ufunc reductions, not BLAS dot: no helper threads on a shared machine; norms
+    # that neither overflow nor underflow (dct.root_sum_squares: the plain sums wherever
+    # they are normal numbers), so that a texture at 1e-300 um has the SNR it has at 1 um
     components, energy = _perceptual_error(original, e_band, params)
     return ErrorStats(
-        snr_db=_snr(sig, noise),
-        snr_in_band_db=_snr(sig_band, noise_band),
+        snr_db=_snr(ac, err),
+        snr_in_band_db=_snr(c[:k], e_band),
         max_abs_error=float(np.max(np.abs(err))),
-        rms_error=math.sqrt(noise / original.n),
+        rms_error=dctmod.root_sum_squares(err, original.n),
         perceptual_error_components=components,
         perceptual_error_energy=energy,
         error_basis="signal" if trend.kind == "none" else "ac",
@@ -105,12 +107,26 @@ def _perceptual_error(
     thr = threshold_db(original, e_band.size, params, load_curve(params.curve))
     above = supra_threshold(e_band, original.n, thr)
     above[0] = False
-    return int(above.sum()), float(np.sum(e_band[above] ** 2) / original.n)
+    with np.errstate(over="ignore"):  # an energy past float64 is reported as None
+        energy = float(np.sum(e_band[above] ** 2) / original.n)
+    return int(above.sum()), energy
 
 
-def _snr(signal: float, noise: float) -> float | None:
-    if signal == 0.0:
-        return None if noise > 0 else math.inf
-    if noise == 0.0:
-        return math.inf
+def _snr(x: NDArray[np.float64], e: NDArray[np.float64]) -> float | None:
+    """10 log10(sum x^2 / sum e^2): inf for no error, None for no signal. The plain ratio of
+    the two sums where both are normal numbers; else 20 log10 of the ratio of their scaled
+    norms (:func:`experiment.codec.dct.root_sum_squares`), which neither underflows (an
+    error of 1e-300 was taken for none: "SNR exact") nor overflows."""
+    with np.errstate(over="ignore", under="ignore"):  # out of range: the scaled norms
+        signal, noise = float(np.sum(x * x)), float(np.sum(e * e))
+    if not (_NORMAL <= signal < math.inf and _NORMAL <= noise < math.inf):
+        s, n = dctmod.root_sum_squares(x), dctmod.root_sum_squares(e)
+        if s == 0.0:
+            return None if n > 0 else math.inf
+        if n == 0.0:
+            return math.inf
+        return 20.0 * math.log10(s / n) if math.isfinite(s / n) else None
     return 10.0 * math.log10(signal / noise)
+
+
+_NORMAL = float(np.finfo(np.float64).tiny)

@@ -66,12 +66,12 @@ Side section layout (``.vtc`` v2-v4, the quantizer side section)::
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from experiment.codec.dct import root_sum_squares
 from experiment.codec.rans import read_varints, varints
 from experiment.errors import CodecError
 
@@ -434,4 +434,4 @@ def unzigzag(z: NDArray[np.int64]) -> NDArray[np.int64]:
 
 def sigma(c: NDArray[np.float64], n: int) -> float:
     """sigma_u = sqrt(sum_{k>=1} C_k^2 / N): the RMS of the signal without its mean."""
-    return math.sqrt(float(np.sum(c[1:] * c[1:])) / n) if c.size > 1 else 0.0
+    return root_sum_squares(c[1:], n) if c.size > 1 else 0.0

@@ -379,7 +379,7 @@ def _stored_mask(
     # Exact zeros travel in the zero map (log 0 has no level), and so do components at
     # the round-off floor of the float64 DCT, 16 eps ||x||_2: their sign and magnitude
     # are noise, and on a log scale they would stretch the level range by decades.
-    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)))
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * dctmod.root_sum_squares(c)
     mask &= np.abs(c) > floor
     log_range = log_range_db(c, mask, texture.n, params, thr)
     pos = np.flatnonzero(mask)  # mask[mask] = within(c[mask]), by position (as _stored)
@@ -476,6 +476,10 @@ def _scene_rate_hz(texture: Texture, params: CodecParams) -> float:
     return 1000.0 * params.velocity_mm_s / float(texture.dx_um or 1.0)
 
 
+#: Largest (and reciprocal of the smallest) spectrum magnitude the perceptual method takes.
+_PERCEPTUAL_MAX = 1e150
+
+
 def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     """Steps 3-5 of the perceptual method (:mod:`experiment.codec.perceptual`)."""
     n = texture.n
@@ -484,12 +488,21 @@ def _perceptual_stage(texture: Texture, params: CodecParams, k: int) -> _Stage:
     c = c[:k]
     if not np.all(np.isfinite(c)):
         raise CodecError("spectrum overflows float64 (input magnitude too large)")
+    top = float(np.max(np.abs(c))) if c.size else 0.0
+    if top > _PERCEPTUAL_MAX or 0.0 < top < 1.0 / _PERCEPTUAL_MAX:
+        # its band energies are sums of squares: out of float64's range they overflow or
+        # lose their digits, and the decoder could not reproduce the encoder's steps
+        raise CodecError(
+            f"method perceptual: the spectrum's largest magnitude {top:.3g} is outside "
+            f"{1.0 / _PERCEPTUAL_MAX:g}..{_PERCEPTUAL_MAX:g} (its band energies are squares); "
+            "give the texture in a unit that brings it into range"
+        )
     # the steps follow only the curve's shape over frequency (T - T_min); a time signal
     # without a physical unit takes the curve as it stands, as a displacement
     shaped = texture.kind == "profile" or texture.unit in units.PHYSICAL_UNITS
     thr = scene_threshold_db(texture if shaped else replace(texture, unit="um"), k, params)
     sigma = pq.sigma(c, n)
-    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * math.sqrt(float(np.sum(c * c)) / n)
+    floor = LOG_FLOOR_EPS * np.finfo(np.float64).eps * dctmod.root_sum_squares(c, n)
     # a constant signal (its AC part at the round-off floor): every step above its components
     assert params.step is not None  # CodecParams requires a step for the perceptual method
     delta = float(params.step) * sigma if sigma > floor else 1.0 + abs(float(c[0]))

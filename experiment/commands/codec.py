@@ -325,6 +325,12 @@ def _compress(args: argparse.Namespace) -> int:
         asked = asked_method(args.method, method, args.levels, args.shift)
         raise CodecError(_in_user_terms(exc.message, asked, method), path=args.input) from None
     quality = _quality(texture, report, params)
+    d = report.as_dict() | quality.as_dict()
+    if target is not None:
+        d["rate_control"] = outcome.as_dict(target)
+    d["input"] = args.input
+    d["output"] = args.output
+    text = json.dumps(d, indent=2, allow_nan=False) if args.json else None  # before writing
     atomic_write(args.output, report.encoded.data)
     # notes after the file is written: a failed write is the one line a failure prints
     if quality.stsim is None:
@@ -334,13 +340,8 @@ def _compress(args: argparse.Namespace) -> int:
     note = curve_coverage_note(texture, params)
     if note is not None:
         print(f"vibrotex compress: note: {note}", file=sys.stderr)
-    d = report.as_dict() | quality.as_dict()
-    if target is not None:
-        d["rate_control"] = outcome.as_dict(target)
-    d["input"] = args.input
-    d["output"] = args.output
-    if args.json:
-        print(json.dumps(d, indent=2, allow_nan=False))
+    if text is not None:
+        print(text)
     else:
         _print_summary(args, texture, report, quality, d.get("rate_control"))
     return 0
