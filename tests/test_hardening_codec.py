@@ -329,3 +329,28 @@ def test_compress_json_of_a_huge_texture_is_valid_json(tmp_path, capsys):
     said = capsys.readouterr()
     doc = json.loads(said.out)  # no NaN, no inf, no traceback
     assert doc["rms_error"] > 1e290 and "Warning" not in said.err
+
+
+def test_the_metrics_never_resample_to_more_than_their_bound(tmp_path, capsys):
+    """A 4-sample texture at 10 m a sample is 800 s at 50 mm/s: scoring it at 8 kHz asked for
+    1.7 GB, and a protocol's 20,000 samples at 10 mm for 11.9 GiB (the input audit); the
+    metrics now say why they are not computed, without allocating."""
+    from experiment.codec.metrics import (
+        MAX_METRIC_SAMPLES,
+        metric_length_problem,
+        objective_quality,
+    )
+    from experiment.codec.textures import Texture
+
+    assert metric_length_problem(20000, 1e5) is None  # the paper's scene
+    assert "more than the 1049 s the metrics score" in metric_length_problem(20000, 5.0)
+    assert metric_length_problem(MAX_METRIC_SAMPLES, 8000.0) is None
+    assert metric_length_problem(MAX_METRIC_SAMPLES + 1, 8000.0) is not None
+    assert "filter" in metric_length_problem(10, 8000.0 / 300000)  # 3e6 samples, 6e6 taps
+    tex = Texture(np.array([0.1, 0.5, -0.2, 0.3]), dx_um=1e7)
+    objective_quality(tex, tex, 50.0)  # its imports (vibromaf's), before the measurement
+    tracemalloc.start()
+    q = objective_quality(tex, tex, 50.0)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert q.stsim is None and "needs a filter of more than" in q.reason and peak < 10 * 2**20

@@ -124,14 +124,41 @@ def _ratio(rate_hz: float) -> tuple[int, int]:
     return frac.numerator, frac.denominator
 
 
+#: The longest signal the metrics score, in samples at 8 kHz (17 minutes), and the most
+#: taps of the resampling filter (20 max(up, down) + 1): a scene whose texture spans
+#: metres at a slow hand would otherwise ask for gigabytes (the input audit: 11.9 GiB).
+MAX_METRIC_SAMPLES = 1 << 23
+MAX_FILTER_TAPS = 1 << 21
+
+
+def metric_length_problem(n: int, rate_hz: float) -> str | None:
+    """Why ``n`` samples at ``rate_hz`` are not scored at 8 kHz (too long a signal, or a
+    resampling ratio whose filter is too long), or None."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        return f"sampling rate must be positive, got {rate_hz!r}"
+    ratio = METRIC_RATE_HZ / rate_hz
+    if not math.isfinite(ratio) or n * ratio > MAX_METRIC_SAMPLES:
+        seconds = n / rate_hz
+        return (
+            f"the signal lasts {seconds:.4g} s in its scene ({n} samples at {rate_hz:.4g} Hz), "
+            f"more than the {MAX_METRIC_SAMPLES / METRIC_RATE_HZ:.0f} s the metrics score"
+        )
+    up, down = _ratio(rate_hz)
+    if 20 * max(up, down) + 1 > MAX_FILTER_TAPS:
+        return f"resampling {rate_hz:.4g} Hz to 8 kHz needs a filter of more than {MAX_FILTER_TAPS} taps"
+    return None
+
+
 def to_metric_rate(x: NDArray[np.floating], rate_hz: float) -> NDArray[np.float64]:
     """``x`` sampled at ``rate_hz``, resampled to 8 kHz: ``resample_poly``'s samples
     (module docstring), computed by :func:`experiment.codec.resample.resample` with the
-    filter designed once per ratio."""
+    filter designed once per ratio; :class:`InputError` for a signal the metrics do not
+    score (:func:`metric_length_problem`)."""
     from experiment.codec import resample
 
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise InputError(f"sampling rate must be positive, got {rate_hz!r}")
+    why = metric_length_problem(int(np.size(x)), rate_hz)
+    if why is not None:
+        raise InputError(why)
     up, down = _ratio(rate_hz)
     x64 = np.asarray(x, dtype=np.float64)
     if up == down:
@@ -146,6 +173,9 @@ def _prepared(
     if original.n != decoded.n:
         return f"decoded signal has {decoded.n} samples, the original {original.n}"
     rate = scene_rate_hz(original, velocity_mm_s)
+    why = metric_length_problem(original.n, rate)
+    if why is not None:
+        return why
     ref = to_metric_rate(original.values, rate)
     dist = to_metric_rate(decoded.values, rate)
     if ref.size < BLOCK:
