@@ -179,13 +179,38 @@ def test_method_left_out_for_a_texture():
     ("levels", "named"),
     [("[4, 14, 4]", "4"), ("[16, 16.0, 12]", "16"), ("[4, 14, 14.0, 4]", "4, 14")],
 )
-def test_a_repeated_level_is_named_however_it_is_spelt(levels, named):
-    """JSON Schema's uniqueItems takes 16 and 16.0 for one number: the message names it."""
-    text = MINIMAL.replace("levels: [4, 14]", f"levels: {levels}")
-    with pytest.raises(
-        ProtocolError, match=rf"conditions\.linear\.levels: repeated value\(s\) {named}$"
-    ):
-        loads_protocol(text)
+def test_a_repeated_level_is_named_however_it_is_spelt(levels, named, tmp_path):
+    """JSON Schema's uniqueItems takes 16 and 16.0 for one number: the message names it
+    (and 16.0, where an integer is due, is its own problem)."""
+    path = tmp_path / "p.yaml"
+    path.write_text(MINIMAL.replace("levels: [4, 14]", f"levels: {levels}"))
+    _, problems = check_protocol(path)
+    messages = [p.message for p in problems]
+    assert f"conditions.linear.levels: repeated value(s) {named}" in messages
+    floats = [m for m in messages if "must be an integer" in m]
+    assert len(floats) == levels.count(".0")
+
+
+def test_nan_and_floats_where_integers_are_due_are_refused_at_their_place(tmp_path):
+    """``.nan`` passed every minimum and maximum of the schema, and ``4.0`` its integers
+    (the input audit: tracebacks in preview and run, and NaN limits failing mid-session)."""
+    path = tmp_path / "p.yaml"
+    text = MINIMAL.replace("levels: [4, 14]", "levels: [4.0, 14]")
+    text += "display: {refresh_hz: .inf, max_latency_ms: .nan}\ndesign: {repetitions: 2.0}\n"
+    path.write_text(text)
+    _, problems = check_protocol(path)
+    assert [str(p).split(": ", 1)[1] for p in problems] == [
+        "conditions.linear.levels[0]: must be an integer: write 4",
+        "display.refresh_hz: must be a finite number, got inf",
+        "display.max_latency_ms: must be a finite number, got nan",
+        "design.repetitions: must be an integer: write 2",
+    ]
+    assert all(str(p).startswith(str(path) + ":") for p in problems)
+    threshold = tmp_path / "t.yaml"
+    shipped = (REPO / "protocols" / "thresholds.yaml").read_text()
+    threshold.write_text(shipped.replace("duration_s:", "duration_s: .nan #", 1))
+    _, problems = check_protocol(threshold)
+    assert any("must be a finite number, got nan" in p.message for p in problems), problems
 
 
 # --------------------------------------------------------------------------- broken suite
@@ -599,3 +624,19 @@ def test_keys_a_keyboard_gives_are_accepted():
     )
     proto = loads_protocol(text)
     assert [p["key"] for p in proto.rating_points] == ["space", "é", "escape", "D"]
+
+
+def test_settings_that_failed_only_at_run_time_are_refused_by_validate(tmp_path):
+    """The input audit: ``controls.per_texture: 0`` validated and the study could never be
+    analysed (every cell n/a); ``quantizer: midtread`` with ``levels: [2]`` failed in
+    prepare and run without FILE:LINE."""
+    path = tmp_path / "p.yaml"
+    path.write_text(MINIMAL + "controls: {per_texture: 0}\n")
+    _, problems = check_protocol(path)
+    assert [p.message for p in problems] == ["controls.per_texture: 0 must be >= 1"]
+    text = MINIMAL.replace("linear: {levels: [4, 14]}", "linear: {levels: [2, 14]}")
+    path.write_text(text.replace("conditions:", "codec: {quantizer: midtread}\nconditions:"))
+    _, problems = check_protocol(path)
+    assert [str(p).split(":", 1)[1] for p in problems] == [
+        "7:21: conditions.linear.levels[0]: the midtread quantizer needs L >= 3"
+    ]

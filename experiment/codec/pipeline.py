@@ -139,6 +139,10 @@ class CodecParams:
             raise CodecError(f"method {self.method} needs --levels L")
         if not quant and self.levels is not None:
             raise CodecError(f"method {self.method} takes no levels (got L={self.levels})")
+        if self.levels is not None and (
+            isinstance(self.levels, bool) or not isinstance(self.levels, int | np.integer)
+        ):
+            raise CodecError(f"levels must be an integer, got {self.levels!r}")
         if thresh and (self.shift_db is None or not math.isfinite(self.shift_db)):
             raise CodecError(f"method {self.method} needs a finite --shift b0 in dB")
         if not thresh and self.shift_db is not None:

@@ -173,10 +173,64 @@ def _schema_message(err: Any, where: str) -> str:
     return f"{where}: {err.message}"
 
 
+def number_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
+    """Numbers the schema lets through but nothing can use: ``.nan`` and ``.inf`` anywhere
+    (NaN passes every minimum and maximum; the input audit found it in a dozen fields, some
+    failing only mid-session), and ``4.0`` where the schema asks for an integer (JSON
+    Schema takes 1.0 for 1, and the codec then failed with a traceback)."""
+    root = schemas.load_schema(schema)
+    out: list[Problem] = []
+
+    def walk(value: Any, node: Any, path: tuple[Any, ...]) -> None:
+        node = _resolve(node, root) if isinstance(node, dict) else {}
+        if isinstance(value, bool):
+            return
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                out.append(_at(doc, path, f"{_dotted(path)}: {FINITE} {value}"))
+            elif _integer_only(node) and value.is_integer():
+                out.append(
+                    _at(doc, path, f"{_dotted(path)}: must be an integer: write {int(value)}")
+                )
+        elif isinstance(value, dict):
+            props = node.get("properties", {}) if isinstance(node, dict) else {}
+            for key, sub in value.items():
+                walk(sub, props.get(key, {}), (*path, key))
+        elif isinstance(value, list):
+            items = node.get("items", {}) if isinstance(node, dict) else {}
+            for i, sub in enumerate(value):
+                walk(sub, items if isinstance(items, dict) else {}, (*path, i))
+
+    walk(doc.data, root, ())
+    return out
+
+
+#: The words of a non-finite number's problem (the other problems at its place are dropped).
+FINITE = "must be a finite number, got"
+
+
+def _integer_only(node: dict[str, Any]) -> bool:
+    kind = node.get("type")
+    kinds = kind if isinstance(kind, list) else [kind]
+    return "integer" in kinds and "number" not in kinds
+
+
+def without_repeats(problems: list[Problem]) -> list[Problem]:
+    """Sorted, and where a number is not finite or not an integer, that problem alone at its
+    place (a schema's range check and a semantic check of the same NaN said it again)."""
+    first = {p.mark for p in problems if FINITE in p.message or "must be an integer:" in p.message}
+    kept = [
+        p
+        for p in problems
+        if p.mark not in first or FINITE in p.message or "must be an integer:" in p.message
+    ]
+    return sorted(set(kept))
+
+
 def schema_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
     """Every violation of the protocol schema (``data_schema/<schema>.schema.json``), worded
-    and placed at its YAML mark."""
-    out: list[Problem] = []
+    and placed at its YAML mark, and the numbers it lets through (:func:`number_problems`)."""
+    out: list[Problem] = number_problems(doc, schema)
     if schemas.is_valid(doc.data, schema):  # the usual case, without importing jsonschema
         return out
     for err in schemas.validator(schema).iter_errors(doc.data):
@@ -250,7 +304,6 @@ def semantic_problems(
         *_texture_problems(doc, data, base, roots),
         *_condition_problems(doc, data, base, roots),
         *_display_problems(doc, data, base, roots),
-        *_finite_problems(doc, data),
         *_rating_problems(doc, data),
     ]
     if not out:
@@ -350,7 +403,8 @@ def _texture_file_problems(
 def _condition_problems(
     doc: Loaded, data: dict[str, Any], base: Path, roots: tuple[Path, ...]
 ) -> list[Problem]:
-    """Conditions name existing textures, finite shifts b0 and usable threshold curves."""
+    """Conditions name existing textures and usable threshold curves, and midtread levels
+    the quantizer takes."""
     out: list[Problem] = []
     tex_ids = list(dict.fromkeys(t["id"] for t in data["textures"]))
     for method, entry in data["conditions"].items():
@@ -365,12 +419,14 @@ def _condition_problems(
                         f"{_suggest(tid, tex_ids)}",
                     )
                 )
-        for j, b in enumerate(entry.get("shift_db", [])):
-            if math.isnan(float(b)):
-                msg = f"conditions.{method}.shift_db[{j}]: b0 must be finite, got {b}"
-                out.append(_at(doc, (*p, "shift_db", j), msg))
         if "curve" in entry:
             out += _curve_problem(doc, (*p, "curve"), entry["curve"], base, roots)
+        quantizer = entry.get("quantizer", data["codec"]["quantizer"])
+        if method.endswith("linear") and quantizer == "midtread":
+            for j, lv in enumerate(entry.get("levels", [])):
+                if isinstance(lv, int | float) and lv < 3:  # one level aligns the grid on 0
+                    msg = f"conditions.{method}.levels[{j}]: the midtread quantizer needs L >= 3"
+                    out.append(_at(doc, (*p, "levels", j), msg))
     if any(m.startswith("threshold") and "curve" not in e for m, e in data["conditions"].items()):
         out += _curve_problem(doc, ("codec", "curve"), data["codec"]["curve"], base, roots)
     return out
@@ -421,9 +477,6 @@ def _display_problems(
         if not confine(traj, base, roots)[1]:
             msg = f"display.url: trajectory {outside_message(traj, base)}"
             out.append(_at(doc, ("display", "url"), msg))
-    for key in ("refresh_hz", "contactor_diameter_mm", "velocity_mm_s"):
-        if not math.isfinite(float(disp[key])):
-            out.append(_at(doc, ("display", key), f"display.{key}: must be finite"))
     vr = disp["velocity_range_mm_s"]
     if vr is not None:
         lo, hi = (float(vr[0]), float(vr[1]))
@@ -446,16 +499,6 @@ def _display_problems(
                 )
             )
     return out
-
-
-def _finite_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
-    """Presentation, design and analysis numbers are finite."""
-    return [
-        _at(doc, (sec, key), f"{sec}.{key}: must be finite, got {val}")
-        for sec in ("presentation", "design", "analysis")
-        for key, val in data[sec].items()
-        if isinstance(val, float) and not math.isfinite(val)
-    ]
 
 
 def _rating_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:

@@ -422,10 +422,10 @@ def _check(
             problems += checks.semantic_problems(doc, data, base, roots)
         except Exception:  # noqa: BLE001
             pass
-        return None, sorted(set(problems))
+        return None, checks.without_repeats(problems)
     problems = checks.semantic_problems(doc, data, base, roots)
     if problems:
-        return None, sorted(set(problems))
+        return None, checks.without_repeats(problems)
     conditions = expand_conditions(data, base)
     digest = hashlib.sha256(raw).hexdigest()
     specs = _texture_specs(data, base)

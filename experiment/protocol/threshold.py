@@ -239,10 +239,10 @@ def check_threshold(
             problems += _semantic_problems(doc, data, base, roots)
         except Exception:  # noqa: BLE001 - a malformed structure: the schema has said it
             pass
-        return None, sorted(set(problems))
+        return None, checks.without_repeats(problems)
     problems = _semantic_problems(doc, data, base, roots)
     if problems:
-        return None, sorted(set(problems))
+        return None, checks.without_repeats(problems)
     prior = _resolve_curve(str(data["procedure"]["prior"]["curve"]), base)
     digest = hashlib.sha256(raw).hexdigest()
     return ThresholdProtocol(path, digest, data, prior), []

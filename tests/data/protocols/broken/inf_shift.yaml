@@ -1,5 +1,5 @@
-# b0 out of range.
-# expect: 17:16: conditions.threshold.shift_db[0]: Infinity must be <= 60
+# b0 not finite.
+# expect: 17:16: conditions.threshold.shift_db[0]: must be a finite number, got inf
 format: vibrotex-protocol/1
 study:
   name: broken-example

@@ -1,5 +1,5 @@
 # b0 must be finite.
-# expect: 17:19: conditions.threshold.shift_db[1]: b0 must be finite, got nan
+# expect: 17:19: conditions.threshold.shift_db[1]: must be a finite number, got nan
 format: vibrotex-protocol/1
 study:
   name: broken-example

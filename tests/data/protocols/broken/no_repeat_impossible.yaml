@@ -1,5 +1,5 @@
 # no_repeat cannot hold with one condition per block.
-# expect: 19:3: design.no_repeat: impossible in block 1: wood/linear/L4 occurs 2 times in 2 trials
+# expect: 19:3: design.no_repeat: impossible in block 1: wood/linear/L4 occurs 3 times in 4 trials
 format: vibrotex-protocol/1
 study:
   name: broken-example
@@ -14,9 +14,9 @@ conditions:
   linear:
     levels: [4]
 controls:
-  per_texture: 0
+  per_texture: 1
 design:
-  repetitions: 2
+  repetitions: 3
   blocks: none
 randomisation:
   seed: 7
