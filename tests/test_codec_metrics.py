@@ -280,3 +280,11 @@ def test_loaded_real_recording_is_a_time_signal():
         pytest.skip(f"real recording not found at {REAL_FILE}")
     tex = load(REAL_FILE, rate_hz=10000.0)
     assert tex.kind == "time" and tex.n == 48000
+
+
+def test_a_target_is_named_as_it_was_given():
+    """``--target stsim:0.9999999`` was reported as ``stsim:1`` (the input audit)."""
+    from experiment.codec.ratecontrol import parse_target
+
+    for text in ("stsim:0.95", "snr:20", "size:7", "stsim:0.9999999", "snr:12.5"):
+        assert str(parse_target(text)) == text

@@ -640,3 +640,19 @@ def test_settings_that_failed_only_at_run_time_are_refused_by_validate(tmp_path)
     assert [str(p).split(":", 1)[1] for p in problems] == [
         "7:21: conditions.linear.levels[0]: the midtread quantizer needs L >= 3"
     ]
+
+
+def test_a_texture_file_of_absurd_heights_or_a_folder_is_named(tmp_path):
+    """Heights of 1e300 um validated and prepared, and the simulated session then died
+    mid-session on a NaN (the input audit); a folder named as the file said "no such file"."""
+    (tmp_path / "huge.csv").write_text(
+        "x_um,height_um\n" + "".join(f"{0.5 * i},{1e300 * (-1) ** i}\n" for i in range(64))
+    )
+    (tmp_path / "adir").mkdir()
+    for name, said in (("huge.csv", "heights reach 1e+300 um"), ("adir", "not a regular file")):
+        path = tmp_path / "p.yaml"
+        path.write_text(
+            MINIMAL.replace("{id: wood, synthetic: wood, seed: 1}", f"{{id: wood, file: {name}}}")
+        )
+        _, problems = check_protocol(path)
+        assert len(problems) == 1 and said in problems[0].message, problems

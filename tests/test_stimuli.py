@@ -218,3 +218,24 @@ def test_prepare_cli_size_table(tmp_path, capsys):
     second = capsys.readouterr().out
     n = int(re.search(r"(\d+) stimuli \((\d+) encoded now", first).group(2))
     assert n > 0 and f"(0 encoded now, {n} from the cache)" in second
+
+
+def test_an_entry_of_older_statistics_is_built_again(demo, tmp_path):
+    """The id covers the bytes, not the figures: an entry whose stats were computed by an
+    older definition (the paper accounting of a truncation changed in stats version 2) was
+    served from the cache with its old data_size_ratio, and the demo's tables with it."""
+    cache = tmp_path / "cache"
+    first = stimuli.prepare(demo, None, cache)
+    sid = next(s.id for s in first.values() if s.params["method"] == "threshold")
+    path = next(cache.rglob(f"{sid}.stimulus"))
+    data = path.read_bytes()
+    head, rest = data.split(b"\n", 1)
+    line, heights = rest.split(b"\n", 1)
+    entry = json.loads(line)
+    assert entry["stats_version"] == stimuli.STATS_VERSION
+    del entry["stats_version"]  # as version 1 wrote it
+    entry["stats"]["paper_ratio"] = 0.0083
+    path.write_bytes(head + b"\n" + json.dumps(entry).encode() + b"\n" + heights)
+    again = stimuli.prepare(demo, None, cache)
+    assert again[sid].computed and again[sid].data_size_ratio == first[sid].data_size_ratio
+    assert not any(s.computed for k, s in again.items() if k != sid)

@@ -659,3 +659,17 @@ def test_cli_errors_are_one_line_no_traceback(tmp_path):
     proc = _run("textures", "info", str(tmp_path / "missing.npy"))
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "missing.npy: no such file" in proc.stderr
+
+
+@pytest.mark.parametrize("token", ["1_000", "\u0664", "1.0\x00", "\uff11"])
+def test_numbers_in_other_notations_are_refused_by_line(tmp_path, token):
+    """Python's float() takes 1_000 and other scripts' digits, numpy drops a trailing NUL:
+    the texture loader read them as numbers (the input audit)."""
+    from experiment.codec import textures as tx
+
+    path = tmp_path / "t.csv"
+    path.write_bytes(f"height_um\n0.1\n{token}\n0.3\n0.4\n".encode())
+    with pytest.raises(InputError, match="line 3: .* is not a number"):
+        tx.load(path, dx_um=0.5)
+    path.write_bytes(b"height_um\n0.1\n-2.5E-3\n+3\n.4\n")
+    assert tx.load(path, dx_um=0.5).values.tolist() == [0.1, -0.0025, 3.0, 0.4]

@@ -66,7 +66,7 @@ class Target:
     value: float
 
     def __str__(self) -> str:
-        return f"{self.kind}:{self.value:g}"
+        return f"{self.kind}:{self.value:.15g}"  # as given (:g rounded 0.9999999 to 1)
 
 
 def parse_target(text: str) -> Target:

@@ -328,7 +328,20 @@ def _texture_file_problem(path: Path, dx_um: float | None) -> str | None:
         return getattr(exc, "message", str(exc))
     if tex.kind != "profile":
         return "a time signal; vibrotex protocols need height profiles (x_um,height_um)"
+    import numpy as np
+
+    peak = float(np.max(np.abs(tex.values))) if tex.n else 0.0
+    if peak > MAX_HEIGHT_UM:
+        # no surface profile; its spectra and the simulated participant's energies overflow
+        return (
+            f"heights reach {peak:.3g} um, more than the {MAX_HEIGHT_UM:g} um (a metre) of "
+            "any surface profile: is the column in micrometres?"
+        )
     return None
+
+
+#: The largest height a protocol's texture file may hold (um).
+MAX_HEIGHT_UM = 1e6
 
 
 def _texture_problems(
@@ -388,7 +401,8 @@ def _texture_file_problems(
         msg = f"textures[{i}].file: {outside_message(t['file'], base)}"
         out.append(_at(doc, (*p, "file"), msg))
     elif not fp.is_file():
-        msg = f"textures[{i}].file: no such file {t['file']!r} (in {fp.parent})"
+        what = "not a regular file" if fp.exists() or fp.is_symlink() else "no such file"
+        msg = f"textures[{i}].file: {what} {t['file']!r} (in {fp.parent})"
         out.append(_at(doc, (*p, "file"), msg))
     else:
         problem = _texture_file_problem(fp, t.get("dx_um"))

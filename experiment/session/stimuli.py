@@ -69,6 +69,10 @@ __all__ = [
 ]
 
 ENTRY_FORMAT = "vibrotex-stimulus/3"  # 3: the entry and its display table in one file
+#: Version of the figures an entry's ``stats`` hold (the stimulus id covers the bytes only):
+#: an entry of another version is built again. 2: the paper accounting counts a
+#: truncation against the in-band components (:func:`experiment.codec.pipeline.paper_ratio`).
+STATS_VERSION = 2
 
 
 def default_cache_dir() -> Path:
@@ -332,6 +336,8 @@ def _read_entry(sid: str, paths: tuple[Path, Path]) -> dict[str, Any] | None:
         return None
     if entry.get("format") != ENTRY_FORMAT or entry.get("id") != sid:
         return None
+    if entry.get("stats_version", 1) != STATS_VERSION:  # figures of an older definition
+        return None
     if hashlib.sha256(body).hexdigest() != entry.get("table_sha256"):
         return None
     n_vtc = entry.get("vtc_bytes")
@@ -450,6 +456,7 @@ def _build_entry(
         "texture_sha256": shared.digest(texture_id),
         "params": params.as_dict(),
         "codec_version": CODEC_VERSION,
+        "stats_version": STATS_VERSION,
         "vibrotex_version": __version__,
         "stats": stats,
         "vtc_bytes": len(enc.data),

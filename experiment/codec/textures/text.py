@@ -277,15 +277,24 @@ def _table_texture(
     return make_texture(p, kind="time", rate_hz=float(rate), unit=the_unit, meta=meta, **common)
 
 
+#: The characters of a number in a texture file: ASCII decimal notation, and the letters of
+#: inf, infinity and nan (refused later, by name). Python's float() also takes ``1_000``, other
+#: scripts' digits (``٤`` is 4) and numpy a trailing NUL: none of them is a measurement's.
+_NUMBER_CHARS = frozenset("0123456789+-.eEiInNfFtTyYaA")
+
+
 def _parse_numbers(p: Path, rows: list[list[str]], linenos: list[int], ncol: int) -> NDArray:
     """Tokens to a float64 array (C-speed via numpy); on failure, name the first bad line."""
     try:
-        return np.array(rows, dtype=np.str_).astype(np.float64).reshape(len(rows), ncol)
+        if set("".join(map("".join, rows))) <= _NUMBER_CHARS:
+            return np.array(rows, dtype=np.str_).astype(np.float64).reshape(len(rows), ncol)
     except ValueError:
         pass
     for tokens, lineno in zip(rows, linenos, strict=True):
         for tok in tokens:
             try:
+                if not set(tok) <= _NUMBER_CHARS:
+                    raise ValueError(tok)
                 float(tok)
             except ValueError:
                 raise InputError(
