@@ -673,3 +673,26 @@ def test_numbers_in_other_notations_are_refused_by_line(tmp_path, token):
         tx.load(path, dx_um=0.5)
     path.write_bytes(b"height_um\n0.1\n-2.5E-3\n+3\n.4\n")
     assert tx.load(path, dx_um=0.5).values.tolist() == [0.1, -0.0025, 3.0, 0.4]
+
+
+def test_roughness_and_centroid_do_not_depend_on_the_scale():
+    """At 1e-300 um Rq read 0 beside Ra 8e-301 (Rq >= Ra always), at 1e300 Rq inf and the
+    centroid nan (the input audit)."""
+    from experiment.codec.textures import Texture, synthetic
+    from experiment.codec.textures.measures import (
+        roughness_ra,
+        roughness_rq,
+        spectral_centroid_per_mm,
+    )
+
+    wood = synthetic("wood")
+    rq, ra, cen = (
+        roughness_rq(wood.values),
+        roughness_ra(wood.values),
+        spectral_centroid_per_mm(wood),
+    )
+    for s in (1e-300, 1e300):
+        scaled = Texture(wood.values * s, dx_um=wood.dx_um)
+        assert roughness_rq(scaled.values) / s == pytest.approx(rq, rel=1e-12)
+        assert roughness_ra(scaled.values) / s == pytest.approx(ra, rel=1e-12)
+        assert spectral_centroid_per_mm(scaled) == pytest.approx(cen, rel=1e-12)

@@ -19,8 +19,11 @@ def roughness_ra(values: NDArray[np.floating]) -> float:
 
 def roughness_rq(values: NDArray[np.floating]) -> float:
     """Root-mean-square roughness Rq = sqrt(mean (z - mean(z))^2) (ISO 4287)."""
+    from experiment.codec.dct import root_sum_squares
+
     v = np.asarray(values, dtype=np.float64)
-    return float(np.sqrt(np.mean((v - v.mean()) ** 2)))
+    # without underflow or overflow: Rq of a profile at 1e-300 um is not 0 (nor inf at 1e300)
+    return root_sum_squares(v - v.mean(), v.size) if v.size else float("nan")
 
 
 def spectral_centroid_per_mm(texture: Texture) -> float:
@@ -34,8 +37,14 @@ def spectral_centroid_per_mm(texture: Texture) -> float:
     if texture.kind != "profile":
         raise InputError(f"texture {texture.name!r}: the spatial centroid needs a profile")
     c = dct(texture.values)[1:]
-    power = c * c
-    total = float(power.sum())
+    with np.errstate(over="ignore", under="ignore"):
+        power = c * c
+        total = float(power.sum())
+    peak = float(np.max(np.abs(c))) if c.size else 0.0
+    if not (np.finfo(np.float64).tiny <= total < np.inf) and 0.0 < peak < np.inf:
+        c = c / peak  # the same ratio, without underflow or overflow (1e-300, 1e300 um)
+        power = c * c
+        total = float(power.sum())
     if total == 0.0:
         raise InputError(f"texture {texture.name!r}: a constant profile has no centroid")
     nu = spatial_frequency_per_mm(np.arange(1, texture.n), texture.n, texture.dx)
