@@ -147,6 +147,7 @@ def test_last_play_number_reads_every_n_of_the_template(tmp_path):
     assert last_play_number(f"{tmp_path}/s{{n}}/p{{n}}.wav") == 7  # s3/p4 is no play of it
     assert last_play_number(f"{tmp_path}/none{{n}}.wav") == 0
     assert last_play_number(f"{tmp_path}/s2/p2.wav") == 0  # no {n}: one file, overwritten
+    assert last_play_number(f"{tmp_path}//s{{n}}/./p{{n}}.wav") == 7  # glob normalises a//b
 
 
 @pytest.mark.parametrize(

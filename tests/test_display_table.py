@@ -77,6 +77,20 @@ def test_the_device_plays_every_in_band_component_at_its_amplitude(f_hz):
     assert gain - 0.02 <= amp <= 1.0 + 1e-3
 
 
+def test_a_coarse_source_is_interpolated_for_the_device_too():
+    """A profile sampled at 5 um (a profilometer's spacing) under a 10-200 mm/s scene: the
+    table is four times finer than its Nyquist grid although the source is not (the review:
+    the table stayed at the source's 2,000 samples, and 900 Hz came out at half amplitude)."""
+    from experiment.display.table import interpolation_gain
+
+    tex = cosine_texture(90.0, n=2000, dx=5.0)
+    t = make_table(tex, v_min_mm_s=10, v_max_mm_s=200)
+    assert (t.n, t.dx_um, t.meta["band_components"]) == (8000, 1.25, 2000)
+    assert t.meta["interpolation_loss_db"] <= 0.45
+    amp = _device_output(t, 10.0, 900.0, seconds=2.0)
+    assert interpolation_gain(90.0, t.dx_um) - 0.02 <= amp <= 1.0 + 1e-3
+
+
 def test_interpolation_gain_is_the_linear_interpolants_fundamental():
     """sinc^2(u dx) against a second method: the fundamental of a sampled cosine's linear
     interpolant, evaluated on a fine grid over whole periods and projected on the cosine."""

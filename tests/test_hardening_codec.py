@@ -354,3 +354,16 @@ def test_the_metrics_never_resample_to_more_than_their_bound(tmp_path, capsys):
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert q.stsim is None and "needs a filter of more than" in q.reason and peak < 10 * 2**20
+
+
+def test_an_snr_beyond_float64_ratios_is_a_number():
+    """The ratio of the norms overflowed and read as "no signal" (the review)."""
+    from experiment.codec.evaluation import _snr
+
+    e = np.zeros(100)
+    e[3] = 1e-320
+    assert _snr(np.ones(100), e) == pytest.approx(20 * (1 - np.log10(1e-320)), rel=1e-6)
+    big, tiny = np.full(10, 1e200), np.zeros(10)
+    tiny[0] = 1e-200
+    assert _snr(big, tiny) == pytest.approx(20 * (200 + 0.5 + 200), rel=1e-9)
+    assert _snr(np.zeros(5), np.zeros(5)) == math.inf and _snr(np.zeros(5), np.ones(5)) is None

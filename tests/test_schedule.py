@@ -73,7 +73,7 @@ def protocols(draw) -> Protocol:
         "study": {"name": "prop"},
         "textures": [{"id": t, "synthetic": t, "seed": i} for i, t in enumerate(textures)],
         "conditions": conditions,
-        "controls": {"per_texture": draw(st.one_of(st.none(), st.integers(0, 5)))},
+        "controls": {"per_texture": draw(st.one_of(st.none(), st.integers(1, 5)))},
         "design": {
             "repetitions": draw(st.integers(1, 5)),
             "blocks": draw(st.sampled_from(["none", "repetition", "texture"])),

@@ -194,6 +194,11 @@ def test_curve_coverage_note_names_the_band_above_the_curve(tmp_path) -> None:
     assert note(method="threshold", shift_db=0, skin_limit_hz=450.0) is None
     assert note(method="linear", levels=8) is None  # no curve in use
     assert note(method="threshold", shift_db=0, curve="fingertip-default") is None  # to 5 kHz
+    # every component kept (the paper's comparison): the display renders up to refresh / 2
+    assert "band reaches 1500 Hz" in note(method="threshold", shift_db=0, skin_limit_hz=None)
+    assert (
+        note(method="threshold", shift_db=0, skin_limit_hz=None, curve="fingertip-default") is None
+    )
     # with a velocity range the band's top is felt at the fastest velocity
     ranged = note(method="threshold", shift_db=0, skin_limit_hz=450.0, velocity_range_mm_s=(40, 60))
     assert ranged is not None and "band reaches 675 Hz" in ranged

@@ -125,7 +125,7 @@ def _snr(x: NDArray[np.float64], e: NDArray[np.float64]) -> float | None:
             return None if n > 0 else math.inf
         if n == 0.0:
             return math.inf
-        return 20.0 * math.log10(s / n) if math.isfinite(s / n) else None
+        return 20.0 * (math.log10(s) - math.log10(n))  # finite for finite, non-zero norms
     return 10.0 * math.log10(signal / noise)
 
 

@@ -74,6 +74,7 @@ def curve_coverage_note(texture: Texture, params: CodecParams) -> str | None:
         return None
     curve = load_curve(params.curve)
     top = float(_frequencies(texture, np.array([k - 1]), params.velocities[1])[0])
+    top = min(top, params.refresh_hz / 2.0)  # no display renders above its Nyquist limit
     last = float(curve.frequency_hz[-1])
     if top <= last * (1 + 1e-9):
         return None

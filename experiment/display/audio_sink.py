@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import glob
 import math
+import os
 import re
 import time
 import urllib.parse
@@ -105,10 +106,11 @@ def last_play_number(template: str) -> int:
     ``{n}`` of it the same number), 0 if there are none or the template has no ``{n}``."""
     if "{n}" not in template:
         return 0
+    template = os.path.normpath(template)  # glob returns a//b as a/b
     pattern = re.compile(re.escape(template).replace(re.escape("{n}"), r"([0-9]+)") + r"\Z")
     best = 0
     for name in glob.iglob(glob.escape(template).replace("{n}", "*")):
-        m = pattern.match(name)
+        m = pattern.match(os.path.normpath(name))
         if m and len(set(m.groups())) == 1:
             best = max(best, int(m.group(1)))
     return best

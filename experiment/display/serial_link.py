@@ -295,7 +295,9 @@ class SerialDisplay:
             raise InputError(f"display: slot {slot} out of range 0..{c.slots - 1}")
         if table.n > c.max_table:
             raise InputError(
-                f"table {table.name!r} has {table.n} samples; the display holds {c.max_table}"
+                f"table {table.name!r} has {table.n} samples; the display holds {c.max_table}: "
+                "raise the slowest hand velocity or lower the band (the table spacing is "
+                "v_min / (8 band))"
             )
         link = self._need_link()
         t0 = time.perf_counter()

@@ -36,7 +36,8 @@ A spatial component of u cycles/mm is felt at f = v u Hz when the hand moves at 
   here too (then ``u_max = min(f_b / v_min, refresh / (2 v_max))``). The table records
   ``alias_free_up_to_mm_s = refresh / (2 u_max)``: the speed up to which every kept component
   is rendered without temporal aliasing.
-* The table never gets finer than the texture itself (``dx >= texture.dx_um``).
+* A source coarser than the table is interpolated band-limited (its DCT zero-padded): the
+  table then holds no more than the source, but the device's interpolation keeps it.
 
 The resampling is band-limited DCT resampling (:func:`experiment.codec.dct.resample`): components
 above the new grid's Nyquist limit are dropped before the grid changes, which is exact
@@ -259,11 +260,12 @@ def make_table(
 
     Notes
     -----
-    The table has N_out = min(4 round(L / max(texture.dx, dx_N)), N) samples
-    (:data:`OVERSAMPLING`), with dx_N = 1000 / (2 u_max) from :func:`table_resolution_um`,
+    The table has N_out = 4 round(L / max(texture.dx, dx_N)) samples (:data:`OVERSAMPLING`;
+    at most ``max_samples``), with dx_N = 1000 / (2 u_max) from :func:`table_resolution_um`,
     its grid stretched slightly so that N_out dx = L exactly. It keeps the K components up to
-    u_max, k <= 2 L u_max. Heights are ``resample(dct(h), N, N_out, keep=K)``
-    (band-limited), mean removed, scaled and rounded to int16.
+    u_max, k <= 2 L u_max, that the source has. Heights are
+    ``resample(dct(h), N, N_out, keep=K)`` (band-limited; a coarse source's DCT zero-padded),
+    mean removed, scaled and rounded to int16.
 
     Examples
     --------
@@ -410,7 +412,8 @@ def _finish(
     """Scale to int16 and record how the table was derived."""
     counts, scale, offset = _to_counts(values, um_per_count, name)
     n_out, dx, u_max = values.size, grid.dx, grid.u_max
-    u_top = min(u_max, 500.0 / dx)  # the highest component the table holds
+    length_mm = n_src * dx_src / 1000.0
+    u_top = min(u_max, (grid.keep - 1) / (2.0 * length_mm))  # the highest component it holds
     raw_bytes = 2 * n_src
     meta = {
         "source": source,
@@ -438,14 +441,17 @@ def _finish(
 def _grid(
     n_src: int, dx_src: float, dx_nyquist: float, u_max: float, name: str, max_samples: int
 ) -> _Grid:
-    """The table: N_out = :data:`OVERSAMPLING` round(L / dx_N) samples (no finer than the
-    source) of spacing L / N_out, holding the components k = 0 .. floor(2 L u_max) (those up to
-    u_max inclusive, as the codec's band limit counts them), at most N_out."""
+    """The table: N_out = :data:`OVERSAMPLING` round(L / dx_N) samples (a coarse source is
+    interpolated band-limited; at most ``max_samples``) of spacing L / N_out, holding the
+    components k = 0 .. floor(2 L u_max) (those up to u_max inclusive, as the codec's band
+    limit counts them) that the source has."""
     length = n_src * dx_src
     n_nyquist = max(2, int(round(length / max(dx_nyquist, dx_src))))
-    n_out = min(OVERSAMPLING * n_nyquist, n_src) if n_src >= 2 else n_nyquist
+    # finer than a coarse source too (band-limited: the DCT zero-padded), so that the
+    # device's interpolation keeps the band; within the largest table allowed
+    n_out = max(n_nyquist, min(OVERSAMPLING * n_nyquist, max_samples))
     top = 2.0 * u_max * length / 1000.0  # the index of the component at u_max
-    keep = min(n_out, math.floor(top * (1 + 1e-12)) + 1) if math.isfinite(top) else n_out
+    keep = min(n_out, n_src, math.floor(top * (1 + 1e-12)) + 1) if math.isfinite(top) else n_src
     if n_out > max_samples:
         raise InputError(
             f"texture {name!r}: the table would need {n_out} samples, more than the "
