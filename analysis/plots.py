@@ -2,8 +2,9 @@
 
 A grid of panels, one row per texture and one column per method family (quantization:
 linear and log; threshold truncation; threshold + quantization), each with its own x
-range, because the families live at very different data sizes (wood's linear levels at
-19-29 %, truncation at 0.1-0.8 %). In each panel:
+range, because the families live at very different data sizes (quantization at log2(L)/16,
+12.5-25 % for L = 4-16; truncation at the share of the in-band components it keeps, a few %
+to tens of %). In each panel:
 
 - x is the data size in % of the original (logarithmic only when the panel's sizes span
   more than a factor of 20), y the mean over participants of their mean rating

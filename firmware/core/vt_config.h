@@ -8,8 +8,8 @@
  *
  * RAM of the tables: (VT_SLOTS + 1) * VT_MAX_TABLE * 2 bytes: one buffer per slot plus
  * one for the upload in progress, so that Commit swaps a finished table in at once,
- * also while it plays. The defaults (8 slots of 8192 samples: 41 mm of texture at the
- * 5 um that vibrotex chooses for 10-200 mm/s and a 1 kHz band) take 144 KiB and fit
+ * also while it plays. The defaults (8 slots of 8192 samples: 10.24 mm of texture at the
+ * 1.25 um that vibrotex chooses for 10-200 mm/s and a 1 kHz band) take 144 KiB and fit
  * an RP2040 (264 KiB SRAM) with room for the USB stack.
  */
 #ifndef VT_CONFIG_H
