@@ -1,5 +1,5 @@
 # Detection thresholds of the seed paper's display (Okamoto & Yamada, IEEE ToH 6(1), 2013):
-# a voice-coil vibrator with a round 11.6 mm contactor. Sinusoid bursts at seven frequencies,
+# a voice-coil vibrator with a round 11.6 mm contactor. Sinusoid bursts at eight frequencies,
 # two-interval forced choice, QUEST+ (Watson 2017). The fitted curve replaces the codec's
 # assumed one:
 #   vibrotex run protocols/thresholds.yaml --participant P01
@@ -27,7 +27,7 @@ display:
     gain_db: []                  # e.g. [{frequency_hz: 20, gain_db: -1.5}, ...]
 
 stimulus:
-  frequencies_hz: [20, 40, 80, 160, 250, 320, 500]   # our choice: 20-500 Hz, both channels
+  frequencies_hz: [20, 40, 80, 160, 250, 320, 500, 1000]   # our choice: 20 Hz to the codec's 1 kHz band edge
   duration_s: 0.5                # our choice
   ramp_s: 0.05                   # our choice: raised-cosine on and off
 

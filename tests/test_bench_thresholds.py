@@ -55,7 +55,7 @@ def test_a_small_run_has_its_shape_and_converges(monkeypatch) -> None:
     r = bench.run(True, progress=False)
     rows = {(x["method"], x["trials"]): x for x in r["results"]}
     assert set(rows) == {(m, n) for m in ("questplus", "staircase") for n in (10, 40)}
-    assert all(x["tracks"] == 4 * 7 for x in rows.values())
+    assert all(x["tracks"] == 4 * 8 for x in rows.values())  # 8 frequencies, 20 Hz to 1 kHz
     q10, q40 = rows["questplus", 10], rows["questplus", 40]
     assert q40["rms_db"] < q10["rms_db"] and abs(q40["bias_db"]) < 1.5
     assert rows["staircase", 40]["rms_db"] < rows["staircase", 10]["rms_db"]

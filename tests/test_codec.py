@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from experiment.codec import bitstream
@@ -238,6 +238,7 @@ finite_signals = st.integers(1, 400).flatmap(
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(finite_signals, st.integers(2, 64), st.sampled_from(["paper", "midtread", "log"]))
+@example([2.0188339726383824e-286, 2.316007289110099e-279], 2, "log")  # found by CI's draw
 def test_round_trip_error_within_the_quantizer_bound(values, levels, kind):
     if kind == "midtread":
         levels = max(levels, 3)
@@ -250,7 +251,11 @@ def test_round_trip_error_within_the_quantizer_bound(values, levels, kind):
     c = dct(tex.values - enc.header.offset)  # the AC part the codec transforms
     h = enc.header
     if kind == "log":
-        nz = np.abs(c) > 16 * np.finfo(float).eps * np.linalg.norm(c)  # round-off floor
+        # the round-off floor, 16 eps ||c||, with a norm that does not underflow (numpy's
+        # sqrt(c . c) is 0 for values near 1e-280, where the codec's floor is not)
+        peak = np.abs(c).max()
+        norm = peak * np.linalg.norm(c / peak) if peak > 0 else 0.0
+        nz = np.abs(c) > 16 * np.finfo(float).eps * norm
         for side in (c > 0, c < 0):  # and the 60 dB floor below each sign's maximum
             if side.any():
                 nz[side] &= np.abs(c[side]) >= np.abs(c[side]).max() * 1e-3

@@ -93,9 +93,9 @@ def _rows(data: Path, proto: ThresholdProtocol, pid: str = "S01") -> list[dict]:
 def test_shipped_threshold_protocol() -> None:
     proto, problems = check_protocol(SHIPPED)
     assert problems == [] and isinstance(proto, ThresholdProtocol)
-    assert proto.frequencies == (20.0, 40.0, 80.0, 160.0, 250.0, 320.0, 500.0)
+    assert proto.frequencies == (20.0, 40.0, 80.0, 160.0, 250.0, 320.0, 500.0, 1000.0)
     assert (proto.paradigm, proto.method) == ("2ifc", "questplus")
-    assert proto.n_trials() == 2 + 7 * 40
+    assert proto.n_trials() == 2 + 8 * 40
     assert proto.gain_db(250.0) == 0.0  # no calibration: flat
     assert contactor_area_cm2(11.6) == pytest.approx(1.0568, abs=1e-4)
 
@@ -395,10 +395,10 @@ def test_wav_sink_writes_the_calibrated_bursts(tmp_path) -> None:
 
 def test_protocol_commands_on_a_threshold_protocol(tmp_path, capsys) -> None:
     assert main(["protocol", "validate", "thresholds"]) == 0
-    assert "threshold task: 7 frequencies" in capsys.readouterr().out
+    assert "threshold task: 8 frequencies" in capsys.readouterr().out
     assert main(["protocol", "preview", "thresholds", "--participant", "P01", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["task"] == "threshold" and doc["n_trials"] == 282 and len(doc["tracks"]) == 7
+    assert doc["task"] == "threshold" and doc["n_trials"] == 322 and len(doc["tracks"]) == 8
     t250 = next(t for t in doc["tracks"] if t["frequency_hz"] == 250.0)
     assert t250["prior_db"] == pytest.approx(-20.0 + 4.0)  # fingertip-default + 4 dB
     assert main(["protocol", "prepare", "thresholds"]) == 2
