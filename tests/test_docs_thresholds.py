@@ -67,7 +67,7 @@ def test_the_how_to_runs_and_recovers_the_known_curve(tmp_path) -> None:
     assert rms <= 3.0, (rms, list(diff))
     text = (tmp_path / "lab-curve.csv").read_text()
     doc_points = parse_curve(text)  # schema-valid, provenance included
-    assert len(doc_points.frequency_hz) == 7
+    assert len(doc_points.frequency_hz) == 8  # 20 Hz to the 1 kHz band edge
     for key in ("dataset", "participants", "procedure", "date", "contactor"):
         assert f"\n# {key}: " in text
     assert "S01, S02, S03, S04, S05, S06" in text and "SIMULATED" in text
