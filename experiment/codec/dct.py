@@ -58,7 +58,7 @@ def time_signal_frequency_hz(k: NDArray[np.integer] | int, n: int, rate_hz: floa
 
 
 #: The smallest normal float64: a sum of squares below it has lost its precision.
-_TINY = float(np.finfo(np.float64).tiny)
+TINY = float(np.finfo(np.float64).tiny)
 
 
 def root_sum_squares(c: NDArray[np.floating], divisor: float = 1.0) -> float:
@@ -72,7 +72,7 @@ def root_sum_squares(c: NDArray[np.floating], divisor: float = 1.0) -> float:
     a = np.asarray(c, dtype=np.float64)
     with np.errstate(over="ignore", under="ignore"):
         s = float(np.sum(a * a))
-    if _TINY <= s < math.inf:
+    if TINY <= s < math.inf:
         return math.sqrt(s / divisor)
     peak = float(np.max(np.abs(a))) if a.size else 0.0
     if peak == 0.0 or not math.isfinite(peak):

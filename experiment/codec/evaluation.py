@@ -119,7 +119,7 @@ def _snr(x: NDArray[np.float64], e: NDArray[np.float64]) -> float | None:
     error of 1e-300 was taken for none: "SNR exact") nor overflows."""
     with np.errstate(over="ignore", under="ignore"):  # out of range: the scaled norms
         signal, noise = float(np.sum(x * x)), float(np.sum(e * e))
-    if not (_NORMAL <= signal < math.inf and _NORMAL <= noise < math.inf):
+    if not (dctmod.TINY <= signal < math.inf and dctmod.TINY <= noise < math.inf):
         s, n = dctmod.root_sum_squares(x), dctmod.root_sum_squares(e)
         if s == 0.0:
             return None if n > 0 else math.inf
@@ -127,6 +127,3 @@ def _snr(x: NDArray[np.float64], e: NDArray[np.float64]) -> float | None:
             return math.inf
         return 20.0 * (math.log10(s) - math.log10(n))  # finite for finite, non-zero norms
     return 10.0 * math.log10(signal / noise)
-
-
-_NORMAL = float(np.finfo(np.float64).tiny)

@@ -293,6 +293,7 @@ _SEARCH_START = {"levels": 2, "shift_db": 0.0, "step": 1.0}
 
 def _compress(args: argparse.Namespace) -> int:
     from experiment.codec.pipeline import CodecParams, compress
+    from experiment.codec.scene import curve_coverage_note
     from experiment.errors import CodecError
     from experiment.fileio import atomic_write
     from experiment.outputs import check_outputs
@@ -335,8 +336,6 @@ def _compress(args: argparse.Namespace) -> int:
     # notes after the file is written: a failed write is the one line a failure prints
     if quality.stsim is None:
         print(f"vibrotex compress: no ST-SIM/SPQI: {quality.reason}", file=sys.stderr)
-    from experiment.codec.scene import curve_coverage_note
-
     note = curve_coverage_note(texture, params)
     if note is not None:
         print(f"vibrotex compress: note: {note}", file=sys.stderr)

@@ -114,7 +114,7 @@ def _band_note(result) -> str | None:  # noqa: ANN001 - analysis.thresholds.Curv
     (:func:`experiment.codec.scene.curve_coverage_note` says so again where it is used)."""
     from experiment.codec.pipeline import CodecParams
 
-    edge = CodecParams("linear", 4).skin_limit_hz
+    edge = CodecParams.__dataclass_fields__["skin_limit_hz"].default
     if not result.points or edge is None or result.points[-1].frequency_hz >= edge:
         return None
     last = result.points[-1].frequency_hz

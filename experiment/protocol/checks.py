@@ -189,9 +189,7 @@ def number_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
             if not math.isfinite(value):
                 out.append(_at(doc, path, f"{_dotted(path)}: {FINITE} {value}"))
             elif _integer_only(node) and value.is_integer():
-                out.append(
-                    _at(doc, path, f"{_dotted(path)}: must be an integer: write {int(value)}")
-                )
+                out.append(_at(doc, path, f"{_dotted(path)}: {INTEGER} {int(value)}"))
         elif isinstance(value, dict):
             props = node.get("properties", {}) if isinstance(node, dict) else {}
             for key, sub in value.items():
@@ -205,8 +203,14 @@ def number_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:
     return out
 
 
-#: The words of a non-finite number's problem (the other problems at its place are dropped).
+#: The words of a non-finite or non-integer number's problem (:func:`without_repeats` drops
+#: the other problems at its place).
 FINITE = "must be a finite number, got"
+INTEGER = "must be an integer: write"
+
+
+def _number_problem(p: Problem) -> bool:
+    return FINITE in p.message or INTEGER in p.message
 
 
 def _integer_only(node: dict[str, Any]) -> bool:
@@ -218,13 +222,8 @@ def _integer_only(node: dict[str, Any]) -> bool:
 def without_repeats(problems: list[Problem]) -> list[Problem]:
     """Sorted, and where a number is not finite or not an integer, that problem alone at its
     place (a schema's range check and a semantic check of the same NaN said it again)."""
-    first = {p.mark for p in problems if FINITE in p.message or "must be an integer:" in p.message}
-    kept = [
-        p
-        for p in problems
-        if p.mark not in first or FINITE in p.message or "must be an integer:" in p.message
-    ]
-    return sorted(set(kept))
+    marks = {p.mark for p in problems if _number_problem(p)}
+    return sorted({p for p in problems if p.mark not in marks or _number_problem(p)})
 
 
 def schema_problems(doc: Loaded, schema: str = "protocol") -> list[Problem]:

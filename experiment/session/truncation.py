@@ -35,6 +35,7 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
     from experiment.codec.threshold import load_curve
 
     rows: dict[tuple[str, str, float], dict[str, Any]] = {}
+    notes: dict[tuple[str, str], str | None] = {}  # per texture and curve: the band is theirs
     spectra: dict[tuple[str, int], Any] = {}
     for c in proto.conditions:
         if not c.method.startswith("threshold"):
@@ -47,6 +48,8 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
             rows[key]["methods"].append(c.method)
             continue
         tex = proto.load_texture(c.texture)
+        if (c.texture, params.curve) not in notes:
+            notes[(c.texture, params.curve)] = curve_coverage_note(tex, params)
         k = band_limit(tex, params)
         if (c.texture, k) not in spectra:
             spectra[(c.texture, k)] = dct.dct(tex.values)[:k]
@@ -60,6 +63,6 @@ def truncation_table(proto: Any) -> list[dict[str, Any]]:
             "in_band": int(k - 1),
             "kept": int(np.count_nonzero(mask[1:])),
             "methods": [c.method],
-            "note": curve_coverage_note(tex, params),
+            "note": notes[(c.texture, params.curve)],
         }
     return list(rows.values())

@@ -32,7 +32,7 @@ def spectral_centroid_per_mm(texture: Texture) -> float:
     Uses the orthonormal DCT-II of :mod:`experiment.codec.dct`, where component k has spatial
     frequency k / (2 N dx). Multiply by the hand velocity (mm/s) for Hz.
     """
-    from experiment.codec.dct import dct, spatial_frequency_per_mm
+    from experiment.codec.dct import TINY, dct, spatial_frequency_per_mm
 
     if texture.kind != "profile":
         raise InputError(f"texture {texture.name!r}: the spatial centroid needs a profile")
@@ -41,7 +41,7 @@ def spectral_centroid_per_mm(texture: Texture) -> float:
         power = c * c
         total = float(power.sum())
     peak = float(np.max(np.abs(c))) if c.size else 0.0
-    if not (np.finfo(np.float64).tiny <= total < np.inf) and 0.0 < peak < np.inf:
+    if not (TINY <= total < np.inf) and 0.0 < peak < np.inf:
         c = c / peak  # the same ratio, without underflow or overflow (1e-300, 1e300 um)
         power = c * c
         total = float(power.sum())
