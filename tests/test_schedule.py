@@ -114,9 +114,11 @@ def test_counts_numbering_and_records(proto, pid):
     main = [t for t in trials if not t.is_practice]
     counts = Counter(t.condition for t in main)
     assert counts == {c.id: c.count for c in proto.conditions if c.count > 0}
-    for c in proto.conditions:  # repetitions 1..count, each once
-        reps = sorted(t.repetition for t in main if t.condition == c.id)
+    for c in proto.conditions:  # repetitions 1..count, each once, in the order presented
+        reps = [t.repetition for t in main if t.condition == c.id]
         assert reps == list(range(1, c.count + 1))
+        practice = [t.repetition for t in trials if t.is_practice and t.condition == c.id]
+        assert practice == list(range(1, len(practice) + 1))
     assert [t.trial for t in trials] == list(range(1, len(trials) + 1))
     assert len(trials) == proto.n_trials()
     n_p = int(proto.design["practice_trials"])
@@ -132,9 +134,9 @@ def test_counts_numbering_and_records(proto, pid):
 
 
 @SETTINGS
-@given(protocols(), pids)
-def test_pair_orders_balanced_exactly_per_condition(proto, pid):
-    main = [t for t in schedule(proto, pid) if not t.is_practice]
+@given(protocols(), pids, st.integers(1, 4))
+def test_pair_orders_balanced_exactly_per_condition(proto, pid, session):
+    main = [t for t in schedule(proto, pid, session) if not t.is_practice]
     for idx, c in enumerate(proto.conditions):
         orders = Counter(t.pair_order for t in main if t.condition == c.id)
         ref, comp = orders["reference_first"], orders["compressed_first"]
@@ -143,7 +145,19 @@ def test_pair_orders_balanced_exactly_per_condition(proto, pid):
         else:
             extra = "reference_first" if ref > comp else "compressed_first"
             assert abs(ref - comp) == 1
-            assert extra == surplus_order(proto, pid, idx)
+            assert extra == surplus_order(proto, pid, idx, session)
+
+
+@SETTINGS
+@given(protocols(), pids, st.integers(1, 5))
+def test_odd_counts_balance_across_consecutive_sessions(proto, pid, session):
+    # the analysis pools a participant's sessions: two consecutive ones balance exactly
+    pooled = [
+        t for k in (session, session + 1) for t in schedule(proto, pid, k) if not t.is_practice
+    ]
+    for c in proto.conditions:
+        orders = Counter(t.pair_order for t in pooled if t.condition == c.id)
+        assert orders["reference_first"] == orders["compressed_first"]
 
 
 @SETTINGS

@@ -14,14 +14,17 @@ controls pair the uncompressed texture with itself):
   ``controls.per_texture`` times;
 * the two pair orders (``reference_first``, ``compressed_first``) are balanced exactly per
   condition. With an odd count the one extra presentation goes to the order given by
-  :func:`surplus_order`: it alternates between consecutive conditions, and between
-  participants whose ids end in consecutive numbers (P01, P02 ...), so it is balanced across
-  both;
+  :func:`surplus_order`: it alternates between consecutive conditions, between
+  participants whose ids end in consecutive numbers (P01, P02 ...) and between a
+  participant's consecutive sessions, so it is balanced across all three;
+* ``repetition`` counts a condition's presentations in the order they are given (1 is the
+  first presented), separately for the practice and the main trials;
 * blocks: ``none`` (one shuffled block), ``repetition`` (repetition r of every condition in
   block r) or ``texture`` (one block per texture, in a random order); a break of
   ``design.break_s`` precedes every block but the first;
 * ``design.no_repeat``: within a block the same condition never comes twice in a row; the
-  order is drawn uniformly step by step among the choices that keep the rest feasible;
+  order is drawn step by step among the choices that keep the rest feasible, each with a
+  probability proportional to its remaining count;
 * ``design.practice_trials`` practice trials (block 0) come first, drawn from the conditions
   without replacement while possible.
 """
@@ -152,18 +155,23 @@ def participant_number(participant_id: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def surplus_order(protocol: Protocol, participant_id: str, condition_index: int) -> str:
+def surplus_order(
+    protocol: Protocol, participant_id: str, condition_index: int, session: int = 1
+) -> str:
     """Pair order that gets the extra presentation when a condition's count is odd.
 
-    ``reference_first`` when (participant number + condition index) is even, else
-    ``compressed_first``. Ids without a trailing number use one stable hash bit instead of
-    the participant number. Consecutive conditions alternate, and so do consecutively
-    numbered participants: the tie is broken evenly across conditions and participants.
+    ``reference_first`` when (participant number + condition index + session - 1) is even,
+    else ``compressed_first``. Ids without a trailing number use one stable hash bit instead
+    of the participant number. Consecutive conditions alternate, and so do consecutively
+    numbered participants and a participant's consecutive sessions: the tie is broken
+    evenly across conditions, participants and the sessions the analysis pools (session 1
+    as before sessions were part of the rule).
     """
     num = participant_number(participant_id)
     if num is None:
         num = StableRandom(protocol.seed, participant_id, "surplus").below(2)
-    return REFERENCE_FIRST if (num + condition_index) % 2 == 0 else COMPRESSED_FIRST
+    parity = (num + condition_index + session - 1) % 2
+    return REFERENCE_FIRST if parity == 0 else COMPRESSED_FIRST
 
 
 def _feasible(counts: Mapping[str, int], last: str | None) -> bool:
@@ -303,7 +311,7 @@ def build_schedule(
 
         stimulus_ids = _ids(protocol)
     rng = StableRandom(protocol.seed, participant_id, session)
-    instances = _instances(protocol, participant_id, rng)
+    instances = _instances(protocol, participant_id, rng, session)
     blocks = _blocks(protocol, instances, rng)
     practice = _practice([c.id for c in protocol.conditions], protocol.design, rng)
     sequence = _sequence(practice, blocks, protocol, rng)
@@ -322,15 +330,19 @@ def _check_session_ids(participant_id: str, session: int) -> None:
         raise ProtocolError(f"session must be a positive integer, got {session!r}")
 
 
-def _instances(protocol: Protocol, participant_id: str, rng: StableRandom) -> list[_Item]:
+def _instances(
+    protocol: Protocol, participant_id: str, rng: StableRandom, session: int = 1
+) -> list[_Item]:
     """Every presentation of every condition, its pair orders balanced exactly (the odd one
-    out by :func:`surplus_order`) and shuffled; repetitions numbered 1..count."""
+    out by :func:`surplus_order`) and shuffled; numbered 1..count (the blocks of
+    ``blocks: repetition`` follow these numbers; the records number the presentations again
+    in the order they are given, :func:`_trials`)."""
     instances: list[_Item] = []
     for idx, c in enumerate(protocol.conditions):
         half = c.count // 2
         orders = [REFERENCE_FIRST] * half + [COMPRESSED_FIRST] * half
         if c.count % 2:
-            orders.append(surplus_order(protocol, participant_id, idx))
+            orders.append(surplus_order(protocol, participant_id, idx, session))
         rng.shuffle(orders)
         instances += [(c.id, (r + 1, o)) for r, o in enumerate(orders)]
     return instances
@@ -400,12 +412,16 @@ def _trials(
     sizes: Mapping[str, float] | None,
 ) -> list[Trial]:
     """The trial records, numbered 1..n: each pair in its order (A, B), the data-size ratio
-    where known, and ``design.break_s`` before every block but the first."""
+    where known, ``design.break_s`` before every block but the first, and ``repetition``
+    counting each condition's presentations in the order they are given (the practice and
+    the main trials each from 1)."""
     by_id = {c.id: c for c in protocol.conditions}
     trials: list[Trial] = []
     prev_block = 0
-    for n, (b, (cid, (rep, pair_order))) in enumerate(sequence, start=1):
+    given: dict[tuple[bool, str], int] = {}
+    for n, (b, (cid, (_, pair_order))) in enumerate(sequence, start=1):
         c = by_id[cid]
+        rep = given[b == 0, cid] = given.get((b == 0, cid), 0) + 1
         ref, comp = stimulus_ids[cid]
         a, bb = (ref, comp) if pair_order == REFERENCE_FIRST else (comp, ref)
         ratio = sizes.get(comp) if sizes is not None else None
