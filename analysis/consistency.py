@@ -10,7 +10,10 @@ it out):
 * :func:`check_against_metadata`: the rows agree with the session metadata (study,
   participant, number of trials, the protocol's condition catalogue);
 * :func:`check_one_study`: a dataset holds one study (participant P01 of two studies is two
-  people).
+  people);
+* :func:`stimulus_clashes`: each condition was presented as one pair of stimuli in every
+  session (a changed protocol, texture or codec gives the same condition id other stimuli);
+* :func:`protocol_versions`: the versions of the protocol the sessions ran.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ __all__ = [
     "check_against_metadata",
     "check_one_study",
     "check_rows",
+    "protocol_versions",
+    "stimulus_clashes",
     "expected_condition",
     "flagged_sessions",
 ]
@@ -243,3 +248,74 @@ def check_one_study(sessions: Sequence[SessionFile]) -> None:
             f"the dataset mixes studies {shown}; analyse one with --study NAME "
             "(participant ids of different studies are different people)"
         )
+
+
+def stimulus_clashes(rows: pd.DataFrame) -> list[str]:
+    """One line for each condition whose trials presented more than one pair of stimuli.
+
+    ``rows`` holds ``condition``, ``stimulus_a``, ``stimulus_b``, ``data_size_ratio`` and
+    ``file`` (a session's file name) of the analysed trials. A pair is the unordered
+    (``stimulus_a``, ``stimulus_b``): the reference and the compressed stimulus, whichever
+    came first. Stimulus ids are content hashes of the texture, the codec parameters and the
+    codec and display-table versions (:func:`experiment.session.stimuli.stimulus_id`), so
+    two pairs under one condition id are sessions run with a changed protocol, texture or
+    vibrotex: pooling them would average different stimuli into one level.
+    """
+    if rows.empty:
+        return []
+    a = rows["stimulus_a"].astype(str)
+    b = rows["stimulus_b"].astype(str)
+    pair = a.where(a <= b, b) + "+" + b.where(a <= b, a)
+    frame = pd.DataFrame(
+        {
+            "condition": rows["condition"].to_numpy(),
+            "pair": pair.to_numpy(),
+            "file": rows["file"].to_numpy(),
+            "ratio": pd.to_numeric(rows["data_size_ratio"], errors="coerce").to_numpy(),
+        }
+    )
+    n_pairs = frame.groupby("condition", sort=True)["pair"].nunique()
+    out = []
+    for cond in n_pairs.index[n_pairs.to_numpy() > 1]:
+        sub = frame.loc[frame["condition"].to_numpy() == cond]
+        per = sub.groupby("pair", sort=False).agg(
+            sessions=("file", "nunique"), ratio=("ratio", "mean")
+        )
+        per = per.sort_values("sessions", ascending=False, kind="stable")
+        shown = "; ".join(
+            f"{_short_pair(str(k))} in {int(r.sessions)} session(s), {_pct(r.ratio)}"
+            for k, r in per.iterrows()
+        )
+        out.append(f"condition {cond} was presented as {len(per)} different stimuli ({shown})")
+    return out
+
+
+def _short_pair(pair: str) -> str:
+    """``"29844183...+e154626e..."`` of a pair key: each id's first 8 hex digits."""
+    return "+".join(f"{p[:8]}..." for p in pair.split("+"))
+
+
+def _pct(ratio: float) -> str:
+    """A data-size ratio as a percentage, or "size unknown"."""
+    return f"{100.0 * ratio:.1f} %" if math.isfinite(ratio) else "size unknown"
+
+
+def protocol_versions(labelled: Sequence[tuple[str, str | None]]) -> str | None:
+    """A warning naming the versions of the protocol that the sessions ran, if more than one.
+
+    ``labelled``: (session label, the SHA-256 of the protocol file its metadata records, or
+    None where the metadata has none). A dataset of one protocol version gives None.
+    """
+    by_sha: dict[str, list[str]] = {}
+    for label, sha in labelled:
+        if sha:
+            by_sha.setdefault(sha, []).append(label)
+    if len(by_sha) < 2:
+        return None
+    ranked = sorted(by_sha.items(), key=lambda kv: -len(kv[1]))
+    shown = "; ".join(
+        f"sha256 {sha[:8]}... in {len(labels)} session(s)"
+        + (f" ({', '.join(labels)})" if len(labels) <= 3 else "")
+        for sha, labels in ranked
+    )
+    return f"the sessions ran {len(by_sha)} versions of the protocol: {shown}"

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import re
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,6 +67,8 @@ from analysis.consistency import (
     check_one_study,
     check_rows,
     flagged_sessions,
+    protocol_versions,
+    stimulus_clashes,
 )
 from analysis.multicomp import CORRECTIONS
 from analysis.trialfiles import Rows, read_rows, typed_frames
@@ -459,6 +461,7 @@ def load_dataset(
     progress: Callable[[int, int, str], None] | None = None,
     include_simulated: bool = False,
     study: str | None = None,
+    pool_stimuli: bool = False,
 ) -> Dataset:
     """Load and validate every session of a Psych-DS dataset directory.
 
@@ -476,13 +479,18 @@ def load_dataset(
         Analyse this study only (files of other studies are left out with a warning).
         Without it, a dataset holding more than one study is refused
         (:func:`analysis.consistency.check_one_study`).
+    pool_stimuli : bool
+        Analyse a condition that sessions presented as different stimuli (a protocol,
+        texture or vibrotex changed between them) as one condition, with a warning; without
+        it such a dataset is refused (:func:`analysis.consistency.stimulus_clashes`).
 
     Raises
     ------
     InputError
         The directory is not a dataset, no file in it could be used, it mixes simulated
-        and people's sessions without ``include_simulated``, or it mixes studies and
-        ``study`` is not given.
+        and people's sessions without ``include_simulated``, it mixes studies and
+        ``study`` is not given, or a condition was presented as different stimuli and
+        ``pool_stimuli`` is not given.
     """
     if parse_row is None:  # pragma: no cover
         raise InputError("experiment.session.records is not available")
@@ -495,6 +503,7 @@ def load_dataset(
     by_key: dict[tuple[str, str, int], str] = {}
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
+    protocol_sha: dict[str, str | None] = {}  # session file -> its protocol's SHA-256
     docs: list[tuple[Path, dict[str, Any], dict[str, Any] | None]] = []
     read: dict[int, Rows] = {}
     unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
@@ -565,6 +574,7 @@ def load_dataset(
             reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
         session_settings, status = _read_metadata(meta_path, problems, meta_doc)
+        protocol_sha[str(path)] = _protocol_sha(doc)
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
         responders = taken[i].responders | metadata_responders(doc)
@@ -615,8 +625,12 @@ def load_dataset(
     every = len(parts) == len(frames) and all(
         p[0] is f for p, f in zip(parts, frames.values(), strict=True)
     )  # every typed frame analysed, in order: `together` is their concatenation
-    kept = _kept_rows(parts, together if every else None)
-    conditions, trials = condition_catalogue([kept], problems)
+    kept = _kept_rows(parts, together if every else None, extra=_STIMULI)
+    _check_stimuli(kept, pool_stimuli, problems)
+    versions = protocol_versions([(s.label(), protocol_sha.get(s.path)) for s in sessions])
+    if versions:
+        problems.append(Problem("(dataset)", versions, "warning"))
+    conditions, trials = condition_catalogue([kept.drop(columns=list(_STIMULI))], problems)
     settings = resolve_settings(per_session_settings, overrides, problems)
     return Dataset(
         str(root),
@@ -633,16 +647,46 @@ def load_dataset(
     )
 
 
+def _protocol_sha(doc: Mapping[str, Any]) -> str | None:
+    """The SHA-256 of the protocol file a session's metadata records, or None."""
+    proto = doc.get("protocol")
+    sha = proto.get("sha256") if isinstance(proto, dict) else None
+    return sha if isinstance(sha, str) and sha else None
+
+
+#: The trial columns of the stimuli presented (checked by :func:`_check_stimuli`).
+_STIMULI = ("stimulus_a", "stimulus_b")
+
+
+def _check_stimuli(kept: pd.DataFrame, pool: bool, problems: list[Problem]) -> None:
+    """Refuse a condition presented as different stimuli in different sessions
+    (:func:`analysis.consistency.stimulus_clashes`), or with ``pool`` warn of each."""
+    clashes = stimulus_clashes(kept)
+    if not clashes:
+        return
+    if not pool:
+        more = f" (and {len(clashes) - 1} more condition(s))" if len(clashes) > 1 else ""
+        raise InputError(
+            f"{clashes[0]}{more}: the protocol, a texture or vibrotex changed between "
+            "sessions; analyse each version as its own dataset, or pass --pool-stimuli "
+            "to pool them as one condition"
+        )
+    problems.extend(
+        Problem("(dataset)", f"{why}; pooled (--pool-stimuli)", "warning") for why in clashes
+    )
+
+
 def _kept_rows(
     parts: Sequence[tuple[pd.DataFrame, np.ndarray, np.ndarray, str]],
     together: pd.DataFrame | None = None,
+    extra: Sequence[str] = (),
 ) -> pd.DataFrame:
-    """The analysed rows of every session in one frame: :data:`_KEEP` and ``status`` of the
-    rows at each session's positions, ``rated`` and ``file``, as the sessions' frames
-    concatenated (one concatenation of the whole frames, then the columns: the same frame as
-    concatenating the columns of each, without a copy per session; and one take).
-    ``together``: that concatenation, if the caller has it."""
-    cols = [*_KEEP, "status"]
+    """The analysed rows of every session in one frame: :data:`_KEEP`, ``extra`` and
+    ``status`` of the rows at each session's positions, ``rated`` and ``file``, as the
+    sessions' frames concatenated (one concatenation of the whole frames, then the columns:
+    the same frame as concatenating the columns of each, without a copy per session; and one
+    take). ``together``: that concatenation, if the caller has it."""
+    cols = [*_KEEP, *extra, "status"]
     if together is None:
         together = pd.concat([df for df, _, _, _ in parts], ignore_index=True)
     allrows = together[cols]

@@ -99,6 +99,44 @@ def test_analyze_takes_study(tmp_path, dataset, capsys):
     assert main(["analyze", str(ds), "-q", "--study", "alpha", "--format", "json"]) == 0
 
 
+def test_a_condition_presented_as_other_stimuli_is_not_pooled(tmp_path, dataset, capsys):
+    # a second version of study alpha (the codec's band changed): the same condition ids
+    # name other stimuli; v1 averaged them into one level with a data size of neither
+    ds = copy_dataset(dataset, tmp_path / "versions")
+    other = tmp_path / "v2"
+    other.mkdir()
+    (other / "alpha.yaml").write_text(
+        PROTO.format(name="alpha") + "codec: {skin_limit_hz: 500.0}\n"
+    )
+    opts = RunOptions(
+        protocol=str(other / "alpha.yaml"),
+        participant="P04",
+        responses="simulated",
+        data_dir=str(other / "data"),
+        time_scale=0.02,
+        cache_dir=str(other / "cache"),
+        device_check=False,
+        verbose=False,
+    )
+    assert run_protocol(opts, out=io.StringIO()).status == "completed"
+    for f in (other / "data" / "data").iterdir():
+        (ds / "data" / f.name).write_bytes(f.read_bytes())
+    with pytest.raises(InputError, match=r"condition wood/\S+ was presented as 2 different "):
+        load_dataset(ds)
+    assert main(["analyze", str(ds), "-q", "--include-simulated"]) == 2
+    err = capsys.readouterr().err
+    assert "--pool-stimuli" in err and err.count("\n") == 1 and "Traceback" not in err
+    pooled = load_dataset(ds, include_simulated=True, pool_stimuli=True)
+    reasons = [p.reason for p in pooled.problems]
+    clashes = [r for r in reasons if "different stimuli" in r]
+    assert len(clashes) == 3  # wood/linear/L4, L8 and the control
+    assert any(r.startswith("the sessions ran 2 versions of the protocol") for r in reasons)
+    assert len(pooled.sessions) == 4
+    # one version alone: no clash, no version warning
+    alone = load_dataset(dataset, include_simulated=True)
+    assert not [p for p in alone.problems if "stimuli" in p.reason or "versions" in p.reason]
+
+
 def _rejected(ds: Path, match: str) -> None:
     loaded = load_dataset(ds)
     bad = [p for p in loaded.problems if p.severity == "error"]

@@ -111,6 +111,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="analyse simulated or mixed sessions together with people's (default: refuse "
         "such a mixture; the outputs then name them)",
     )
+    p.add_argument(
+        "--pool-stimuli",
+        action="store_true",
+        help="analyse a condition that sessions presented as different stimuli (the "
+        "protocol, a texture or vibrotex changed between them) as one condition (default: "
+        "refuse such a dataset)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no warnings or progress on stderr")
     p.set_defaults(func=run_analyze)
 
@@ -229,6 +236,7 @@ def run_analyze(args: argparse.Namespace) -> int:
             progress=progress,
             include_simulated=args.include_simulated,
             study=args.study,
+            pool_stimuli=args.pool_stimuli,
         )
     bad = [p for p in ds.problems if p.severity == "error"]
     if not args.quiet:
