@@ -117,6 +117,8 @@ class ConditionResult:
             "n": t.n,
             "mean": self.mean,
             "sd": self.sd,
+            "paired_mean": t.mean_x,
+            "paired_sd": t.sd_x,
             "ref_mean": t.mean_y,
             "ref_sd": t.sd_y,
             "mean_diff": t.mean_diff,
