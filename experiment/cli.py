@@ -11,10 +11,13 @@ Set ``VIBROTEX_DEBUG=1`` to see full tracebacks.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from experiment.errors import VibrotexError
 
@@ -124,12 +127,65 @@ def _print_help(parser: argparse.ArgumentParser) -> int:
     return 0
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP (the terminal or the ssh connection closed), raised where the
+    program is, as Ctrl-C raises :class:`KeyboardInterrupt`: every command then stops the
+    way it stops on Ctrl-C (a session records its interruption, files are written whole or
+    not at all, temporary files are removed)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise Terminated(signum)
+
+
+def _catch_termination() -> dict[int, Any]:
+    """Turn SIGTERM and SIGHUP into :class:`Terminated` (a signal the process was told to
+    ignore, as by ``nohup``, stays ignored); the previous handlers, to restore."""
+    previous: dict[int, Any] = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is None or signal.getsignal(signum) is signal.SIG_IGN:
+            continue
+        try:
+            previous[signum] = signal.signal(signum, _terminate)
+        except (ValueError, OSError):  # pragma: no cover - not the main thread
+            pass
+    return previous
+
+
+def _restore(previous: dict[int, Any]) -> None:
+    for signum, handler in previous.items():
+        with contextlib.suppress(ValueError, OSError, TypeError):
+            signal.signal(signum, handler)
+
+
+def _tolerant_output() -> None:
+    """Text that the terminal's encoding cannot show is replaced (``?``), not an error: a
+    result table holds "†" and "±", which a Latin-1 or ASCII locale cannot encode, and the
+    analysis was done by then."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
+            with contextlib.suppress(ValueError, OSError):
+                reconfigure(errors="replace")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the process exit code."""
+    _tolerant_output()
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = _catch_termination()
     try:
         rc = args.func(args)
+    except Terminated as exc:
+        name = signal.Signals(exc.signum).name
+        print(f"vibrotex: interrupted ({name})", file=sys.stderr)
+        return 128 + exc.signum
     except VibrotexError as exc:
         if os.environ.get("VIBROTEX_DEBUG"):
             raise
@@ -149,6 +205,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"vibrotex: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        _restore(previous)
     return int(rc or 0)
 
 

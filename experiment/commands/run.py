@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import signal
 from pathlib import Path
-from typing import Any
 
 from experiment.resources import resolve_protocol
 
@@ -179,16 +177,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=run_demo)
 
 
-def _install_sigterm() -> Any:
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # pragma: no cover - not the main thread
-        return None
-
-
 def _observer_curve(args: argparse.Namespace) -> str | None:
     """``--observer-curve``: only with simulated answers; checked before any work."""
     curve = args.observer_curve
@@ -227,12 +215,9 @@ def run_session(args: argparse.Namespace) -> int:
         observer_curve=_observer_curve(args),
         allow_paths=tuple(args.allow_path),
     )
-    previous = _install_sigterm()
-    try:
-        result = run_protocol(opts)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    # SIGTERM and SIGHUP arrive as KeyboardInterrupt (experiment.cli.main): the session
+    # records its interruption as on Ctrl-C
+    result = run_protocol(opts)
     return 0 if result.status == "completed" else 1
 
 
@@ -240,17 +225,12 @@ def run_demo(args: argparse.Namespace) -> int:
     """Handler of ``vibrotex demo``."""
     from experiment.demo import DemoOptions, run
 
-    previous = _install_sigterm()
-    try:
-        return run(
-            DemoOptions(
-                participants=args.participants,
-                protocol=None if args.protocol is None else resolve_protocol(args.protocol),
-                out_dir=args.out,
-                time_scale=args.time_scale,
-                results_json=args.results_json,
-            )
+    return run(
+        DemoOptions(
+            participants=args.participants,
+            protocol=None if args.protocol is None else resolve_protocol(args.protocol),
+            out_dir=args.out,
+            time_scale=args.time_scale,
+            results_json=args.results_json,
         )
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    )

@@ -1,0 +1,138 @@
+"""SIGTERM and SIGHUP stop every command as Ctrl-C does (v1: only ``run`` and ``demo`` caught
+SIGTERM; SIGHUP, a closed terminal or ssh connection, killed a session without recording
+why, its metadata left "running"), and output that the locale cannot encode is replaced
+rather than a traceback after the work is done."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import experiment.cli as cli
+from experiment.session.storage import read_journal
+
+ROOT = Path(__file__).resolve().parent.parent
+DEMO = str(ROOT / "protocols" / "demo.yaml")
+
+
+def _parser_running(func):
+    def build() -> argparse.ArgumentParser:
+        p = argparse.ArgumentParser(prog="vibrotex")
+        p.set_defaults(func=func)
+        return p
+
+    return build
+
+
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+def test_a_termination_signal_stops_a_command_as_ctrl_c(monkeypatch, capsys, tmp_path, name):
+    signum = getattr(signal, name)
+    reached = []
+
+    def command(args):
+        try:
+            os.kill(os.getpid(), signum)
+            time.sleep(2)  # the handler raises before this ends
+            reached.append("after the signal")
+        finally:
+            reached.append("cleanup")
+        return 0
+
+    def fallback(signum, frame):  # where main installs nothing, the test process survives
+        reached.append("fallback")
+
+    monkeypatch.setattr(cli, "build_parser", _parser_running(command))
+    original = signal.signal(signum, fallback)
+    try:
+        rc = cli.main([])
+        assert signal.getsignal(signum) is fallback  # restored after the command
+    finally:
+        signal.signal(signum, original)
+    assert reached == ["cleanup"]  # unwound through the command's own cleanup
+    assert rc == 128 + signum
+    assert capsys.readouterr().err == f"vibrotex: interrupted ({name})\n"
+
+
+def test_an_ignored_hangup_stays_ignored(monkeypatch):
+    seen = []
+    monkeypatch.setattr(
+        cli, "build_parser", _parser_running(lambda a: seen.append(signal.getsignal(signal.SIGHUP)))
+    )
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as under nohup
+    try:
+        assert cli.main([]) == 0
+        assert seen == [signal.SIG_IGN]
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
+def test_unencodable_output_is_replaced_not_a_traceback(tmp_path):
+    env = {**os.environ, "PYTHONIOENCODING": "latin-1"}
+    code = (
+        "import sys\nfrom experiment.cli import main\n"
+        "sys.argv[0] = 'vibrotex'\n"
+        "import experiment.cli as c, argparse\n"
+        "def build():\n"
+        "    p = argparse.ArgumentParser(prog='vibrotex')\n"
+        "    p.set_defaults(func=lambda a: print('p = 0.01 \\u2020, 1.2 \\u00b1 0.3 \\u2264'))\n"
+        "    return p\n"
+        "c.build_parser = build\n"
+        "sys.exit(main([]))\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, env=env, cwd=ROOT, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.decode("latin-1") == "p = 0.01 ?, 1.2 \u00b1 0.3 ?\n"
+
+
+def _rows(path: Path) -> int:
+    try:
+        return max(0, path.read_bytes().count(b"\n") - 1)
+    except FileNotFoundError:
+        return 0
+
+
+@pytest.mark.slow
+def test_a_hangup_during_a_session_records_the_interruption(tmp_path):
+    data = tmp_path / "data"
+    cmd = [
+        sys.executable, "-m", "experiment.cli", "run", DEMO, "--participant", "H01",
+        "--responses", "simulated", "--device", "loop://", "--data", str(data),
+        "--cache-dir", str(tmp_path / "cache"), "--no-device-check", "--time-scale", "0.1",
+    ]  # fmt: skip
+    csv_path = data / "data" / "study-demo_subject-H01_session-1_data.csv"
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 120
+        while _rows(csv_path) < 2:
+            assert proc.poll() is None, proc.communicate()[1].decode()
+            assert time.monotonic() < deadline, "the session did not progress"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGHUP)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err.decode()  # an interrupted session, resumable
+    assert b"Traceback" not in err
+    meta = json.loads(
+        csv_path.with_name(csv_path.name.replace("_data.csv", "_session.json")).read_text()
+    )
+    assert meta["status"] == "interrupted"
+    events = [
+        e.get("event")
+        for e in read_journal(
+            csv_path.with_name(csv_path.name.replace("_data.csv", "_journal.jsonl"))
+        )
+    ]
+    assert "session_end" in events
