@@ -47,3 +47,11 @@ class ProtocolError(VibrotexError):
 
 class StorageError(VibrotexError):
     """A data directory cannot be written safely (for example, a session already exists)."""
+
+
+class SessionStopped(StorageError):
+    """A session's files could not be written during the session (a full disk, an I/O
+    error, a removed drive): it stopped with every trial recorded so far on disk and can be
+    resumed, so it exits 1 as an interrupted session does."""
+
+    exit_code = 1

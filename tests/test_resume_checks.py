@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from test_runner_fakes import run_options
 
-from experiment.errors import StorageError, VibrotexError
+from experiment.errors import SessionStopped, StorageError, VibrotexError
 from experiment.session import storage as storage_mod
 from experiment.session.orchestrate import RunOptions, run_protocol
 from experiment.session.provenance import changed_settings
@@ -208,8 +208,8 @@ def test_a_metadata_write_that_fails_mid_session_says_how_to_resume(tmp_path, mo
         raise StorageError("cannot write: No space left on device", path=path)
 
     monkeypatch.setattr(storage_mod, "atomic_write_text", full)
-    with pytest.raises(StorageError, match="every earlier trial is on disk.*--resume"):
-        writer.write_metadata(status="completed")
+    with pytest.raises(SessionStopped, match="every trial recorded so far is on disk.*--resume"):
+        writer.write_metadata(status="completed")  # exit 1: stopped, resumable
     writer.close()
     with pytest.raises(StorageError, match=r"No space left on device$"):  # while creating
         store.create_session("demo", "R01", 2, {"status": "running"})
@@ -224,3 +224,30 @@ def test_a_session_whose_metadata_is_a_link_is_not_called_resumable(tmp_path):
     meta.symlink_to(real)
     with pytest.raises(StorageError, match="metadata file is a symbolic link.*--session 2$"):
         store.ensure_new("demo", "R01", 1)
+
+
+def test_a_session_whose_start_was_never_recorded_is_started_by_its_resume(tmp_path, monkeypatch):
+    # the disk filled between the session's creation and the record of its start (v1: the
+    # resume ran every trial but the metadata never got a start, a preflight or a handshake)
+    from experiment.session import orchestrate
+    from experiment.session.orchestrate import run_protocol
+    from experiment.session.storage import read_journal
+
+    real = orchestrate._record_start
+
+    def full(writer, *args, **kwargs):
+        raise SessionStopped("cannot write: No space left on device", path=writer.paths.meta)
+
+    monkeypatch.setattr(orchestrate, "_record_start", full)
+    with pytest.raises(SessionStopped) as stopped:
+        run_protocol(run_options(tmp_path), out=io.StringIO())
+    assert stopped.value.exit_code == 1  # stopped and resumable, as an interrupted session
+    monkeypatch.setattr(orchestrate, "_record_start", real)
+    result = run_protocol(run_options(tmp_path, resume=True), out=io.StringIO())
+    assert result.status == "completed"
+    store = Storage(tmp_path / "ds")
+    meta = store.read_metadata("demo", "R01", 1)
+    assert [p["role"] for p in meta["processes"]] == ["start"]
+    assert meta["preflight"] and meta["device"]["handshake"]
+    events = [e["event"] for e in read_journal(store.paths("demo", "R01", 1).journal)]
+    assert events.count("session_start") == 1 and "resume" not in events

@@ -478,10 +478,11 @@ def _run_on_display(
         writer, rows, notes = _create_session(opts, ready, held)
     runner.writer = writer
     preflight = [{"name": c.name, "ok": c.ok, "found": c.found} for c in ready.checks]
-    if opts.resume:
+    if opts.resume and (rows or _start_recorded(writer.metadata)):
         settings = run_settings(ready.url, opts.time_scale, observer_record(ready.protocol, opts))
         _record_resume(writer, rows, notes, preflight, caps, runner.responder, out, settings)
-    else:
+    else:  # a new session, or one whose creation stopped (a full disk) before its start
+        # was recorded and before any trial: this process is its start
         _record_start(writer, opts, ready, preflight, caps, runner.responder)
     result = runner.run(rows)
     _record_end(writer, result)
@@ -616,6 +617,14 @@ def _record_resume(
         _say(out, f"repaired: {n}")
     writer.journal(
         "resume", rows_on_disk=len(rows), handshake=caps, responder=responder, **settings
+    )
+
+
+def _start_recorded(meta: Mapping[str, Any]) -> bool:
+    """True if the session metadata lists the process that started the session."""
+    procs = meta.get("processes")
+    return isinstance(procs, list) and any(
+        isinstance(p, dict) and p.get("role") == "start" for p in procs
     )
 
 

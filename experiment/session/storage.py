@@ -41,7 +41,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from experiment.errors import StorageError, VibrotexError
+from experiment.errors import SessionStopped, StorageError, VibrotexError
 from experiment.fileio import atomic_write, dumps_json, fsync_dir
 from experiment.session.sessionfiles import (
     intact_length,
@@ -296,9 +296,15 @@ class SessionWriter:
             os.fsync(fh.fileno())
         except OSError as exc:  # disk full, I/O error, removed drive: stop with what is saved
             which = self.paths.data if fh is self._csv else self.paths.journal
-            raise StorageError(
-                f"cannot write: {exc.strerror or exc}; every earlier trial is on disk. Fix the "
-                "cause, then continue with --resume (a torn last line is repaired)",
+            if not self._resumable:  # the session's files are being created
+                raise StorageError(
+                    f"cannot write: {exc.strerror or exc}; the session was not created. Fix "
+                    "the cause, then run it again",
+                    path=which,
+                ) from None
+            raise SessionStopped(
+                f"cannot write: {exc.strerror or exc}; every trial recorded so far is on disk. "
+                "Fix the cause, then continue with --resume (a torn last line is repaired)",
                 path=which,
             ) from None
 
@@ -330,9 +336,9 @@ class SessionWriter:
         except VibrotexError as exc:  # disk full, I/O error: the old metadata stays whole
             if not self._resumable:
                 raise
-            raise StorageError(
-                f"{exc.message}; every earlier trial is on disk. Fix the cause, then continue "
-                "with --resume",
+            raise SessionStopped(
+                f"{exc.message}; every trial recorded so far is on disk. Fix the cause, then "
+                "continue with --resume",
                 path=self.paths.meta,
             ) from None
 
