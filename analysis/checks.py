@@ -39,6 +39,9 @@ __all__ = [
     "session_origin",
     "check_responders",
     "case_clashes",
+    "check_excluded",
+    "planned_trials",
+    "unfinished_notes",
     "v1_notes",
 ]
 
@@ -148,6 +151,35 @@ def skip_notes(sessions: Sequence[SessionFile]) -> list[str]:
         )
         out.append(f"{subject}: {n} presentation(s) not completed ({parts}); {tail}")
     return out
+
+
+def planned_trials(doc: Mapping[str, Any]) -> int | None:
+    """The number of trials a session's metadata plans (``n_trials``), or None."""
+    n = doc.get("n_trials")
+    return n if isinstance(n, int) and not isinstance(n, bool) and n >= 0 else None
+
+
+def unfinished_notes(sessions: Sequence[SessionFile]) -> list[str]:
+    """One note for each session that completed fewer trials than it planned (interrupted,
+    aborted, still running): its trials are analysed, and the note says how many it has, so
+    a reader can judge a participant whose means rest on part of the design."""
+    out = []
+    for s in sessions:
+        if s.planned_trials is not None and s.completed_trials < s.planned_trials:
+            status = f", session status {s.status}" if s.status else ""
+            out.append(
+                f"{s.label()}: {s.completed_trials} of its {s.planned_trials} trials completed"
+                f"{status}; the trials it has are analysed (--exclude {s.subject} leaves the "
+                "participant out)"
+            )
+    return out
+
+
+def check_excluded(exclude: Iterable[str], found: Iterable[str]) -> None:
+    """Refuse ``--exclude`` ids that no data file has (a typo would exclude nobody)."""
+    missing = sorted(set(exclude) - set(found))
+    if missing:
+        raise InputError(f"--exclude {', '.join(missing)}: no such participant in the dataset")
 
 
 def session_origin(responders: Iterable[str]) -> str:

@@ -42,7 +42,7 @@ import csv
 import hashlib
 import io
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -426,18 +426,22 @@ def load_export(
     *,
     overrides: dict[str, Any] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    exclude: Sequence[str] = (),
 ) -> Any:
     """Load exported ratings (a file or a folder of ``.csv``/``.tsv``) as a :class:`Dataset`.
 
     A bad file is reported by name with the reason and left out, as
-    :func:`analysis.load.load_dataset` does; settings are the defaults and ``overrides``.
+    :func:`analysis.load.load_dataset` does; settings are the defaults and ``overrides``;
+    the participants of ``exclude`` are left out (an id no row has is an error).
     """
+    from analysis.checks import check_excluded
     from analysis.load import Dataset, Problem, SessionFile, condition_catalogue, resolve_settings
 
     root = Path(root)
     problems: list[Problem] = []
     frames, sessions = [], []
     seen: dict[tuple[str, str, int], str] = {}
+    left_out: set[str] = set()
     excl_practice = excl_skipped = 0
     files = _export_files(root)
     for i, path in enumerate(files, start=1):
@@ -458,6 +462,10 @@ def load_export(
         for r in recs:
             groups.setdefault((r["study"], r["subject"], r["session"]), []).append(r)
         for key, group in groups.items():
+            if key[1] in exclude:
+                left_out.add(key[1])
+                problems.append(Problem(str(path), f"{key[1]} left out (--exclude)", "warning"))
+                continue
             if key in seen:
                 problems.append(
                     Problem(
@@ -485,6 +493,7 @@ def load_export(
                     None,
                 )
             )
+    check_excluded(exclude, left_out)
     if not frames:
         why = f"; first problem: {problems[0]}" if problems else ""
         raise InputError(f"no usable ratings in {root}{why}")
@@ -499,6 +508,7 @@ def load_export(
         settings,
         excl_practice,
         excl_skipped,
+        excluded_subjects=tuple(sorted(left_out)),
     )
 
 

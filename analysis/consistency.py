@@ -35,7 +35,9 @@ __all__ = [
     "check_against_metadata",
     "check_one_study",
     "check_rows",
+    "check_stimuli",
     "protocol_versions",
+    "recorded_protocol_sha",
     "stimulus_clashes",
     "expected_condition",
     "flagged_sessions",
@@ -319,3 +321,24 @@ def protocol_versions(labelled: Sequence[tuple[str, str | None]]) -> str | None:
         for sha, labels in ranked
     )
     return f"the sessions ran {len(by_sha)} versions of the protocol: {shown}"
+
+
+def check_stimuli(kept: pd.DataFrame, pool: bool) -> list[str]:
+    """Refuse a condition presented as different stimuli in different sessions
+    (:func:`stimulus_clashes`); with ``pool``, one warning for each instead."""
+    clashes = stimulus_clashes(kept)
+    if clashes and not pool:
+        more = f" (and {len(clashes) - 1} more condition(s))" if len(clashes) > 1 else ""
+        raise InputError(
+            f"{clashes[0]}{more}: the protocol, a texture or vibrotex changed between "
+            "sessions; analyse each version as its own dataset, or pass --pool-stimuli "
+            "to pool them as one condition"
+        )
+    return [f"{why}; pooled (--pool-stimuli)" for why in clashes]
+
+
+def recorded_protocol_sha(doc: Mapping[str, Any]) -> str | None:
+    """The SHA-256 of the protocol file a session's metadata records, or None."""
+    proto = doc.get("protocol")
+    sha = proto.get("sha256") if isinstance(proto, dict) else None
+    return sha if isinstance(sha, str) and sha else None

@@ -35,10 +35,8 @@ simulated sessions only is analysed and marked as simulated (:attr:`Dataset.orig
 
 from __future__ import annotations
 
-import math
 import re
-from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,31 +44,31 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis import (
-    DEFAULT_ALPHA,
-    DEFAULT_ALTERNATIVE,
-    DEFAULT_CORRECTION,
-    DEFAULT_MARGIN,
-    DEFAULT_RULE,
-)
-from analysis.acceptable import RULES
 from analysis.checks import (
     case_clashes,
+    check_excluded,
     check_responders,
+    planned_trials,
     session_origin,
     session_rows,
     skip_notes,
+    unfinished_notes,
     v1_notes,
 )
 from analysis.consistency import (
     check_against_metadata,
     check_one_study,
     check_rows,
+    check_stimuli,
     flagged_sessions,
     protocol_versions,
-    stimulus_clashes,
+    recorded_protocol_sha,
 )
-from analysis.multicomp import CORRECTIONS
+from analysis.settings import (  # re-exported: the loaders' settings live there
+    Settings,
+    check_setting,
+    resolve_settings,
+)
 from analysis.trialfiles import Rows, read_rows, typed_frames
 from experiment.errors import InputError, VibrotexError
 from experiment.fileio import loads_json, read_bounded
@@ -110,10 +108,6 @@ _KEEP = (
     "quantizer",
     "pair_order",
 )
-#: The settings a session's ``analysis`` metadata and the command line may set.
-SETTING_KEYS = ("alpha", "correction", "equivalence_margin", "alternative", "rule")
-#: The alternatives ``analyze --alternative`` accepts.
-ALTERNATIVES = ("greater", "two-sided")
 
 
 @dataclass(frozen=True)
@@ -146,22 +140,14 @@ class SessionFile:
     not_completed: dict[str, int] = field(default_factory=dict)
     never_completed: int = 0
     format_version: int = TRIAL_FORMAT_VERSION
+    #: the session's number of trials (its metadata's ``n_trials``, practice included), and
+    #: how many of them it completed; None where no metadata says
+    planned_trials: int | None = None
+    completed_trials: int = 0
 
     def label(self) -> str:
         """``P03 session 1``."""
         return f"{self.subject} session {self.session}"
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Analysis settings with where each came from (``source`` maps key to origin)."""
-
-    alpha: float = DEFAULT_ALPHA
-    correction: str = DEFAULT_CORRECTION
-    equivalence_margin: float = DEFAULT_MARGIN
-    alternative: str = DEFAULT_ALTERNATIVE
-    rule: str = DEFAULT_RULE
-    source: dict[str, str] = field(default_factory=lambda: dict.fromkeys(SETTING_KEYS, "default"))
 
 
 @dataclass(frozen=True)
@@ -179,6 +165,7 @@ class Dataset:
     origin: str = "people"
     simulated_sessions: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    excluded_subjects: tuple[str, ...] = ()  # left out by ``exclude`` (``--exclude``)
 
     @property
     def simulated(self) -> bool:
@@ -318,72 +305,6 @@ def _read_metadata(
     return out, status
 
 
-def check_setting(key: str, value: Any) -> Any:
-    """Validate one analysis setting; raise :class:`InputError` naming the problem."""
-    if key == "alpha":
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 1:
-            raise InputError(f"must be a number between 0 and 1, got {value!r}")
-        return float(value)
-    if key == "correction":
-        if value not in CORRECTIONS:
-            raise InputError(f"must be one of {', '.join(CORRECTIONS)}, got {value!r}")
-        return value
-    if key == "equivalence_margin":
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-            or not 0 < value <= 3
-        ):
-            raise InputError(f"must be a number of scale points in (0, 3], got {value!r}")
-        return float(value)
-    if key == "alternative":
-        if value not in ALTERNATIVES:
-            raise InputError(f"must be one of {', '.join(ALTERNATIVES)}, got {value!r}")
-        return value
-    if key == "rule":
-        if value not in RULES:
-            raise InputError(f"must be one of {', '.join(RULES)}, got {value!r}")
-        return value
-    return value  # other keys (e.g. planning figures) pass through unchecked
-
-
-def resolve_settings(
-    per_session: list[tuple[str, dict[str, Any]]],
-    overrides: dict[str, Any] | None = None,
-    problems: list[Problem] | None = None,
-) -> Settings:
-    """Combine the sessions' ``analysis`` settings and CLI overrides.
-
-    The value most sessions agree on wins (a disagreement is a warning); CLI ``overrides``
-    (non-None entries) win over both.
-    """
-    values: dict[str, Any] = {}
-    source: dict[str, str] = {}
-    for key in SETTING_KEYS:
-        seen = Counter(d[key] for _, d in per_session if key in d)
-        if seen:
-            value, _ = seen.most_common(1)[0]
-            values[key] = value
-            source[key] = "session metadata"
-            if len(seen) > 1 and problems is not None:
-                opts = ", ".join(f"{v!r} ({k} file(s))" for v, k in seen.most_common())
-                problems.append(
-                    Problem(
-                        "(dataset)",
-                        f"sessions disagree on analysis.{key}: {opts}; using {value!r}",
-                        "warning",
-                    )
-                )
-        else:
-            source[key] = "default"
-    for key, value in (overrides or {}).items():
-        if value is not None:
-            values[key] = check_setting(key, value)
-            source[key] = "command line"
-    return Settings(**values, source=source)
-
-
 def _check_description(desc: Path, problems: list[Problem]) -> None:
     """Validate ``dataset_description.json`` (a warning: the data can still be analysed)."""
     from experiment import schemas
@@ -462,6 +383,7 @@ def load_dataset(
     include_simulated: bool = False,
     study: str | None = None,
     pool_stimuli: bool = False,
+    exclude: Sequence[str] = (),
 ) -> Dataset:
     """Load and validate every session of a Psych-DS dataset directory.
 
@@ -483,6 +405,9 @@ def load_dataset(
         Analyse a condition that sessions presented as different stimuli (a protocol,
         texture or vibrotex changed between them) as one condition, with a warning; without
         it such a dataset is refused (:func:`analysis.consistency.stimulus_clashes`).
+    exclude : sequence of str
+        Participant ids to leave out (a warning for each file; an id no file has is an
+        error: a mistyped exclusion is not silently ignored).
 
     Raises
     ------
@@ -504,6 +429,7 @@ def load_dataset(
     by_hash: dict[str, str] = {}
     excl_practice = excl_skipped = 0
     protocol_sha: dict[str, str | None] = {}  # session file -> its protocol's SHA-256
+    left_out: set[str] = set()  # participants of ``exclude`` found (and left out)
     docs: list[tuple[Path, dict[str, Any], dict[str, Any] | None]] = []
     read: dict[int, Rows] = {}
     unread: dict[int, tuple[Problem, bool]] = {}  # the problem, and whether to count progress
@@ -555,6 +481,12 @@ def load_dataset(
                 if progress:
                     progress(i + 1, len(files), path.name)
                 continue
+            if key[1] in exclude:
+                left_out.add(key[1])
+                problems.append(Problem(str(path), f"{key[1]} left out (--exclude)", "warning"))
+                if progress:
+                    progress(i + 1, len(files), path.name)
+                continue
             if i in flagged:
                 check_rows(df)
             check_against_metadata(df, doc)
@@ -574,7 +506,7 @@ def load_dataset(
             reasons = v1_notes(doc, str(df["responder"].iloc[0]))
             problems.extend(Problem(str(path), why, "warning") for why in reasons)
         session_settings, status = _read_metadata(meta_path, problems, meta_doc)
-        protocol_sha[str(path)] = _protocol_sha(doc)
+        protocol_sha[str(path)] = recorded_protocol_sha(doc)
         per_session_settings.append((path.name, session_settings))
         n_rows = len(df)
         responders = taken[i].responders | metadata_responders(doc)
@@ -612,11 +544,14 @@ def load_dataset(
                 not_done,
                 never,
                 version,
+                planned_trials(doc),
+                int(rated.sum()),
             )
         )
         if progress:
             progress(i + 1, len(files), path.name)
     check_one_study(sessions)
+    check_excluded(exclude, left_out)
     if not parts:
         why = f"; {len(problems)} problem(s), first: {problems[0]}" if problems else ""
         raise InputError(f"no usable session data under {root / 'data'}{why}")
@@ -626,7 +561,7 @@ def load_dataset(
         p[0] is f for p, f in zip(parts, frames.values(), strict=True)
     )  # every typed frame analysed, in order: `together` is their concatenation
     kept = _kept_rows(parts, together if every else None, extra=_STIMULI)
-    _check_stimuli(kept, pool_stimuli, problems)
+    problems.extend(Problem("(dataset)", w, "warning") for w in check_stimuli(kept, pool_stimuli))
     versions = protocol_versions([(s.label(), protocol_sha.get(s.path)) for s in sessions])
     if versions:
         problems.append(Problem("(dataset)", versions, "warning"))
@@ -643,37 +578,13 @@ def load_dataset(
         excl_skipped,
         origin,
         simulated,
-        tuple(skip_notes(sessions)),
+        tuple(skip_notes(sessions) + unfinished_notes(sessions)),
+        tuple(sorted(left_out)),
     )
 
 
-def _protocol_sha(doc: Mapping[str, Any]) -> str | None:
-    """The SHA-256 of the protocol file a session's metadata records, or None."""
-    proto = doc.get("protocol")
-    sha = proto.get("sha256") if isinstance(proto, dict) else None
-    return sha if isinstance(sha, str) and sha else None
-
-
-#: The trial columns of the stimuli presented (checked by :func:`_check_stimuli`).
+#: The trial columns of the stimuli presented (checked by :func:`analysis.consistency.check_stimuli`).
 _STIMULI = ("stimulus_a", "stimulus_b")
-
-
-def _check_stimuli(kept: pd.DataFrame, pool: bool, problems: list[Problem]) -> None:
-    """Refuse a condition presented as different stimuli in different sessions
-    (:func:`analysis.consistency.stimulus_clashes`), or with ``pool`` warn of each."""
-    clashes = stimulus_clashes(kept)
-    if not clashes:
-        return
-    if not pool:
-        more = f" (and {len(clashes) - 1} more condition(s))" if len(clashes) > 1 else ""
-        raise InputError(
-            f"{clashes[0]}{more}: the protocol, a texture or vibrotex changed between "
-            "sessions; analyse each version as its own dataset, or pass --pool-stimuli "
-            "to pool them as one condition"
-        )
-    problems.extend(
-        Problem("(dataset)", f"{why}; pooled (--pool-stimuli)", "warning") for why in clashes
-    )
 
 
 def _kept_rows(

@@ -32,9 +32,10 @@ def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]
 
     def rel(p: str) -> str:
         try:
-            return str(Path(p).relative_to(root))
+            inside = Path(p).relative_to(root)
         except ValueError:
             return p
+        return str(inside) if inside.parts else Path(p).name  # a single file: its name
 
     return {
         "tool": "vibrotex analyze",
@@ -56,7 +57,18 @@ def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]
             "practice_trials": ds.excluded_practice,
             "skipped_trials": ds.excluded_skipped,
             "bad_files": sum(1 for p in ds.problems if p.severity == "error"),
+            "participants": list(ds.excluded_subjects),
         },
+        "unfinished_sessions": [
+            {
+                "session": s.label(),
+                "status": s.status,
+                "planned_trials": s.planned_trials,
+                "completed_trials": s.completed_trials,
+            }
+            for s in ds.sessions
+            if s.planned_trials is not None and s.completed_trials < s.planned_trials
+        ],
         "python": platform.python_version(),
         "libraries": {
             "numpy": numpy.__version__,

@@ -220,6 +220,19 @@ def test_jspsych_export_through_a_spec(records, reference, tmp_path):
     )
     _same_results(got, reference)
     assert len(got["provenance"]["files"]) == len(records)  # one file, one session each
+    # the file analysed is named (v1 recorded its path relative to itself: ".")
+    assert {f["path"] for f in got["provenance"]["files"]} == {"experiment_data.csv"}
+    # --exclude leaves a participant out of an export too, and the outputs say so
+    less = _json(
+        str(tmp_path / "experiment_data.csv"),
+        "--columns",
+        "subject=subject_id,rating=response",
+        "--exclude",
+        "P01",
+    )
+    assert less["provenance"]["excluded"]["participants"] == ["P01"]
+    assert len(less["provenance"]["files"]) == len(records) - 1
+    assert all(r["raters"] <= len(records) - 1 for r in less["rows"])
 
 
 @pytest.mark.slow

@@ -3,8 +3,10 @@ protocol, and reads metadata strictly."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
+import json
 import os
 from pathlib import Path
 
@@ -135,6 +137,37 @@ def test_a_condition_presented_as_other_stimuli_is_not_pooled(tmp_path, dataset,
     # one version alone: no clash, no version warning
     alone = load_dataset(dataset, include_simulated=True)
     assert not [p for p in alone.problems if "stimuli" in p.reason or "versions" in p.reason]
+
+
+def test_an_unfinished_session_is_named_and_can_be_left_out(tmp_path, dataset, capsys):
+    # P02 stopped after a third of its trials: v1 analysed it as fully as the others and
+    # said nothing (the 2/3 it never reached were counted nowhere)
+    ds = copy_dataset(dataset, tmp_path / "unfinished")
+    path = Storage(ds).paths("alpha", "P02", 1).data
+    kept = []
+    edit_rows(path, lambda rows: kept.extend(rows[: len(rows) // 3]) or kept)
+    loaded = load_dataset(ds, include_simulated=True)
+    (note,) = [n for n in loaded.notes if n.startswith("P02 session 1:")]
+    planned = json.loads(Storage(ds).paths("alpha", "P02", 1).meta.read_text())
+    n = planned["n_trials"]
+    assert note.startswith(f"P02 session 1: {len(kept)} of its {n} trials completed")
+    assert "--exclude P02" in note
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["analyze", str(ds), "-q", "--format", "json", "--include-simulated"]) == 0
+    out = json.loads(buf.getvalue())
+    assert out["provenance"]["unfinished_sessions"] == [
+        {"session": "P02 session 1", "status": "completed", "planned_trials": n,
+         "completed_trials": len(kept)}
+    ]  # fmt: skip
+    left = load_dataset(ds, include_simulated=True, exclude=("P02",))
+    assert {s.subject for s in left.sessions} == {"P01", "P03"}
+    assert left.excluded_subjects == ("P02",) and not left.notes
+    assert any("P02 left out (--exclude)" in p.reason for p in left.problems)
+    with pytest.raises(InputError, match=r"^--exclude P9: no such participant"):
+        load_dataset(ds, include_simulated=True, exclude=("P02", "P9"))
+    assert main(["analyze", str(ds), "-q", "--exclude", "P9"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
 
 
 def _rejected(ds: Path, match: str) -> None:

@@ -112,6 +112,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "such a mixture; the outputs then name them)",
     )
     p.add_argument(
+        "--exclude",
+        metavar="ID[,ID...]",
+        type=_ids,
+        default=(),
+        help="leave these participants out (comma-separated ids; an id that no data file "
+        "has is an error); the outputs record them",
+    )
+    p.add_argument(
         "--pool-stimuli",
         action="store_true",
         help="analyse a condition that sessions presented as different stimuli (the "
@@ -168,6 +176,14 @@ def _models(text: str) -> tuple[str, ...]:
     if bad:
         raise InputError(f"--models: unknown model {bad[0]!r}; choose ordinal, mixed, all or none")
     return tuple(n for n in names if n in parts)
+
+
+def _ids(text: str) -> tuple[str, ...]:
+    """``--exclude`` value -> participant ids (comma-separated, blanks ignored)."""
+    ids = tuple(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    if not ids:
+        raise argparse.ArgumentTypeError("give one or more participant ids, e.g. P03,P07")
+    return ids
 
 
 #: The flag of each analysis setting that is not spelt as its key.
@@ -228,7 +244,9 @@ def run_analyze(args: argparse.Namespace) -> int:
             except InputError as exc:
                 raise InputError(f"{_FLAGS.get(key, '--' + key)}: {exc.message}") from None
     if cmap is not None:
-        ds = load_export(args.data_dir, cmap, overrides=overrides, progress=progress)
+        ds = load_export(
+            args.data_dir, cmap, overrides=overrides, progress=progress, exclude=args.exclude
+        )
     else:
         ds = load_dataset(
             args.data_dir,
@@ -237,6 +255,7 @@ def run_analyze(args: argparse.Namespace) -> int:
             include_simulated=args.include_simulated,
             study=args.study,
             pool_stimuli=args.pool_stimuli,
+            exclude=args.exclude,
         )
     bad = [p for p in ds.problems if p.severity == "error"]
     if not args.quiet:
