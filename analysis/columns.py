@@ -420,6 +420,24 @@ def _export_files(root: Path) -> list[Path]:
     return files
 
 
+#: How a CSV table of ``vibrotex analyze`` begins (:func:`analysis.tables.render_csv`).
+_OWN_OUTPUT = b"# provenance: "
+
+
+def _own_output(path: Path) -> bool:
+    """True for a regular file (not a link) that ``vibrotex analyze`` wrote: its first line
+    is the provenance comment naming the tool. Such a file in an export folder (a table
+    written beside the exports) is not someone's ratings."""
+    try:
+        if path.is_symlink() or not path.is_file():
+            return False
+        with open(path, "rb") as fh:
+            head = fh.readline(4096)
+    except OSError:
+        return False
+    return head.startswith(_OWN_OUTPUT) and b'"tool": "vibrotex analyze"' in head
+
+
 def load_export(
     root: str | Path,
     cmap: ColumnMap,
@@ -445,6 +463,11 @@ def load_export(
     excl_practice = excl_skipped = 0
     files = _export_files(root)
     for i, path in enumerate(files, start=1):
+        if path != root and _own_output(path):
+            problems.append(Problem(str(path), "an output of vibrotex analyze; skipped", "warning"))
+            if progress:
+                progress(i, len(files), path.name)
+            continue
         try:
             recs, non_trials, digest, rows = _read_export(path, cmap, follow_symlinks=path == root)
         except VibrotexError as exc:

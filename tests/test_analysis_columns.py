@@ -210,6 +210,15 @@ def test_psychopy_export_through_a_yaml_map(records, reference, tmp_path):
     _same_results(got, reference)
     warn = [p for p in got["problems"] if p["severity"] == "warning"]
     assert len(warn) == len(records) and all("2 non-trial row(s)" in p["reason"] for p in warn)
+    # a table written beside the exports is skipped when the folder is analysed again
+    # (v1 read it as an export: "no column 'participant'", a bad file, exit 2 with --strict)
+    table = tmp_path / "data" / "results.csv"
+    argv = ["analyze", str(tmp_path / "data"), "--columns", str(tmp_path / "map.yaml"), "-q"]
+    assert main([*argv, "--out", str(table)]) == 0
+    again = _json(str(tmp_path / "data"), "--columns", str(tmp_path / "map.yaml"), "--strict")
+    _same_results(again, reference)
+    skipped = [p for p in again["problems"] if p["path"] == str(table)]
+    assert [p["reason"] for p in skipped] == ["an output of vibrotex analyze; skipped"]
 
 
 @pytest.mark.slow
