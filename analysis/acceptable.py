@@ -106,6 +106,9 @@ class Acceptable:
     reason: str
     differs: tuple[str, ...] = ()
     equivalent: tuple[str, ...] = ()
+    #: True when the rule stopped at a level it could not test (too few pairs, no
+    #: variance): "none" then means "not known", not "every level differs"
+    untested: bool = False
 
     def as_dict(self) -> dict:
         """JSON-able dict (full precision)."""
@@ -128,8 +131,9 @@ def _result(
     reason: str,
     differs: Sequence[str] = (),
     equivalent: Sequence[str] = (),
+    untested: bool = False,
 ) -> Acceptable:
-    extra = (tuple(differs), tuple(equivalent))
+    extra = (tuple(differs), tuple(equivalent), untested)
     if e is None:
         return Acceptable(texture, method, rule, None, None, None, None, None, reason, *extra)
     return Acceptable(
@@ -174,6 +178,7 @@ def paper_rule(
     differs = _adjusted_differs(levels, alpha)
     best: LevelEvidence | None = None
     why = "no level differs significantly" if ordered else "no compressed level"
+    untested = False
     for e in ordered:
         p = e.p_adjusted
         if _sig(p, alpha):
@@ -181,12 +186,13 @@ def paper_rule(
             break
         if not math.isfinite(p) and not e.all_differences_zero:
             why = f"{e.label} ({_pct(e.data_size_ratio)}) could not be tested"
+            untested = True
             break
         best = e
     else:
         return _result(texture, method, "paper", best, why, differs)
     why = f"next level {why}" if best is not None else f"least compressed level {why}"
-    return _result(texture, method, "paper", best, why, differs)
+    return _result(texture, method, "paper", best, why, differs, untested=untested)
 
 
 def sequence_rule(
@@ -213,7 +219,7 @@ def sequence_rule(
             continue
         if not math.isfinite(e.p) and not e.all_differences_zero:
             why = f"{e.label} ({_pct(e.data_size_ratio)}) could not be tested; the sequence ends"
-            return _result(texture, method, "sequence", None, why, rejected)
+            return _result(texture, method, "sequence", None, why, rejected, untested=True)
         p = "identical ratings" if not math.isfinite(e.p) else f"p = {e.p:.3g}"
         why = f"first level in the sequence not shown to differ ({p} >= {alpha:g})"
         if rejected:
@@ -254,6 +260,7 @@ def equivalence_rule(
     best: LevelEvidence | None = None
     passed: list[str] = []
     why = "every level shown equivalent" if ordered else "no compressed level"
+    untested = False
     for e in ordered:
         where = f"{e.label} ({_pct(e.data_size_ratio)})"
         if _sig(e.p_adjusted, alpha):
@@ -261,7 +268,8 @@ def equivalence_rule(
             break
         if not _sig(e.p_tost_adjusted, alpha):
             pt = e.p_tost_adjusted
-            shown = f"equivalence adjusted p = {pt:.3g}" if math.isfinite(pt) else "no test"
+            untested = not math.isfinite(pt)
+            shown = f"equivalence adjusted p = {pt:.3g}" if not untested else "no test"
             why = f"{where} not shown equivalent ({shown})"
             break
         best = e
@@ -269,7 +277,7 @@ def equivalence_rule(
     else:
         return _result(texture, method, "equivalence", best, why, differs, passed)
     why = f"next level {why}" if best is not None else f"least compressed level {why}"
-    return _result(texture, method, "equivalence", best, why, differs, passed)
+    return _result(texture, method, "equivalence", best, why, differs, passed, untested)
 
 
 _RULE_FUNCS: dict[str, Callable[[str, str, Sequence[LevelEvidence], float], Acceptable]] = {

@@ -86,7 +86,8 @@ def _num(x: float | None, digits: int = 2) -> str:
         return "n/a"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}f}"
+    text = f"{x:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text  # not "-0.00"
 
 
 def _pct(r: float | None) -> str:
@@ -99,7 +100,11 @@ def _anova_cell(m: MethodResult) -> str:
     a = m.anova
     if not math.isfinite(a.f):
         return f"n/a ({a.note})" if a.note else "n/a"
-    gg = f", GG p {format_p(a.p_gg)}" if math.isfinite(a.p_gg) else ""
+    gg = (
+        f"; GG ε = {a.gg_epsilon:.2f}, p {_pfx(a.p_gg)}"
+        if math.isfinite(a.p_gg) and math.isfinite(a.gg_epsilon)
+        else ""
+    )
     return f"F({a.df_num:g}, {a.df_den:g}) = {a.f:.2f}, p {_pfx(a.p)}{gg}"
 
 
@@ -109,9 +114,13 @@ def _pfx(p: float) -> str:
 
 
 def _acc_cell(acc: Any) -> str:
+    """The acceptable level; "none" when every tested level differs, "none (untested)" when
+    the rule stopped at a level it could not test (then "none" means "not known"), and the
+    level reached with "(then untested)" when it stopped so after it."""
     if acc.condition is None:
-        return "none"
-    return f"{acc.label} ({_pct(acc.data_size_ratio)} %)"
+        return "none (untested)" if acc.untested else "none"
+    cell = f"{acc.label} ({_pct(acc.data_size_ratio)} %)"
+    return f"{cell}, then untested" if acc.untested else cell
 
 
 def rule_p(c: ConditionResult, rule: str) -> float:
@@ -234,7 +243,7 @@ def _detail_rows(result: StudyResult) -> list[list[str]]:
                     _num(c.sd),
                     f"{_num(t.mean_diff)} [{_num(t.ci_low)}, {_num(t.ci_high)}]",
                     _num(t.t),
-                    str(t.df),
+                    str(t.df) if math.isfinite(t.t) or t.n > 1 else "n/a",
                     format_p(t.p),
                     format_p(c.p_adjusted) + mark(c.p_adjusted, result.settings.alpha),
                     f"{_num(t.dz)} [{_num(t.dz_ci_low)}, {_num(t.dz_ci_high)}]",
@@ -386,6 +395,7 @@ _LATEX_SPECIAL = {
     "\\": r"\textbackslash{}",
     "†": r"$^{\dagger}$",
     "±": r"$\pm$",
+    "ε": r"$\varepsilon$",
     "<": r"$<$",
     ">": r"$>$",
 }
