@@ -656,3 +656,46 @@ def test_a_texture_file_of_absurd_heights_or_a_folder_is_named(tmp_path):
         )
         _, problems = check_protocol(path)
         assert len(problems) == 1 and said in problems[0].message, problems
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("Hello {participant}", "unknown field {participant}"),
+        ("Rate: {}", "unknown field {}"),
+        ("Rate {scale:>30}", "a field takes no format"),
+        ("Rate {scale!r}", "a field takes no format"),
+        ("a { brace", "write {{ and }} for a literal brace"),
+        ("a } brace", "write {{ and }} for a literal brace"),
+    ],
+)
+def test_instructions_that_cannot_be_shown_are_refused_at_their_line(text, why):
+    """``rating.instructions`` is the lab's text (v1 had no such field: the text was fixed,
+    in English, and asked for no stroking speed); a field the session does not fill would
+    have failed only when the session showed it."""
+    yaml_text = MINIMAL + f"rating:\n  instructions: {json.dumps(text)}\n"
+    with pytest.raises(ProtocolError) as e:
+        loads_protocol(yaml_text)
+    assert "rating.instructions: " in str(e.value) and why in str(e.value)
+    assert str(e.value).startswith("<string>:9:")  # the line of the instructions
+
+
+def test_the_labs_instructions_are_shown_with_their_fields_filled():
+    from experiment.session.orchestrate import build_plan
+    from experiment.session.plan import DEFAULT_INSTRUCTIONS
+
+    text = "Streichen Sie mit etwa {speed} mm/s. {scale}. {{Leertaste}} zum Beginnen."
+    proto = loads_protocol(MINIMAL + "display: {velocity_mm_s: 80}\n")
+    plan = build_plan(proto, [], 1)
+    assert plan.instructions == DEFAULT_INSTRUCTIONS
+    assert "about 80 mm/s" in plan.instructions_text()  # the scene's speed
+    assert "Some pairs are identical" in plan.instructions_text()
+    own = loads_protocol(
+        MINIMAL
+        + "display: {velocity_mm_s: 80}\n"
+        + f"rating:\n  instructions: {json.dumps(text)}\n"
+    )
+    assert build_plan(own, [], 1).instructions_text() == (
+        "Streichen Sie mit etwa 80 mm/s. 1 = same, 2 = probably same, 3 = probably different, "
+        "4 = different. {Leertaste} zum Beginnen."
+    )

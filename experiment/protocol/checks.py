@@ -514,10 +514,38 @@ def _display_problems(
     return out
 
 
+def _instructions_problem(text: str) -> str | None:
+    """Why ``rating.instructions`` cannot be shown (a field other than ``{scale}`` or
+    ``{speed}``, a format spec, an unpaired brace), or None."""
+    import string
+
+    from experiment.protocol.keys import INSTRUCTION_FIELDS
+
+    try:
+        fields = [f for _, f, spec, conv in string.Formatter().parse(text) if f is not None]
+        specs = [(spec, conv) for _, f, spec, conv in string.Formatter().parse(text) if f]
+    except ValueError as exc:  # "Single '}' encountered", "unmatched '{'"
+        return f"{exc} (write {{{{ and }}}} for a literal brace)"
+    for name in fields:
+        if name not in INSTRUCTION_FIELDS:
+            shown = f"{{{name}}}" if name else "{}"
+            known = " and ".join(f"{{{f}}}" for f in INSTRUCTION_FIELDS)
+            return f"unknown field {shown}: only {known} are filled in (write {{{{ for a brace)"
+    if any(spec or conv for spec, conv in specs):
+        return "a field takes no format (write {scale} or {speed})"
+    return None
+
+
 def _rating_problems(doc: Loaded, data: dict[str, Any]) -> list[Problem]:
-    """No two rating points share a value, a key or a label (the first clash of each), and
-    every key is one a participant can press (:func:`experiment.protocol.keys.rating_key_problem`)."""
+    """No two rating points share a value, a key or a label (the first clash of each),
+    every key is one a participant can press (:func:`experiment.protocol.keys.rating_key_problem`),
+    and the instructions name only the fields that are filled in."""
     out: list[Problem] = []
+    text = data["rating"].get("instructions")
+    if isinstance(text, str):
+        why = _instructions_problem(text)
+        if why:
+            out.append(_at(doc, ("rating", "instructions"), f"rating.instructions: {why}"))
     points = data["rating"]["points"]
     for j, pt in enumerate(points):
         why = rating_key_problem(str(pt["key"]))

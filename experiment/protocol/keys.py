@@ -14,6 +14,7 @@ __all__ = [
     "EXPERIMENTER_HELP",
     "EXPERIMENTER_KEYS",
     "EXPLORE_KEYS",
+    "INSTRUCTION_FIELDS",
     "NAMED_KEYS",
     "RESERVED_KEYS",
     "rating_key_problem",
@@ -38,6 +39,9 @@ ABORT_CONFIRM_KEYS: dict[str, str] = {"Q": "abort", "y": "abort", "n": "continue
 CONFIRM_KEYS: dict[str, str] = {"enter": "confirm", "u": "undo", "backspace": "undo"}
 CONTINUE_KEYS: dict[str, str] = {"space": "continue", "enter": "continue"}
 EXPLORE_KEYS: dict[str, str] = {"a": "show:A", "b": "show:B", "tab": "switch", "enter": "answer"}
+#: The fields the participant's instructions may name (``rating.instructions``): the rating
+#: keys and labels, and the scene's hand speed.
+INSTRUCTION_FIELDS = ("scale", "speed")
 #: What a key press can give besides one printable character
 #: (:class:`experiment.session.responses.KeyDecoder`).
 NAMED_KEYS = frozenset({"enter", "space", "tab", "escape", "backspace"})

@@ -136,7 +136,11 @@ def build_plan(
         break_s=float(protocol.design.get("break_s", 30.0)),
         points=points,
         prompt=str(rating.get("prompt", SessionPlan.prompt)),
-        instructions=FREE_INSTRUCTIONS if pres.get("mode") == "free" else DEFAULT_INSTRUCTIONS,
+        instructions=str(
+            rating.get("instructions")
+            or (FREE_INSTRUCTIONS if pres.get("mode") == "free" else DEFAULT_INSTRUCTIONS)
+        ),
+        speed_mm_s=float(protocol.display.get("velocity_mm_s", 50.0)),
     )
 
 

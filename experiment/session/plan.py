@@ -67,13 +67,20 @@ DEFAULT_POINTS = (
     RatingPoint(3, "different", "4"),
 )
 
+#: The instructions shown before the first trial, unless the protocol gives its own
+#: (``rating.instructions``): ``{scale}`` becomes the keys and labels, ``{speed}`` the
+#: scene's hand speed in mm/s (the spectra are computed for it: Okamoto & Yamada 2013,
+#: Sec. 4), and they say that some pairs are identical (the controls).
 DEFAULT_INSTRUCTIONS = (
-    "You will feel two textures, A and B, one after the other. Rate how different they were: "
-    "{scale}. Then press Enter to confirm or u to undo. Press Space to begin."
+    "You will feel two textures, A and B, one after the other. Stroke the contactor at a "
+    "steady speed of about {speed} mm/s, as you were shown. Some pairs are identical. Rate "
+    "how different they were: {scale}. Then press Enter to confirm or u to undo. Press Space "
+    "to begin."
 )
 FREE_INSTRUCTIONS = (
-    "Explore two textures, A and B, as long as you like: press a or b (or Tab) to switch "
-    "between them, and Enter when you are ready to answer. Rate how different they were: "
+    "Explore two textures, A and B, as long as you like, stroking the contactor at a steady "
+    "speed of about {speed} mm/s: press a or b (or Tab) to switch between them, and Enter "
+    "when you are ready to answer. Some pairs are identical. Rate how different they were: "
     "{scale}. Then press Enter to confirm or u to undo. Press Space to begin."
 )
 
@@ -102,6 +109,7 @@ class SessionPlan:
     prompt: str = "How different were the two textures?"
     instructions: str = DEFAULT_INSTRUCTIONS
     confirm: bool = True
+    speed_mm_s: float = 50.0  # the scene's hand speed, for ``{speed}``
 
     def __post_init__(self) -> None:
         if self.mode not in ("sequential", "free"):
@@ -125,6 +133,10 @@ class SessionPlan:
     def scale_text(self) -> str:
         """``1 = same, 2 = probably same, ...``."""
         return ", ".join(f"{p.key} = {p.label}" for p in self.points)
+
+    def instructions_text(self) -> str:
+        """The instructions with ``{scale}`` and ``{speed}`` filled in."""
+        return self.instructions.format(scale=self.scale_text(), speed=f"{self.speed_mm_s:g}")
 
     def trial_seconds(self) -> float:
         """Estimated duration of one trial (for the time-remaining display)."""

@@ -537,7 +537,7 @@ class SessionRunner(DeviceSteps):
             if done_rows:
                 self.say(self.resume_line(queue, len(completed_nos)), important=True)
             if queue:
-                text = self.plan.instructions.format(scale=self.plan.scale_text())
+                text = self.plan.instructions_text()
                 self._guarded(lambda: self._between("instructions", None, text))
             self._trial_loop(queue, by_no, completed_nos, last_block)
         except (_Abort, KeyboardInterrupt) as exc:
