@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import math
 import random
 from collections import Counter
 from pathlib import Path
@@ -81,8 +82,11 @@ def protocols(draw) -> Protocol:
             "practice_trials": draw(st.integers(0, 4)),
             "break_s": draw(st.sampled_from([0, 5, 30])),
         },
+        "_anchors": draw(st.booleans()),
         "randomisation": {"seed": draw(st.integers(0, 2**32))},
     }
+    if doc.pop("_anchors") and doc["design"]["practice_trials"] >= 2:
+        doc["design"]["practice_anchors"] = True
     try:
         return loads_protocol(yaml.safe_dump(doc))
     except ProtocolError as exc:  # only no_repeat can be infeasible here
@@ -296,3 +300,42 @@ def test_feasibility_rule_matches_exhaustive_search(counts, last_idx):
     cnt = dict(zip(keys, counts, strict=True))
     last = keys[last_idx] if 0 <= last_idx < len(keys) else None
     assert _feasible(cnt, last) == _arrangeable(tuple(counts), last_idx)
+
+
+@SETTINGS
+@given(protocols(), pids)
+def test_anchored_practice_starts_with_the_ends_of_the_scale(proto, pid):
+    """The design audit: with random practice 22 % of participants met an identical pair
+    before the test trials; ``practice_anchors`` shows both ends first."""
+    trials = schedule(proto, pid)
+    practice = [t for t in trials if t.is_practice]
+    assert len(practice) == int(proto.design["practice_trials"])
+    if not proto.design.get("practice_anchors"):
+        return
+    first, second = practice[:2]
+    tex = first.texture
+    assert second.texture == tex and first.is_control != second.is_control
+    strong = second if first.is_control else first
+    compressed = [c for c in proto.conditions if c.texture == tex and not c.is_control]
+
+    def size(c):  # an independent reading: quantization by L, truncation by its b0
+        if c.method in ("linear", "log"):
+            return (math.log2(c.levels) / 16, 0.0)
+        return (1.0, -float(c.shift_db))
+
+    assert size(proto.condition(strong.condition)) == min(size(c) for c in compressed)
+    assert {first.pair_order, second.pair_order} == {"reference_first", "compressed_first"}
+
+
+def test_practice_anchors_need_two_practice_trials():
+    doc = yaml.safe_load((REPO / "protocols" / "demo.yaml").read_text())
+    doc["design"]["practice_trials"] = 1
+    doc["design"]["practice_anchors"] = True
+    with pytest.raises(ProtocolError, match="design.practice_anchors: needs practice_trials >= 2"):
+        loads_protocol(yaml.safe_dump(doc), base_dir=REPO / "protocols")
+    doc["design"]["practice_trials"] = 2
+    proto = loads_protocol(yaml.safe_dump(doc), base_dir=REPO / "protocols")
+    firsts = Counter(
+        frozenset(t.condition for t in schedule(proto, f"P{i:02d}")[:2]) for i in range(40)
+    )
+    assert all(any(c.endswith("/none") for c in pair) for pair in firsts)  # always a control

@@ -577,6 +577,13 @@ def _design_problems(doc: Loaded, data: dict[str, Any], base: Path) -> list[Prob
     if not any(not c.is_control for c in conds):
         msg = "conditions: no compressed condition applies to any texture"
         out.append(_at(doc, ("conditions",), msg))
+    if data["design"].get("practice_anchors"):
+        if int(data["design"]["practice_trials"]) < 2:
+            msg = "design.practice_anchors: needs practice_trials >= 2 (the two ends of the scale)"
+            out.append(_at(doc, ("design", "practice_anchors"), msg))
+        elif not any(c.is_control and c.count > 0 for c in conds):
+            msg = "design.practice_anchors: needs a control pair (controls.per_texture >= 1)"
+            out.append(_at(doc, ("design", "practice_anchors"), msg))
     if data["design"]["no_repeat"] and not out:
         out += _no_repeat_problems(doc, _block_contents(data, conds))
     return out

@@ -26,7 +26,8 @@ controls pair the uncompressed texture with itself):
   order is drawn step by step among the choices that keep the rest feasible, each with a
   probability proportional to its remaining count;
 * ``design.practice_trials`` practice trials (block 0) come first, drawn from the conditions
-  without replacement while possible.
+  without replacement while possible; with ``design.practice_anchors`` the first two are the
+  ends of the scale, a control and the most compressed condition of one texture.
 """
 
 from __future__ import annotations
@@ -313,7 +314,7 @@ def build_schedule(
     rng = StableRandom(protocol.seed, participant_id, session)
     instances = _instances(protocol, participant_id, rng, session)
     blocks = _blocks(protocol, instances, rng)
-    practice = _practice([c.id for c in protocol.conditions], protocol.design, rng)
+    practice = _practice(protocol.conditions, protocol.design, rng)
     sequence = _sequence(practice, blocks, protocol, rng)
     return _trials(protocol, participant_id, session, sequence, stimulus_ids, sizes)
 
@@ -367,15 +368,21 @@ def _blocks(protocol: Protocol, instances: list[_Item], rng: StableRandom) -> li
     return [b for b in blocks if b]
 
 
-def _practice(order: Sequence[str], design: Mapping[str, Any], rng: StableRandom) -> list[_Item]:
+def _practice(
+    conditions: Sequence[Condition], design: Mapping[str, Any], rng: StableRandom
+) -> list[_Item]:
     """``design.practice_trials`` practice presentations: distinct conditions while possible
-    (no condition twice in a row across rounds), alternating pair orders."""
+    (no condition twice in a row across rounds), alternating pair orders; with
+    ``design.practice_anchors`` the first two are the ends of the scale (:func:`_anchors`)."""
+    order = [c.id for c in conditions]
     n_practice = int(design["practice_trials"])
     practice: list[_Item] = []
     seen: dict[str, int] = {}
     first_order = rng.below(2)
+    anchors = _anchors(conditions, rng) if design.get("practice_anchors") else []
     while len(practice) < n_practice:
-        pool = rng.shuffle(list(order))
+        pool = anchors if anchors else rng.shuffle(list(order))
+        anchors = []
         if practice and len(pool) > 1 and pool[0] == practice[-1][0]:
             pool.append(pool.pop(0))
         for cid in pool[: n_practice - len(practice)]:
@@ -383,6 +390,27 @@ def _practice(order: Sequence[str], design: Mapping[str, Any], rng: StableRandom
             o = REFERENCE_FIRST if (len(practice) + first_order) % 2 == 0 else COMPRESSED_FIRST
             practice.append((cid, (seen[cid], o)))
     return practice
+
+
+def _anchors(conditions: Sequence[Condition], rng: StableRandom) -> list[str]:
+    """The two ends of the scale for the practice, in a random order: the control of a
+    texture drawn at random among those with a control, and that texture's most compressed
+    condition (the smallest data size in closed form, log2(L)/16; a threshold method,
+    whose size needs encoding, by its largest b0). Empty if no texture has both."""
+    textures = sorted({c.texture for c in conditions if c.is_control})
+    choices = [t for t in textures if any(c.texture == t and not c.is_control for c in conditions)]
+    if not choices:
+        return []
+    tex = choices[rng.below(len(choices))]
+    control = next(c.id for c in conditions if c.texture == tex and c.is_control)
+    compressed = [c for c in conditions if c.texture == tex and not c.is_control]
+
+    def severity(c: Condition) -> tuple[float, float]:
+        ratio = _closed_form_ratio(c)
+        return (ratio if ratio is not None else 1.0, -float(c.shift_db or 0.0))
+
+    strongest = min(compressed, key=severity).id
+    return rng.shuffle([control, strongest])
 
 
 def _sequence(
