@@ -243,7 +243,7 @@ def run_analyze(args: argparse.Namespace) -> int:
     # the figure first (the slow part), then the tables: an interrupted analysis leaves
     # either neither new file or both, never new tables beside an old figure
     if args.plot:
-        plot_study(result, args.plot)
+        plot_study(result, args.plot, provenance=prov)
     if args.out:
         _atomic_write(Path(args.out), text)
     else:
