@@ -22,8 +22,9 @@ to tens of %). In each panel:
 - the legend, under the panel (never on the data), gives each method's n (participants),
   and the reference's;
 - marks follow the chosen acceptable-level rule (``settings.rule``): ``*`` above a level
-  the rule declares different, a ring around the acceptable level, ``†`` on the levels
-  the equivalence rule shows equivalent (equivalence rule only). A mark is drawn in its
+  the rule declares different, a ring around the acceptable level; ``†`` on every level
+  shown equivalent on its own (its adjusted equivalence p below alpha, as the tables mark
+  it, under any rule). A mark is drawn in its
   method's colour just above its own error bar; marks of several methods at one data size
   are stacked a line apart (never side by side, where two ``*`` would read as ``**``).
 
@@ -198,7 +199,7 @@ def _reference(ax: Any, ref: Reference | None) -> tuple[float, float]:
 
 
 def _method(
-    ax: Any, m: MethodResult, k: int, n_methods: int, rule: str, color: str
+    ax: Any, m: MethodResult, k: int, n_methods: int, rule: str, color: str, alpha: float
 ) -> list[_Point]:
     """Draw one method's line, error bars and ring; return its points (to label and mark)."""
     from matplotlib.transforms import ScaledTranslation
@@ -231,8 +232,9 @@ def _method(
     )
     out = []
     for xi, ei, c in zip(x, err, pts, strict=True):
+        # † as the tables print it: the level shown equivalent on its own (under any rule)
         mark = ("*" if c.condition in acc.differs else "") + (
-            "†" if rule == "equivalence" and c.condition in acc.equivalent else ""
+            "†" if c.shown_equivalent(alpha) else ""
         )
         out.append(_Point(k, xi, c.mean, ei, _short_label(c), mark, color, trans))
         if acc.condition == c.condition:
@@ -349,13 +351,18 @@ def _x_axis(ax: Any, sizes: list[float]) -> None:
 
 
 def _panel(
-    ax: Any, ms: list[MethodResult], ref: Reference | None, rule: str, colours: dict[str, str]
+    ax: Any,
+    ms: list[MethodResult],
+    ref: Reference | None,
+    rule: str,
+    colours: dict[str, str],
+    alpha: float = 0.05,
 ) -> tuple[list[_Point], float, float]:
     """Draw one texture x family panel; return its points (to annotate) and y extent."""
     y_lo, y_hi = _reference(ax, ref)
     points: list[_Point] = []
     for k, m in enumerate(ms):
-        points += _method(ax, m, k, len(ms), rule, colours[m.method])
+        points += _method(ax, m, k, len(ms), rule, colours[m.method], alpha)
     if points:
         y_lo = min(y_lo, min(p.mean - p.half for p in points))
         y_hi = max(y_hi, max(p.mean + p.half for p in points))
@@ -371,6 +378,12 @@ def _any_ci(result: StudyResult) -> bool:
     return any(n >= 2 for n in ns)
 
 
+def _any_equivalent(result: StudyResult) -> bool:
+    """True if the figure draws a ``†`` (a level shown equivalent, as in the tables)."""
+    a = result.settings.alpha
+    return any(c.shown_equivalent(a) for m in result.methods for c in m.conditions)
+
+
 def _suptitle(result: StudyResult) -> str:
     st = result.settings
     test = "one-sided" if st.alternative == "greater" else "two-sided"
@@ -379,7 +392,7 @@ def _suptitle(result: StudyResult) -> str:
     title = (
         f"{what}; * differs, ○ acceptable by the {_RULE_NAMES.get(st.rule, st.rule)}\n"
         f"({test} t-tests, {adj}, α = {st.alpha:g})"
-        + ("; † equivalent" if st.rule == "equivalence" else "")
+        + ("; † shown equivalent" if _any_equivalent(result) else "")
     )
     if result.origin_text:  # simulated data say so on the figure
         title = f"{result.origin_text}\n{title}"
@@ -449,7 +462,9 @@ def build_figure(result: StudyResult) -> Any:
             if not ms:
                 ax.set_visible(False)
                 continue
-            points, lo, hi = _panel(ax, ms, refs.get(tex), result.settings.rule, colours)
+            points, lo, hi = _panel(
+                ax, ms, refs.get(tex), result.settings.rule, colours, result.settings.alpha
+            )
             extent = [min(extent[0], lo), max(extent[1], hi)]
             _style(ax, f"{tex}: {fam}", 2 if ncol <= 2 else 1)
             used.append((ax, points))

@@ -102,6 +102,14 @@ class ConditionResult:
     #: (TOST's upper bound alone) under ``alternative="greater"``, the TOST p otherwise.
     p_equivalence_adjusted: float = math.nan
 
+    def shown_equivalent(self, alpha: float) -> bool:
+        """True if this level is shown equivalent to the reference on its own: its adjusted
+        equivalence p (:attr:`p_equivalence_adjusted`) is below ``alpha``. The tables' and the
+        figure's ``†``; the equivalence rule's acceptable level also needs every milder
+        level shown equivalent."""
+        p = self.p_equivalence_adjusted
+        return p is not None and math.isfinite(p) and p < alpha
+
     def as_row(self) -> dict:
         """The JSON/CSV row (``docs/explanation/statistics.md`` lists the keys)."""
         t = self.test

@@ -137,7 +137,7 @@ def _cell(c: ConditionResult, m: MethodResult, rule: str, alpha: float, with_siz
     s = format_p(p)
     if c.condition in m.acceptable(rule).differs:
         s += _stars(p) if math.isfinite(p) else "*"
-    if math.isfinite(c.p_equivalence_adjusted) and c.p_equivalence_adjusted < alpha:
+    if c.shown_equivalent(alpha):
         s += " †"
     if with_size:
         s += f" ({_pct(c.data_size_ratio)} %)"
@@ -613,11 +613,7 @@ def render_csv(
         p_rule = rule_p(conds[row["condition"]], rule)
         differs = row["condition"] in m.acceptable(rule).differs
         row["mark"] = (_stars(p_rule) if math.isfinite(p_rule) else "*") if differs else ""
-        row["equivalent"] = bool(
-            row["equivalence_p_adjusted"] is not None
-            and math.isfinite(row["equivalence_p_adjusted"])
-            and row["equivalence_p_adjusted"] < alpha
-        )
+        row["equivalent"] = conds[row["condition"]].shown_equivalent(alpha)
         row["anova_F"], row["anova_p"] = m.anova.f, m.anova.p
         for r in _RULE_NAMES:
             row[f"acceptable_{r}"] = m.acceptable(r).condition == row["condition"]

@@ -7,6 +7,7 @@ word why); the ANOVA's Greenhouse-Geisser correction gives its epsilon and "p ="
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
 import json
 import math
@@ -72,3 +73,29 @@ def test_the_anova_cell_names_the_correction(tmp_path):
 )
 def test_no_negative_zero(x, shown):
     assert _num(x) == shown
+
+
+def test_the_table_and_the_figure_mark_the_same_levels_equivalent(tmp_path):
+    """The analyst audit: under the equivalence rule L = 14 read "0.122 †" in the table and
+    had no † in the figure (the rule's walk had stopped at L = 16)."""
+    from analysis.load import load_dataset
+    from analysis.plots import build_figure
+    from analysis.summary import summarize
+
+    # L16 no effect but noisy, L14 no effect, L8 a large effect
+    records = planted_records(DESIGN, participants=10, repetitions=4, seed=11)
+    write_dataset(tmp_path / "ds", records)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        argv = ["analyze", str(tmp_path / "ds"), "--format", "csv", "-q", "--rule", "equivalence"]
+        assert main(argv) == 0
+    body = [ln for ln in buf.getvalue().splitlines() if not ln.startswith("#")]
+    rows = list(csv.DictReader(body))
+    in_table = sum(r["equivalent"].lower() == "true" for r in rows)
+    assert in_table >= 1  # the case in question: some level is shown equivalent
+
+    ds = load_dataset(tmp_path / "ds", overrides={"rule": "equivalence"})
+    res = summarize(ds)
+    fig = build_figure(res)
+    in_figure = sum(t.get_text().count("†") for ax in fig.axes for t in ax.texts)
+    assert in_figure == in_table

@@ -108,7 +108,10 @@ def test_marks_follow_the_chosen_rule(study, rule):
         stars = sum(t.count("*") for t in _texts(ax))
         assert stars == sum(len(m.acceptable(rule).differs) for m in ms)
         daggers = sum(t.count("†") for t in _texts(ax))
-        want = sum(len(m.acceptable(rule).equivalent) for m in ms) if rule == "equivalence" else 0
+        # as the tables mark it: every level whose adjusted equivalence p is below alpha, under
+        # any rule (v1 drew the equivalence rule's run only, beside a table that marked more)
+        alpha = res.settings.alpha
+        want = sum(c.p_equivalence_adjusted < alpha for m in ms for c in m.conditions)
         assert daggers == want
         rings = [ln for ln in ax.lines if ln.get_markersize() == 11]
         assert len(rings) == sum(m.acceptable(rule).condition is not None for m in ms)
