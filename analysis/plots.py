@@ -59,6 +59,7 @@ __all__ = [
     "ci_half_width",
     "method_colours",
     "figure_provenance",
+    "savefig_metadata",
 ]
 
 PLOT_FORMATS = (".png", ".svg")
@@ -542,7 +543,7 @@ def figure_provenance(result: StudyResult, prov: dict[str, Any] | None = None) -
     return out
 
 
-def _metadata(ext: str, fields: dict[str, str]) -> dict[str, Any]:
+def savefig_metadata(ext: str, fields: dict[str, str]) -> dict[str, Any]:
     """``savefig(metadata=...)`` for ``ext``: PNG text chunks, or SVG's Dublin Core."""
     if ext == ".png":
         return dict(fields)
@@ -594,6 +595,6 @@ def plot_study(
         raise InputError(exc.message, path=path) from None
     from experiment.fileio import atomic_write
 
-    meta = _metadata(ext, figure_provenance(result, provenance))
+    meta = savefig_metadata(ext, figure_provenance(result, provenance))
     atomic_write(path, lambda fh: fig.savefig(fh, format=ext[1:], dpi=dpi, metadata=meta))
     return path

@@ -17,7 +17,7 @@ from analysis.thresholds import CurveResult
 from experiment.errors import InputError
 from experiment.fileio import atomic_write
 
-__all__ = ["PLOT_FORMATS", "plot_curve"]
+__all__ = ["PLOT_FORMATS", "curve_figure_provenance", "plot_curve"]
 
 PLOT_FORMATS = (".png", ".svg")
 
@@ -120,5 +120,32 @@ def plot_curve(
     ax.legend(fontsize=7, ncol=2 if len(subjects) > 6 else 1, loc="best")
     fig.tight_layout()
     fmt = path.suffix.lower().lstrip(".")
-    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), make_parents=False)
+    from analysis.plots import savefig_metadata
+
+    meta = savefig_metadata(path.suffix.lower(), curve_figure_provenance(result))
+    atomic_write(
+        path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi, metadata=meta), make_parents=False
+    )
     return path
+
+
+def curve_figure_provenance(result: CurveResult) -> dict[str, str]:
+    """Where the thresholds figure came from, as its PNG text chunks (SVG: Dublin Core)
+    write it: the tool and version, the time (UTC), the dataset, the curve file's provenance
+    lines (:attr:`CurveResult.provenance`) and the command line."""
+    import shlex
+    import sys
+    from datetime import UTC, datetime
+
+    from experiment import __version__
+
+    out = {
+        "Title": "vibrotex thresholds: detection thresholds",
+        "Software": f"vibrotex {__version__} thresholds",
+        "Creation Time": datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),
+        "Source": str(result.dataset),
+        "Data origin": "simulated" if result.simulated else "people",
+    }
+    out.update({str(k): str(v) for k, v in result.provenance.items()})
+    out["Command"] = shlex.join(str(a) for a in sys.argv)
+    return out

@@ -143,6 +143,15 @@ def test_curve_file_loads_validates_and_states_its_provenance(dataset, tmp_path,
     out, png = tmp_path / "curve.csv", tmp_path / "curve.png"
     rc = main(["thresholds", str(dataset["questplus"]), "-o", str(out), "--plot", str(png)])
     assert rc == 0 and png.stat().st_size > 10_000
+    # the figure says where it came from (v1: only matplotlib's own "Software")
+    from PIL import Image
+
+    info = Image.open(png).info
+    assert info["Source"] == str(dataset["questplus"]) and info["Title"].startswith("vibrotex")
+    assert info["Software"].startswith("vibrotex ") and info["Creation Time"].endswith("Z")
+    prov = fit_dataset(dataset["questplus"]).provenance
+    assert prov and set(prov) <= set(info)  # the curve file's provenance lines
+    assert all(info[k] == str(v) for k, v in prov.items() if k != "date")  # (date: when fitted)
     said = capsys.readouterr()
     assert "group" in said.out
     # the curve stops at 250 Hz, below the codec's 1 kHz band edge: said, and in the file
