@@ -251,3 +251,27 @@ def test_a_session_whose_start_was_never_recorded_is_started_by_its_resume(tmp_p
     assert meta["preflight"] and meta["device"]["handshake"]
     events = [e["event"] for e in read_journal(store.paths("demo", "R01", 1).journal)]
     assert events.count("session_start") == 1 and "resume" not in events
+
+
+def test_a_session_running_elsewhere_is_not_called_resumable(tmp_path):
+    # the environment audit: a second `run` of a session another process was running was
+    # told "resume it with --resume", which would then fail on the lock
+    import fcntl
+    import os
+
+    store = Storage(tmp_path / "ds")
+    writer = store.create_session("demo", "R01", 1, {"status": "running"})
+    try:
+        with pytest.raises(StorageError, match="open in another vibrotex process"):
+            store.ensure_new("demo", "R01", 1)
+    finally:
+        writer.close()
+    fd = os.open(store.paths("demo", "R01", 1).data, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a stand-in for another process
+        with pytest.raises(StorageError, match="open in another vibrotex process"):
+            store.ensure_new("demo", "R01", 1)
+    finally:
+        os.close(fd)
+    with pytest.raises(StorageError, match="resume it with --resume"):  # nobody runs it now
+        store.ensure_new("demo", "R01", 1)

@@ -548,6 +548,8 @@ class Storage:
         state = self.status(study, subject, session)
         if state != "absent" and _clear_stub(p):
             state = "absent"
+        if state == "incomplete":  # being run right now is not "resume it"
+            self.ensure_idle(study, subject, session)
         if state != "absent":
             nxt = self.next_free_session(study, subject)
             how = (
