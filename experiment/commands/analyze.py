@@ -117,7 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=_ids,
         default=(),
         help="leave these participants out (comma-separated ids; an id that no data file "
-        "has is an error); the outputs record them",
+        "has is an error); the outputs record them (default: none)",
     )
     p.add_argument(
         "--pool-stimuli",
