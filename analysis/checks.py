@@ -8,6 +8,9 @@ records) or over the loaded sessions (:class:`analysis.load.SessionFile`):
   row, the skip counts, the responders, the practice flags), for many sessions at once;
 * :func:`not_completed_counts` and :func:`skip_notes`: presentations that were skipped, timed
   out, faulted or aborted, counted per participant for the notes;
+* :func:`trial_events` and :func:`trial_event_notes`: analysed trials whose pair was
+  presented more than once or whose rating was undone and given again (``plays``, ``undos``,
+  trial format 3), counted per participant for the notes;
 * :func:`session_origin` and :func:`check_responders`: a session is ``people``, ``simulated``
   or ``mixed``, and a dataset may not mix them unless asked to;
 * :func:`case_clashes`: participant ids that differ only in case;
@@ -36,6 +39,9 @@ __all__ = [
     "SessionRows",
     "session_rows",
     "skip_notes",
+    "TrialEvents",
+    "trial_events",
+    "trial_event_notes",
     "session_origin",
     "check_responders",
     "case_clashes",
@@ -150,6 +156,53 @@ def skip_notes(sessions: Sequence[SessionFile]) -> list[str]:
             else "each of those trials was completed later and is analysed by that row"
         )
         out.append(f"{subject}: {n} presentation(s) not completed ({parts}); {tail}")
+    return out
+
+
+class TrialEvents(NamedTuple):
+    """What the rows of a session's analysed trials say happened before each rating."""
+
+    replayed: int  # trials whose pair was presented more than once in the rated attempt
+    rerated: int  # trials with a rating undone before the confirmed one
+    undone: int  # the ratings undone before the confirmed ones, in all
+
+
+def trial_events(df: pd.DataFrame, positions: np.ndarray) -> TrialEvents:
+    """:class:`TrialEvents` of the rows at ``positions`` of a session's frame (its analysed
+    trials' completed rows); a null ``plays`` or ``undos`` (not recorded) counts as nothing."""
+    plays = pd.to_numeric(df["plays"], errors="coerce").to_numpy(dtype=float)[positions]
+    undos = pd.to_numeric(df["undos"], errors="coerce").to_numpy(dtype=float)[positions]
+    return TrialEvents(int((plays > 1).sum()), int((undos > 0).sum()), int(np.nansum(undos)))
+
+
+def trial_event_notes(sessions: Sequence[SessionFile]) -> list[str]:
+    """Per participant, the analysed trials that were replayed or re-rated (one note each;
+    nothing for a participant with neither), then one note naming the sessions whose trial
+    format (1 or 2) did not record them. The trials are analysed like the others."""
+    by: dict[str, list[int]] = {}
+    for s in sessions:
+        if s.events is not None:
+            counts = by.setdefault(s.subject, [0, 0, 0])
+            for k, v in enumerate(s.events):
+                counts[k] += v
+    out = []
+    for subject in sorted(by):
+        replayed, rerated, undone = by[subject]
+        if replayed or rerated:
+            out.append(
+                f"{subject}: {replayed} analysed trial(s) presented more than once before the "
+                f"rating (plays > 1: replayed, or restarted after a pause), {rerated} re-rated "
+                f"({undone} rating(s) undone before the confirmed one); analysed like the others"
+            )
+    old = [s for s in sessions if s.events is None]
+    if old:
+        names = [s.label() for s in old]
+        shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        formats = " and ".join(sorted({str(s.format_version) for s in old}))
+        out.append(
+            f"{shown}: trial format {formats} does not record replays or undone ratings in its "
+            "rows (plays and undos unknown)"
+        )
     return out
 
 

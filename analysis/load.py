@@ -23,7 +23,9 @@ file order and the responder from the session metadata (:func:`analysis.trialfil
 
 Each trial is analysed by its completed row (:func:`analysis.checks.completed_rows`); presentations that were
 skipped, timed out, faulted or aborted are counted per participant in the notes
-(:func:`analysis.checks.skip_notes`). Practice trials and trials never completed are excluded from
+(:func:`analysis.checks.skip_notes`), and so are the analysed trials whose pair was presented more
+than once or whose rating was undone and given again (``plays``, ``undos``; unknown in formats
+1 and 2: :func:`analysis.checks.trial_event_notes`). Practice trials and trials never completed are excluded from
 :attr:`Dataset.trials`; the catalogue of conditions (:attr:`Dataset.conditions`) keeps every
 non-practice condition, so a level nobody rated is still reported.
 
@@ -45,6 +47,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.checks import (
+    TrialEvents,
     case_clashes,
     check_excluded,
     check_responders,
@@ -52,6 +55,8 @@ from analysis.checks import (
     session_origin,
     session_rows,
     skip_notes,
+    trial_event_notes,
+    trial_events,
     unfinished_notes,
     v1_notes,
 )
@@ -144,6 +149,9 @@ class SessionFile:
     #: how many of them it completed; None where no metadata says
     planned_trials: int | None = None
     completed_trials: int = 0
+    #: what the rows of its analysed trials say of replays and undone ratings (None: trial
+    #: format 1 or 2, which did not record them: unknown)
+    events: TrialEvents | None = None
 
     def label(self) -> str:
         """``P03 session 1``."""
@@ -517,6 +525,8 @@ def load_dataset(
         practice = taken[i].practice[picked]
         rated = rated_all[picked]
         never = int((~practice & ~rated).sum())
+        analysed = picked[~practice][rated[~practice]]
+        events = trial_events(df, analysed) if version >= 3 else None
         excl_practice += int(practice.sum())
         excl_skipped += never
         parts.append((df, picked[~practice], rated[~practice], path.name))
@@ -546,6 +556,7 @@ def load_dataset(
                 version,
                 planned_trials(doc),
                 int(rated.sum()),
+                events,
             )
         )
         if progress:
@@ -578,7 +589,7 @@ def load_dataset(
         excl_skipped,
         origin,
         simulated,
-        tuple(skip_notes(sessions) + unfinished_notes(sessions)),
+        tuple(skip_notes(sessions) + trial_event_notes(sessions) + unfinished_notes(sessions)),
         tuple(sorted(left_out)),
     )
 

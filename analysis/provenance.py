@@ -11,7 +11,7 @@ from typing import Any
 
 from analysis.load import Dataset
 
-__all__ = ["provenance", "brief"]
+__all__ = ["provenance", "brief", "trial_events"]
 
 
 def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -59,6 +59,7 @@ def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]
             "bad_files": sum(1 for p in ds.problems if p.severity == "error"),
             "participants": list(ds.excluded_subjects),
         },
+        "trial_events": trial_events(ds),
         "unfinished_sessions": [
             {
                 "session": s.label(),
@@ -76,6 +77,21 @@ def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]
             "statsmodels": statsmodels.__version__,
             "pandas": pandas.__version__,
         },
+    }
+
+
+def trial_events(ds: Dataset) -> dict[str, Any]:
+    """The analysed trials whose pair was presented more than once (``replayed_trials``:
+    ``plays`` > 1) or whose rating was undone and given again (``rerated_trials``;
+    ``undone_ratings``: the ratings undone, in all), over the sessions that record them
+    (trial format 3); ``not_recorded``: the sessions that do not (formats 1 and 2). Counted
+    only: the statistics analyse these trials like the others."""
+    known = [s.events for s in ds.sessions if s.events is not None]
+    return {
+        "replayed_trials": sum(e.replayed for e in known),
+        "rerated_trials": sum(e.rerated for e in known),
+        "undone_ratings": sum(e.undone for e in known),
+        "not_recorded": [s.label() for s in ds.sessions if s.events is None],
     }
 
 

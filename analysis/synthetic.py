@@ -236,6 +236,8 @@ def _record(
         "stimulus_a": a,
         "stimulus_b": b,
         "quantizer": "paper" if "linear" in meth else None,
+        "plays": 1,
+        "undos": 0,
     }
 
 
@@ -283,6 +285,7 @@ def session_metadata(
     import platform
 
     from experiment import __version__
+    from experiment.session.records import TRIAL_FORMAT_VERSION
 
     try:
         from experiment import CODEC_VERSION
@@ -301,7 +304,7 @@ def session_metadata(
         "end_utc": "2026-01-01T10:30:00.000Z",
         "status": "completed",
         "responses": {"kind": responder},
-        "trial_format": 2,
+        "trial_format": TRIAL_FORMAT_VERSION,
         "analysis": dict(
             analysis or {"alpha": 0.05, "correction": "holm", "equivalence_margin": 0.5}
         ),

@@ -2,10 +2,11 @@
 
 :func:`read_rows` reads one data CSV into its header and rows (bounded size, UTF-8, a torn
 last line dropped with a warning, every row as wide as the header). :func:`typed_frames`
-types and validates the rows of many files at once: the files in format 2 column by column
-(:mod:`analysis.schema_columns`, checks compiled from ``data_schema/trial.schema.json``), a
-flagged file and a file in format 1 row by row (:func:`~experiment.session.records.parse_row`,
-jsonschema's messages and the file's line numbers). Both paths give the same frames and the
+types and validates the rows of many files at once: the files in formats 3 and 2 column by
+column (:mod:`analysis.schema_columns`, checks compiled from ``data_schema/trial.schema.json``;
+format 2's missing ``plays`` and ``undos`` as empty cells, null), a flagged file and a file in
+format 1 row by row (:func:`~experiment.session.records.parse_row`, jsonschema's messages and
+the file's line numbers; a file in format 1 or 2 upgraded first). Both paths give the same frames and the
 same errors (``tests/test_fast_load.py``); :data:`_BATCH` False forces the row-by-row path.
 """
 
@@ -33,6 +34,7 @@ from experiment.session.records import (
     identity_errors,
     parse_row,
     upgrade_v1_rows,
+    upgrade_v2_rows,
 )
 
 __all__ = ["MAX_FILE_BYTES", "Rows", "read_rows", "typed_frames"]
@@ -187,6 +189,8 @@ def _parse_records(rows: Rows) -> list[dict[str, Any]]:
     dicts = [dict(zip(rows.header, fields, strict=True)) for fields in rows.rows]
     if rows.v1_responder is not None:
         dicts = _upgrade_v1(dicts, rows.v1_responder)
+    if rows.version < 3:
+        dicts = upgrade_v2_rows(dicts)
     records = [
         parse_row(row, where=f"line {lineno}")
         for row, lineno in zip(dicts, rows.lines, strict=True)
@@ -204,7 +208,10 @@ def _explain(rows: Rows, flagged: np.ndarray) -> pd.DataFrame:
     rejects raises, with its line. Should the checks have flagged only valid rows, the file
     is parsed row by row (the definition) and its frame returned."""
     for i in np.flatnonzero(flagged):
-        parse_row(dict(zip(rows.header, rows.rows[i], strict=True)), where=f"line {rows.lines[i]}")
+        row = dict(zip(rows.header, rows.rows[i], strict=True))
+        if rows.version < 3:  # format 2 (format 1 is never checked by columns)
+            row = upgrade_v2_rows([row])[0]
+        parse_row(row, where=f"line {rows.lines[i]}")
     return _records_frame(_parse_records(rows))
 
 
@@ -217,7 +224,7 @@ def _explain_identity(rows: Rows, part: pd.DataFrame) -> pd.DataFrame:
 
 def typed_frames(files: dict[int, Rows]) -> dict[int, pd.DataFrame | VibrotexError]:
     """Every file's typed trial frame (or the error that leaves it out), the files in
-    format 2 checked together, column by column (:mod:`analysis.schema_columns`); a file in
+    formats 3 and 2 checked together, column by column (:mod:`analysis.schema_columns`); a file in
     format 1, and every file when the schema does not compile, row by row."""
     out: dict[int, pd.DataFrame | VibrotexError] = {}
     rules = schema_columns.trial_rules()
@@ -262,7 +269,7 @@ def _bodies(files: dict[int, Rows], ids: list[int]) -> list[bytes]:
     return [files[i].body or b"" for i in ids]
 
 
-#: Check format-2 files column by column (False: row by row, the reference the tests use).
+#: Check files of formats 3 and 2 column by column (False: row by row, the reference the tests use).
 _BATCH = True
 
 
@@ -272,11 +279,12 @@ def _row_by_row(rows: Rows) -> pd.DataFrame:
 
 
 def _in_order(rows: Rows) -> list[list[str]]:
-    """The rows with their fields in :data:`TRIAL_COLUMNS` order (extra columns dropped)."""
+    """The rows with their fields in :data:`TRIAL_COLUMNS` order (extra columns dropped; a
+    column the file's format does not have, format 2's ``plays`` and ``undos``, empty)."""
     if rows.header == list(TRIAL_COLUMNS):
         return rows.rows
-    pick = [rows.header.index(c) for c in TRIAL_COLUMNS]
-    return [[fields[j] for j in pick] for fields in rows.rows]
+    pick = [rows.header.index(c) if c in rows.header else None for c in TRIAL_COLUMNS]
+    return [["" if j is None else fields[j] for j in pick] for fields in rows.rows]
 
 
 def _guard(make: Callable[[], pd.DataFrame]) -> pd.DataFrame | VibrotexError:
@@ -287,7 +295,8 @@ def _guard(make: Callable[[], pd.DataFrame]) -> pd.DataFrame | VibrotexError:
 
 
 def _upgrade_v1(rows: list[dict[str, str]], responder: str) -> list[dict[str, str]]:
-    """Format-1 rows as format 2 (:func:`experiment.session.records.upgrade_v1_rows`)."""
+    """Format-1 rows as format 2 (:func:`experiment.session.records.upgrade_v1_rows`); then
+    :func:`~experiment.session.records.upgrade_v2_rows` makes them format 3."""
     return upgrade_v1_rows(rows, responder)
 
 

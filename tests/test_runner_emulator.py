@@ -114,7 +114,7 @@ def test_full_session_against_emulator_with_provenance(tmp_path, cache):
     assert {c["name"] for c in meta["preflight"]} >= {"protocol", "device check", "upload"}
     assert meta["responses"]["kind"] == "simulated" and "observer" in meta["responses"]
     assert [(p["role"], p["responder"]) for p in meta["processes"]] == [("start", "simulated")]
-    assert meta["trial_format"] == 2 and {r["responder"] for r in rows} == {"simulated"}
+    assert meta["trial_format"] == 3 and {r["responder"] for r in rows} == {"simulated"}
     desc = json.loads((tmp_path / "ds" / "dataset_description.json").read_text())
     assert schemas.errors(desc, "dataset_description") == []
     events = [e["event"] for e in read_journal(paths.journal)]

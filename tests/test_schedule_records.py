@@ -17,10 +17,16 @@ from experiment.session.records import (
     PLANNED_COLUMNS,
     RESPONSE_FIELDS,
     TRIAL_COLUMNS,
+    TRIAL_FORMAT_VERSION,
+    V1_COLUMNS,
+    V2_COLUMNS,
     format_row,
+    format_version,
     parse_row,
     planned_errors,
     record_errors,
+    upgrade_v1_rows,
+    upgrade_v2_rows,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,6 +66,9 @@ def records(draw):
     else:
         cond = f"{tex}/{method}/b{int(shift)}-L{levels}"
     skipped = draw(st.booleans())
+    counted = draw(st.booleans())  # False: plays and undos not recorded (read from format 2)
+    plays = draw(st.integers(0 if skipped else 1, 9)) if counted else None
+    undos = draw(st.integers(0, 9)) if counted else None
     return {
         "study": "s",
         "subject": draw(st.from_regex(r"P[0-9]{1,3}", fullmatch=True)),
@@ -88,6 +97,8 @@ def records(draw):
         "stimulus_a": draw(ids),
         "stimulus_b": draw(ids),
         "quantizer": "paper" if method.endswith("linear") else None,
+        "plays": plays,
+        "undos": undos,
     }
 
 
@@ -105,6 +116,32 @@ def test_csv_round_trip_is_exact(rec):
     w.writerow(row)
     back = list(csv.DictReader(io.StringIO(buf.getvalue())))[0]
     assert parse_row(back) == rec
+
+
+@settings(max_examples=100, deadline=None)
+@given(records())
+def test_a_row_of_an_earlier_format_reads_with_plays_and_undos_unknown(rec):
+    row = format_row(rec)
+    v2 = {c: row[c] for c in V2_COLUMNS}
+    assert format_version(list(v2)) == 2
+    (up,) = upgrade_v2_rows([v2])
+    assert parse_row(up) == {**rec, "plays": None, "undos": None}  # unknown, never 0
+    v1 = {c: row[c] for c in V1_COLUMNS}
+    assert format_version(list(v1)) == 1
+    (up1,) = upgrade_v2_rows(upgrade_v1_rows([v1], rec["responder"]))
+    assert parse_row(up1) == {**rec, "attempt": 1, "plays": None, "undos": None}
+
+
+def test_format_versions_of_headers():
+    assert TRIAL_FORMAT_VERSION == 3 and TRIAL_COLUMNS[-2:] == ("plays", "undos")
+    assert V2_COLUMNS == TRIAL_COLUMNS[:-2]
+    assert format_version(TRIAL_COLUMNS) == 3
+    assert format_version(V2_COLUMNS) == 2 and format_version((*V2_COLUMNS, "extra")) == 2
+    assert format_version(V1_COLUMNS) == 1
+    assert format_version((*V2_COLUMNS, "plays")) is None  # half of format 3
+    assert format_version((*V1_COLUMNS, "undos")) is None
+    assert format_version((*V1_COLUMNS, "attempt")) is None
+    assert format_version(V2_COLUMNS[1:]) is None
 
 
 def test_encoding_rules():
@@ -144,6 +181,8 @@ def _good_row() -> dict[str, str]:
         "stimulus_a": "0" * 16,
         "stimulus_b": "1" * 16,
         "quantizer": "paper",
+        "plays": "1",
+        "undos": "0",
     }
 
 
@@ -165,6 +204,10 @@ def test_parse_good_row_types():
         ("data_size_ratio", "1.5", "data_size_ratio"),
         ("stimulus_a", "xyz", "stimulus_a"),
         ("condition", "wood linear", "condition"),
+        ("plays", "0", "plays: 0 is less than the minimum of 1"),
+        ("plays", "-1", "plays: -1 is less than the minimum of 0"),
+        ("undos", "-1", "undos: -1 is less than the minimum of 0"),
+        ("undos", "1.5", "expected an integer"),
     ],
 )
 def test_parse_bad_values_name_the_column(column, value, message):

@@ -115,7 +115,7 @@ def test_a_session_records_every_process_and_its_responder(tmp_path):
     assert [p["role"] for p in meta["processes"]] == ["start", "resume"]
     assert {p["responder"] for p in meta["processes"]} == {"simulated"}
     assert all({"t", "pid", "host", "vibrotex"} <= set(p) for p in meta["processes"])
-    assert meta["trial_format"] == 2 and "mixed" not in meta["responses"]
+    assert meta["trial_format"] == 3 and "mixed" not in meta["responses"]
 
 
 def _people_and_simulated(root: Path) -> None:

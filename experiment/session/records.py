@@ -15,8 +15,11 @@ fields :data:`RESPONSE_FIELDS`.
 Identity: ``trial`` is the trial's number in the schedule, fixed for the whole session; each
 presentation of it is one row with its ``attempt`` (1, 2, ...) and ``status``. ``(trial,
 attempt)`` is unique and at most one row per trial is ``completed``
-(:func:`identity_errors`). Version 1 of the format (:data:`V1_COLUMNS`, before ``attempt`` and
-``responder``) is read through :func:`upgrade_v1_rows`.
+(:func:`identity_errors`). ``plays`` and ``undos`` say how often the pair was presented in the
+attempt and how many ratings were undone before the recorded one. Version 1 of the format
+(:data:`V1_COLUMNS`, before ``attempt`` and ``responder``) is read through
+:func:`upgrade_v1_rows`, and versions 1 and 2 (:data:`V2_COLUMNS`, before ``plays`` and
+``undos``) through :func:`upgrade_v2_rows`.
 """
 
 from __future__ import annotations
@@ -45,8 +48,12 @@ RESPONDERS: tuple[str, ...] = tuple(_SCHEMA["properties"]["responder"]["enum"])
 STATUSES: tuple[str, ...] = tuple(_SCHEMA["properties"]["status"]["enum"])
 #: Columns added by version 2 of the format.
 _ADDED_IN_V2 = ("attempt", "responder")
+#: Columns added by version 3 of the format (appended at the end).
+_ADDED_IN_V3 = ("plays", "undos")
+#: The columns of version 2 of the format, in its order.
+V2_COLUMNS: tuple[str, ...] = tuple(c for c in TRIAL_COLUMNS if c not in _ADDED_IN_V3)
 #: The columns of version 1 of the format, in its order.
-V1_COLUMNS: tuple[str, ...] = tuple(c for c in TRIAL_COLUMNS if c not in _ADDED_IN_V2)
+V1_COLUMNS: tuple[str, ...] = tuple(c for c in V2_COLUMNS if c not in _ADDED_IN_V2)
 
 __all__ = [
     "TRIAL_ROWS",
@@ -59,6 +66,7 @@ __all__ = [
     "TRIAL_COLUMNS",
     "TRIAL_FORMAT_VERSION",
     "V1_COLUMNS",
+    "V2_COLUMNS",
     "format_row",
     "format_version",
     "identity_errors",
@@ -70,6 +78,7 @@ __all__ = [
     "presentation_record",
     "record_errors",
     "upgrade_v1_rows",
+    "upgrade_v2_rows",
 ]
 
 
@@ -211,15 +220,28 @@ def planned_errors(record: Mapping[str, Any]) -> list[str]:
         onset_utc=None,
         status="skipped",
         responder="scripted",
+        plays=1,
+        undos=0,
     )
     return extra + schemas.errors(filled, "trial")
 
 
 def presentation_record(
-    trial: Mapping[str, Any], attempt: int, status: str, onset_utc: str | None, responder: str
+    trial: Mapping[str, Any],
+    attempt: int,
+    status: str,
+    onset_utc: str | None,
+    responder: str,
+    *,
+    plays: int | None = None,
+    undos: int | None = None,
 ) -> dict[str, Any]:
     """The typed record of one presentation of a planned trial, without a rating (the runner
-    adds ``rating``, ``rating_label`` and ``rt_s`` to a completed one)."""
+    adds ``rating``, ``rating_label`` and ``rt_s`` to a completed one).
+
+    ``plays`` and ``undos`` are the attempt's presentations of the pair and undone ratings
+    (None: not recorded, as in the files of formats 1 and 2).
+    """
     rec = dict(trial)
     rec.update(
         attempt=attempt,
@@ -229,20 +251,27 @@ def presentation_record(
         onset_utc=onset_utc,
         status=status,
         responder=responder,
+        plays=plays,
+        undos=undos,
     )
     return rec
 
 
 def format_version(header: Sequence[str]) -> int | None:
-    """The trial format version a CSV header is written in: 2 (current), 1, or None.
+    """The trial format version a CSV header is written in: 3 (current), 2, 1, or None.
 
-    A header holding every current column is version 2 (extra columns are the caller's
-    business); one with every version-1 column and neither ``attempt`` nor ``responder`` is
-    version 1.
+    A header holding every current column is version 3 (extra columns are the caller's
+    business); one with every version-2 column and neither ``plays`` nor ``undos`` is
+    version 2; one with every version-1 column and none of ``attempt``, ``responder``,
+    ``plays`` and ``undos`` is version 1.
     """
     cols = set(header)
     if cols >= set(TRIAL_COLUMNS):
         return TRIAL_FORMAT_VERSION
+    if cols & set(_ADDED_IN_V3):
+        return None  # some of the version-3 columns, not all
+    if cols >= set(V2_COLUMNS):
+        return 2
     if cols >= set(V1_COLUMNS) and not cols & set(_ADDED_IN_V2):
         return 1
     return None
@@ -268,6 +297,16 @@ def upgrade_v1_rows(rows: Iterable[Mapping[str, str]], responder: str) -> list[d
         new["responder"] = responder
         out.append(new)
     return out
+
+
+def upgrade_v2_rows(rows: Iterable[Mapping[str, str]]) -> list[dict[str, str]]:
+    """Version-2 CSV rows (strings; version-1 rows after :func:`upgrade_v1_rows`) as
+    version-3 rows: ``plays`` and ``undos`` added, empty (null: not recorded).
+
+    Versions 1 and 2 journalled replays and undone ratings but did not put them in the row,
+    so they are unknown here, never 0.
+    """
+    return [{**row, **dict.fromkeys(_ADDED_IN_V3, "")} for row in rows]
 
 
 def identity_errors(

@@ -17,7 +17,9 @@ written and fsynced. The next trial starts after that.
 Identity: a trial keeps its schedule number (``trial``) for the whole session, and that is the
 number on the screen (``[trial 7 | done 6 of 23 | ...]``). Each presentation is one row with
 its ``attempt`` (1, 2, ...), its ``status`` (``completed``, ``skipped``, ``timeout``,
-``fault``, ``aborted``) and its ``responder`` (who answered).
+``fault``, ``aborted``) and its ``responder`` (who answered). A replay (``R``), or the restart
+after a pause, presents the pair again within the attempt, and an undone rating asks again:
+the row counts them (``plays``, ``undos``), as the journal does (``replay``, ``undo``).
 
 Experimenter keys (capitals, so a participant does not hit them by accident): ``P`` pause,
 ``R`` replay the pair, ``S`` skip (rescheduled at the end, like PsychoPy's
@@ -253,6 +255,8 @@ class SessionRunner(DeviceSteps):
             for i, slot in enumerate(slots):
                 self._device("select", slot)
                 self._device("play")
+                if i == 0:
+                    self._count("plays")
                 self._live(f"presenting {'AB'[i]}")
                 hit = self.console.wait(plan.stimulus_s, prompt)
                 self._device("stop")
@@ -266,6 +270,7 @@ class SessionRunner(DeviceSteps):
         # Free exploration: A plays first; a/b/Tab switch; Enter answers.
         self._device("select", slots[0])
         self._device("play")
+        self._count("plays")
         limit_end = (
             None
             if plan.time_limit_s is None
@@ -342,6 +347,7 @@ class SessionRunner(DeviceSteps):
             if confirmed == "undo":
                 self.writer.journal("undo", trial=int(trial["trial"]), rating=point.value)
                 self.result.undos += 1
+                self._count("undos")
                 self.say("  rating undone; please rate again")
                 continue
             if confirmed is None:  # an abort not confirmed: ask the rating again
@@ -389,9 +395,10 @@ class SessionRunner(DeviceSteps):
         can record it.
         """
         no = int(trial["trial"])
+        self._current = {"trial": trial, "attempt": attempt, "plays": 0, "undos": 0}
         while True:
             onset = utc_now()
-            self._current = {"trial": trial, "attempt": attempt, "onset": onset}
+            self._current["onset"] = onset
             self.writer.journal("trial_started", trial=no, attempt=attempt, onset_utc=onset)
             action = self._present(trial, pair)
             if action == "abort":
@@ -417,27 +424,44 @@ class SessionRunner(DeviceSteps):
             if action == "abort":  # confirmed in _rate
                 raise _Abort()
 
-    def _row_of(self, trial: Mapping[str, Any], attempt: int, status: str, onset: str) -> dict:
-        return presentation_record(trial, attempt, status, onset, self.responder)
+    def _count(self, what: str) -> None:
+        """Count a presentation of the pair (``plays``) or an undone rating (``undos``) in the
+        attempt in progress, for its row."""
+        if self._current is not None:
+            self._current[what] += 1
 
-    def _record(self, trial: Mapping[str, Any], attempt: int, outcome: str, value: Any) -> None:
+    def _row_of(self, cur: Mapping[str, Any], status: str) -> dict:
+        """The record of the attempt ``cur`` (:attr:`_current`: the trial, the attempt, the
+        onset of its last presentation and its counts) ended as ``status``."""
+        return presentation_record(
+            cur["trial"],
+            cur["attempt"],
+            status,
+            cur["onset"],
+            self.responder,
+            plays=cur["plays"],
+            undos=cur["undos"],
+        )
+
+    def _record(self, outcome: str, value: Any) -> None:
         """Write the row of the presentation that just ended (rated, skipped or timed out)."""
-        self._current = None  # from here on an interrupt never writes a second row
+        cur, self._current = self._current, None  # an interrupt never writes a second row
+        assert cur is not None, "no presentation in progress"
         if outcome == "rated":
-            onset, point, rt = value
-            rec = self._row_of(trial, attempt, "completed", onset)
+            _, point, rt = value
+            rec = self._row_of(cur, "completed")
             rec.update(rating=point.value, rating_label=point.label, rt_s=round(float(rt), 4))
         else:
-            rec = self._row_of(trial, attempt, outcome, value)
+            rec = self._row_of(cur, outcome)
         self.writer.append_trial(rec)
-        self._attempts[int(trial["trial"])] = attempt
+        self._attempts[int(cur["trial"]["trial"])] = cur["attempt"]
 
     def _record_unfinished(self, status: str) -> None:
         """Write the row of a presentation cut short (``fault`` or ``aborted``), if any."""
         cur, self._current = self._current, None
         if cur is None:
             return
-        self.writer.append_trial(self._row_of(cur["trial"], cur["attempt"], status, cur["onset"]))
+        self.writer.append_trial(self._row_of(cur, status))
         self._attempts[int(cur["trial"]["trial"])] = cur["attempt"]
 
     # ------------------------------------------------------------------ faults
@@ -584,7 +608,7 @@ class SessionRunner(DeviceSteps):
                 self._record_unfinished("fault")
                 self._handle_fault(fault, trial)
                 continue  # the trial starts again, as its next attempt
-            self._record(trial, attempt, outcome, value)
+            self._record(outcome, value)
             queue.pop(0)
             if outcome == "rated":
                 completed_nos.add(no)
