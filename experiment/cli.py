@@ -139,7 +139,21 @@ class Terminated(KeyboardInterrupt):
 
 
 def _terminate(signum: int, frame: Any) -> None:
+    # a second SIGTERM or SIGHUP (a hang-up signals the whole foreground group, and a shell
+    # may forward it) must not land in the cleanup the first one started: ignored until the
+    # command returns (_restore)
+    for name in ("SIGTERM", "SIGHUP"):
+        other = getattr(signal, name, None)
+        if other is not None:
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(other, signal.SIG_IGN)
     raise Terminated(signum)
+
+
+def _say(text: str) -> None:
+    """One line on stderr; nothing if stderr is gone (a closed terminal: EIO)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(text, file=sys.stderr)
 
 
 def _catch_termination() -> dict[int, Any]:
@@ -184,26 +198,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         rc = args.func(args)
     except Terminated as exc:
         name = signal.Signals(exc.signum).name
-        print(f"vibrotex: interrupted ({name})", file=sys.stderr)
+        _say(f"vibrotex: interrupted ({name})")
         return 128 + exc.signum
     except VibrotexError as exc:
         if os.environ.get("VIBROTEX_DEBUG"):
             raise
-        print(f"vibrotex: error: {exc}", file=sys.stderr)
+        _say(f"vibrotex: error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        print("vibrotex: interrupted", file=sys.stderr)
+        _say("vibrotex: interrupted")
         return 130
     except BrokenPipeError:
         return 0
     except MemoryError:
-        print("vibrotex: error: out of memory (input too large?)", file=sys.stderr)
+        _say("vibrotex: error: out of memory (input too large?)")
         return 2
     except OSError as exc:  # the system refused a file operation no handler expected
         if os.environ.get("VIBROTEX_DEBUG"):
             raise
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"vibrotex: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        _say(f"vibrotex: error: {where}{exc.strerror or exc}")
         return 2
     finally:
         _restore(previous)

@@ -136,3 +136,65 @@ def test_a_hangup_during_a_session_records_the_interruption(tmp_path):
         )
     ]
     assert "session_end" in events
+
+
+def test_a_second_signal_does_not_break_the_cleanup_of_the_first(monkeypatch, capsys):
+    # a hang-up signals the whole foreground group, and a shell may forward it again: the
+    # second one landed in the cleanup the first had started (a session left "running")
+    done = []
+
+    def command(args):
+        try:
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(2)
+        finally:
+            during = (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGHUP))
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives while cleaning up
+            time.sleep(0.05)
+            done.append(during)
+        return 0
+
+    monkeypatch.setattr(cli, "build_parser", _parser_running(command))
+    original = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    assert cli.main([]) == 128 + signal.SIGHUP
+    assert done == [(signal.SIG_IGN, signal.SIG_IGN)]  # the cleanup ran to its end
+    assert {s: signal.getsignal(s) for s in original} == original  # and all is restored
+    assert capsys.readouterr().err == "vibrotex: interrupted (SIGHUP)\n"
+
+
+@pytest.mark.slow
+def test_closing_the_terminal_of_a_session_records_the_interruption(tmp_path):
+    # a real hang-up: the terminal goes away, every write to it fails (EIO); v1's message
+    # to the experimenter then raised before the session's end was recorded ("running")
+    import pty
+    import select
+
+    data = tmp_path / "data"
+    cmd = [
+        sys.executable, "-m", "experiment.cli", "run", DEMO, "--participant", "T01",
+        "--responses", "simulated", "--device", "loop://", "--data", str(data),
+        "--cache-dir", str(tmp_path / "cache"), "--no-device-check", "--time-scale", "0.1",
+    ]  # fmt: skip
+    csv_path = data / "data" / "study-demo_subject-T01_session-1_data.csv"
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: the session, on the pty as its terminal
+        os.chdir(ROOT)
+        os.execv(cmd[0], cmd)
+    try:
+        deadline = time.monotonic() + 120
+        while _rows(csv_path) < 2:
+            assert time.monotonic() < deadline, "the session did not progress"
+            if select.select([fd], [], [], 0.05)[0]:
+                try:
+                    os.read(fd, 65536)
+                except OSError:
+                    break
+    finally:
+        os.close(fd)  # the terminal goes away: the kernel hangs the session up
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 1  # interrupted, resumable
+    meta_path = csv_path.with_name(csv_path.name.replace("_data.csv", "_session.json"))
+    meta = json.loads(meta_path.read_text())
+    assert meta["status"] == "interrupted" and meta["end_utc"]
+    journal = csv_path.with_name(csv_path.name.replace("_data.csv", "_journal.jsonl"))
+    assert [e.get("event") for e in read_journal(journal)][-2:] == ["abort", "session_end"]

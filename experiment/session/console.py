@@ -113,6 +113,7 @@ class Console:
         self.heartbeat_s = heartbeat_s
         self.heartbeat = heartbeat
         self._hinted: tuple[int, set[str]] = (0, set())
+        self._gone = False  # the screen failed (a hang-up): nothing more is written to it
 
     def say(self, text: str, *, important: bool = False) -> None:
         """A message for the experimenter/participant (ends any status line).
@@ -121,15 +122,23 @@ class Console:
         """
         if not (self.verbose or important):
             return
-        if self.tty:
-            self.out.write("\r\x1b[K")
-        self.out.write(text + "\n")
-        self.out.flush()
+        self._write(("\r\x1b[K" if self.tty else "") + text + "\n")
 
     def rewrite(self, text: str) -> None:
         """Rewrite the current line in place (a terminal's live status line)."""
-        self.out.write(f"\r\x1b[K{text}")
-        self.out.flush()
+        self._write(f"\r\x1b[K{text}")
+
+    def _write(self, text: str) -> None:
+        """Write to the screen; once the screen is gone (a closed terminal gives EIO on every
+        write, a closed pipe EPIPE) the session goes on without it, so that an interruption
+        is still recorded in its files (nothing on the screen is data)."""
+        if self._gone:
+            return
+        try:
+            self.out.write(text)
+            self.out.flush()
+        except OSError:
+            self._gone = True
 
     def wait(
         self, seconds: float | None, prompt: Prompt, *, device: bool = True

@@ -304,8 +304,13 @@ class _Held:
 
 
 def _say(out: TextIO, text: str) -> None:
-    out.write(text + "\n")
-    out.flush()
+    """A line for the experimenter; nothing if the screen is gone (a closed terminal gives
+    EIO): the session's files, not the screen, hold what happened."""
+    try:
+        out.write(text + "\n")
+        out.flush()
+    except OSError:
+        pass
 
 
 def run_protocol(opts: RunOptions, *, out: TextIO | None = None) -> SessionResult:
