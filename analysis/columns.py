@@ -420,22 +420,29 @@ def _export_files(root: Path) -> list[Path]:
     return files
 
 
-#: How a CSV table of ``vibrotex analyze`` begins (:func:`analysis.tables.render_csv`).
+#: How a CSV table of ``vibrotex analyze`` begins (:func:`analysis.tables.render_csv`), and
+#: the longest provenance line read to recognise one.
 _OWN_OUTPUT = b"# provenance: "
+_OWN_LINE_MAX = 1 << 20
 
 
 def _own_output(path: Path) -> bool:
     """True for a regular file (not a link) that ``vibrotex analyze`` wrote: its first line
     is the provenance comment naming the tool. Such a file in an export folder (a table
     written beside the exports) is not someone's ratings."""
+    import json
+
     try:
         if path.is_symlink() or not path.is_file():
             return False
         with open(path, "rb") as fh:
-            head = fh.readline(4096)
-    except OSError:
+            if fh.read(len(_OWN_OUTPUT)) != _OWN_OUTPUT:
+                return False
+            rest = fh.readline(_OWN_LINE_MAX)  # the whole line: "tool" sorts late in it
+        doc = json.loads(rest)
+    except (OSError, ValueError, RecursionError):
         return False
-    return head.startswith(_OWN_OUTPUT) and b'"tool": "vibrotex analyze"' in head
+    return isinstance(doc, dict) and doc.get("tool") == "vibrotex analyze"
 
 
 def load_export(

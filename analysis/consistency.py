@@ -268,11 +268,17 @@ def stimulus_clashes(rows: pd.DataFrame) -> list[str]:
     a = rows["stimulus_a"].astype(str)
     b = rows["stimulus_b"].astype(str)
     pair = a.where(a <= b, b) + "+" + b.where(a <= b, a)
+    label = (
+        rows["subject"].astype(str) + " session " + rows["session"].astype(str)
+        if "subject" in rows and "session" in rows
+        else rows["file"].astype(str)
+    )
     frame = pd.DataFrame(
         {
             "condition": rows["condition"].to_numpy(),
             "pair": pair.to_numpy(),
             "file": rows["file"].to_numpy(),
+            "label": label.to_numpy(),
             "ratio": pd.to_numeric(rows["data_size_ratio"], errors="coerce").to_numpy(),
         }
     )
@@ -281,15 +287,23 @@ def stimulus_clashes(rows: pd.DataFrame) -> list[str]:
     for cond in n_pairs.index[n_pairs.to_numpy() > 1]:
         sub = frame.loc[frame["condition"].to_numpy() == cond]
         per = sub.groupby("pair", sort=False).agg(
-            sessions=("file", "nunique"), ratio=("ratio", "mean")
+            sessions=("file", "nunique"), ratio=("ratio", "mean"), labels=("label", _first_three)
         )
         per = per.sort_values("sessions", ascending=False, kind="stable")
         shown = "; ".join(
-            f"{_short_pair(str(k))} in {int(r.sessions)} session(s), {_pct(r.ratio)}"
+            f"{_short_pair(str(k))} in {int(r.sessions)} session(s) ({r.labels}), "
+            f"{_pct(r.ratio)}"
             for k, r in per.iterrows()
         )
         out.append(f"condition {cond} was presented as {len(per)} different stimuli ({shown})")
     return out
+
+
+def _first_three(labels: pd.Series) -> str:
+    """Up to three distinct session labels, then how many more."""
+    seen = list(dict.fromkeys(labels))
+    more = f" and {len(seen) - 3} more" if len(seen) > 3 else ""
+    return ", ".join(seen[:3]) + more
 
 
 def _short_pair(pair: str) -> str:

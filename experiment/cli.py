@@ -178,14 +178,21 @@ def _restore(previous: dict[int, Any]) -> None:
 
 
 def _tolerant_output() -> None:
-    """Text that the terminal's encoding cannot show is replaced (``?``), not an error: a
-    result table holds "†" and "±", which a Latin-1 or ASCII locale cannot encode, and the
-    analysis was done by then."""
-    for stream in (sys.stdout, sys.stderr):
-        reconfigure = getattr(stream, "reconfigure", None)
-        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
-            with contextlib.suppress(ValueError, OSError):
-                reconfigure(errors="replace")
+    """Output the locale's encoding cannot hold is never an error after the work is done:
+    a result table holds "†", "±" and "ε", which a Latin-1 or ASCII locale cannot encode.
+    Redirected to a file or a pipe, standard output is written in UTF-8 (what a Markdown,
+    CSV or LaTeX reader expects; nothing is lost); on a terminal such characters show as
+    ``?``. Standard error keeps Python's backslash escapes."""
+    out = sys.stdout
+    reconfigure = getattr(out, "reconfigure", None)
+    encoding = str(getattr(out, "encoding", "") or "").lower().replace("_", "-")
+    if reconfigure is None or encoding in ("utf-8", "utf8"):
+        return
+    with contextlib.suppress(ValueError, OSError, AttributeError):
+        if out.isatty():
+            reconfigure(errors="replace")
+        else:
+            reconfigure(encoding="utf-8")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -427,3 +427,18 @@ def test_a_power_protocol_nested_too_deeply_is_one_line(tmp_path):
     with pytest.raises(InputError, match="nested too deeply") as exc:
         _load(tmp_path / "deep.yaml", None)
     assert "\n" not in exc.value.message
+
+
+def test_own_tables_are_recognised_whatever_the_length_of_their_first_line(tmp_path):
+    # the review: only 4 kB were read and "tool" sorts after "command" in the line
+    from analysis.columns import _own_output
+
+    prov = {"command": ["vibrotex", "analyze", *(["--x"] * 3000)], "tool": "vibrotex analyze"}
+    mine = tmp_path / "long.csv"
+    mine.write_text("# provenance: " + json.dumps(prov, sort_keys=True) + "\nrow\n")
+    assert len(mine.read_text().splitlines()[0]) > 4096 and _own_output(mine)
+    other = tmp_path / "other.csv"
+    other.write_text("# provenance: " + json.dumps({**prov, "tool": "someone else"}) + "\n")
+    assert not _own_output(other)
+    (tmp_path / "plain.csv").write_text("participant,response\nP01,1\n")
+    assert not _own_output(tmp_path / "plain.csv")

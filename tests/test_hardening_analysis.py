@@ -128,6 +128,7 @@ def test_a_condition_presented_as_other_stimuli_is_not_pooled(tmp_path, dataset,
     assert main(["analyze", str(ds), "-q", "--include-simulated"]) == 2
     err = capsys.readouterr().err
     assert "--pool-stimuli" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert "in 1 session(s) (P04 session 1)" in err  # the sessions to split off, by name
     pooled = load_dataset(ds, include_simulated=True, pool_stimuli=True)
     reasons = [p.reason for p in pooled.problems]
     clashes = [r for r in reasons if "different stimuli" in r]

@@ -325,6 +325,10 @@ def test_anchored_practice_starts_with_the_ends_of_the_scale(proto, pid):
 
     assert size(proto.condition(strong.condition)) == min(size(c) for c in compressed)
     assert {first.pair_order, second.pair_order} == {"reference_first", "compressed_first"}
+    # distinct conditions while possible (the review: the round after the anchors repeated
+    # one of them in 27 of 300 schedules)
+    ids = [t.condition for t in practice]
+    assert len(set(ids)) == min(len(ids), len(proto.conditions))
 
 
 def test_practice_anchors_need_two_practice_trials():

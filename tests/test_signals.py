@@ -91,7 +91,28 @@ def test_unencodable_output_is_replaced_not_a_traceback(tmp_path):
         [sys.executable, "-c", code], capture_output=True, env=env, cwd=ROOT, timeout=60
     )
     assert r.returncode == 0, r.stderr
-    assert r.stdout.decode("latin-1") == "p = 0.01 ?, 1.2 \u00b1 0.3 ?\n"
+    # redirected: written in UTF-8, nothing lost
+    assert r.stdout.decode("utf-8") == "p = 0.01 \u2020, 1.2 \u00b1 0.3 \u2264\n"
+    # on a terminal: what the locale cannot show is "?"
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.chdir(ROOT)
+        os.execve(sys.executable, [sys.executable, "-c", code], env)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(fd)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, seen
+    assert seen.decode("latin-1").replace("\r\n", "\n") == "p = 0.01 ?, 1.2 \u00b1 0.3 ?\n"
 
 
 def _rows(path: Path) -> int:

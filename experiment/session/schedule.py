@@ -382,6 +382,10 @@ def _practice(
     anchors = _anchors(conditions, rng) if design.get("practice_anchors") else []
     while len(practice) < n_practice:
         pool = anchors if anchors else rng.shuffle(list(order))
+        if not anchors and practice and len(practice) <= 2 and design.get("practice_anchors"):
+            # the round after the anchors: the other conditions first (distinct while possible)
+            used = {cid for cid, _ in practice}
+            pool = [c for c in pool if c not in used] + [c for c in pool if c in used]
         anchors = []
         if practice and len(pool) > 1 and pool[0] == practice[-1][0]:
             pool.append(pool.pop(0))
