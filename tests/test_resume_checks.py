@@ -275,3 +275,35 @@ def test_a_session_running_elsewhere_is_not_called_resumable(tmp_path):
         os.close(fd)
     with pytest.raises(StorageError, match="resume it with --resume"):  # nobody runs it now
         store.ensure_new("demo", "R01", 1)
+
+
+@pytest.mark.parametrize("column", ["condition", "pair_order", "repetition"])
+def test_a_resume_whose_rows_disagree_with_the_schedule_is_refused(tmp_path, column):
+    # rows of another schedule (a changed protocol, or vibrotex's schedule rules changed, as
+    # the repetition numbering did): v1 compared condition and stimulus only, so rows with
+    # other repetition numbers resumed and the analysis then left the file out as duplicated
+    from experiment.session.orchestrate import run_protocol
+
+    opts = run_options(tmp_path)
+    assert run_protocol(opts, out=io.StringIO()).status == "completed"
+    store = Storage(tmp_path / "ds")
+    paths = store.paths("demo", "R01", 1)
+    lines = paths.data.read_text(encoding="utf-8").splitlines(keepends=True)
+    header = lines[0].rstrip("\n").split(",")
+    rows = [ln.rstrip("\n").split(",") for ln in lines[1:6]]
+    i = header.index(column)
+    if column == "condition":  # a consistent row of another condition: its ids too
+        other = next(r[i] for r in rows if r[i] != rows[2][i])
+        j = header.index("stimulus_a")
+        rows[2][j] = next(r[j] for r in rows if r[i] == other)
+    elif column == "pair_order":
+        other = "compressed_first" if rows[2][i] == "reference_first" else "reference_first"
+    else:
+        other = str(int(rows[2][i]) + 7)
+    rows[2][i] = other
+    paths.data.write_text(lines[0] + "".join(",".join(r) + "\n" for r in rows), encoding="utf-8")
+    meta = json.loads(paths.meta.read_text())
+    meta["status"] = "interrupted"
+    paths.meta.write_text(json.dumps(meta))
+    with pytest.raises(VibrotexError, match="does not match the schedule"):
+        run_protocol(run_options(tmp_path, resume=True), out=io.StringIO())

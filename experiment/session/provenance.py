@@ -214,11 +214,13 @@ def check_resume_rows(
     by_no = {int(t["trial"]): t for t in plan.trials}
     for r in rows:
         t = by_no.get(int(r["trial"]))
-        if t is None or r["condition"] != t["condition"] or r["stimulus_a"] != t["stimulus_a"]:
+        if t is None or any(
+            str(r[k]) != str(t[k]) for k in ("condition", "stimulus_a", "pair_order", "repetition")
+        ):
             raise VibrotexError(
                 f"trial {r['trial']} on disk does not match the schedule (condition "
-                f"{r['condition']!r}); the protocol, textures or codec changed since the session "
-                f"started, so it cannot be resumed exactly; {how}"
+                f"{r['condition']!r}); the protocol, textures, codec or vibrotex's schedule "
+                f"changed since the session started, so it cannot be resumed exactly; {how}"
             )
 
 
