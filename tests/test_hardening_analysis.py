@@ -32,10 +32,10 @@ randomisation: {{seed: 3}}
 """
 
 
-def record(tmp_path: Path, study: str, participants=("P01", "P02", "P03")) -> Path:
+def record(tmp_path: Path, study: str, participants=("P01", "P02", "P03"), extra: str = "") -> Path:
     tmp_path.mkdir(parents=True, exist_ok=True)
     p = tmp_path / f"{study}.yaml"
-    p.write_text(PROTO.format(name=study))
+    p.write_text(PROTO.format(name=study) + extra)
     for pid in participants:
         opts = RunOptions(
             protocol=str(p),
@@ -106,21 +106,7 @@ def test_a_condition_presented_as_other_stimuli_is_not_pooled(tmp_path, dataset,
     # name other stimuli; v1 averaged them into one level with a data size of neither
     ds = copy_dataset(dataset, tmp_path / "versions")
     other = tmp_path / "v2"
-    other.mkdir()
-    (other / "alpha.yaml").write_text(
-        PROTO.format(name="alpha") + "codec: {skin_limit_hz: 500.0}\n"
-    )
-    opts = RunOptions(
-        protocol=str(other / "alpha.yaml"),
-        participant="P04",
-        responses="simulated",
-        data_dir=str(other / "data"),
-        time_scale=0.02,
-        cache_dir=str(other / "cache"),
-        device_check=False,
-        verbose=False,
-    )
-    assert run_protocol(opts, out=io.StringIO()).status == "completed"
+    record(other, "alpha", ("P04",), extra="codec: {skin_limit_hz: 500.0}\n")
     for f in (other / "data" / "data").iterdir():
         (ds / "data" / f.name).write_bytes(f.read_bytes())
     with pytest.raises(InputError, match=r"condition wood/\S+ was presented as 2 different "):

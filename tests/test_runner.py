@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 import pytest
-from test_runner_fakes import FakeDisplay, make_stimuli, make_trials, run_options
+from test_runner_fakes import FakeDisplay, fake_runner, make_stimuli, make_trials, run_options
 
 from experiment.errors import VibrotexError
 from experiment.session.plan import SessionPlan, remaining_queue
@@ -33,20 +33,7 @@ def _runner(tmp_path, trials, responses, *, display=None, connect=None, **plan_k
     storage = Storage(tmp_path)
     writer = storage.create_session(plan.study, plan.subject, plan.session, {"status": "running"})
     log: list = []
-    display = display or FakeDisplay(log)
-    connect = connect or (lambda: FakeDisplay(log))
-    runner = SessionRunner(
-        plan,
-        stim,
-        display,
-        connect,
-        responses,
-        writer,
-        out=io.StringIO(),
-        heartbeat_s=0.01,
-        capabilities=display.open(),
-        max_reconnects=3,
-    )
+    runner = fake_runner(plan, stim, responses, writer, display or FakeDisplay(log), connect, log)
     return runner, writer, log
 
 

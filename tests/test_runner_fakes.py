@@ -164,3 +164,50 @@ def make_trials(
             )
         )
     return trials
+
+
+def fake_runner(
+    plan: Any,
+    stim: Any,
+    responses: Any,
+    writer: Any,
+    display: Any = None,
+    connect: Any = None,
+    log: list | None = None,
+) -> Any:
+    """A :class:`~experiment.session.runner.SessionRunner` of ``plan`` on a
+    :class:`FakeDisplay` (``display``, or a new one logging into ``log``), reconnecting with
+    ``connect`` (default: fresh fakes on the same log), writing through ``writer``, quiet,
+    with quick heartbeats and at most 3 reconnects."""
+    import io
+
+    from experiment.session.runner import SessionRunner
+
+    log = [] if log is None else log
+    display = display if display is not None else FakeDisplay(log)
+    return SessionRunner(
+        plan,
+        stim,
+        display,
+        connect or (lambda: FakeDisplay(log)),
+        responses,
+        writer,
+        out=io.StringIO(),
+        heartbeat_s=0.01,
+        capabilities=display.open(),
+        max_reconnects=3,
+    )
+
+
+def rewrite_columns(data: Path, columns: Any) -> None:
+    """Rewrite a trial CSV with only ``columns``, in their order (an older trial format)."""
+    import csv
+    import io
+
+    with open(data, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    data.write_text(buf.getvalue(), encoding="utf-8")

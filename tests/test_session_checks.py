@@ -9,7 +9,6 @@ its own process for the preflight); datasets for the analysis are planted
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import io
 import json
@@ -18,7 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_runner_fakes import run_options
+from test_runner_fakes import rewrite_columns, run_options
 
 from analysis.load import load_dataset
 from analysis.summary import summarize
@@ -222,13 +221,7 @@ def test_a_second_row_with_the_same_identity_leaves_the_file_out(tmp_path, chang
 
 def _to_v1(data: Path) -> None:
     """Rewrite a trial CSV as format 1 wrote it: no attempt or responder column."""
-    with open(data, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=V1_COLUMNS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    data.write_text(buf.getvalue(), encoding="utf-8")
+    rewrite_columns(data, V1_COLUMNS)
 
 
 def test_format_1_files_are_analysed_as_before_with_a_note(tmp_path):

@@ -9,13 +9,12 @@ trial by that number. ``Q`` asks to confirm, ``?`` shows the keys, an unknown ke
 
 from __future__ import annotations
 
-import io
 import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_runner_fakes import FakeDisplay, make_stimuli, make_trials
+from test_runner_fakes import FakeDisplay, fake_runner, make_stimuli, make_trials
 
 from experiment.errors import VibrotexError
 from experiment.session.plan import (
@@ -26,7 +25,6 @@ from experiment.session.plan import (
 )
 from experiment.session.records import identity_errors, parse_row
 from experiment.session.responses import Key, ScriptedResponses, SimulatedResponses
-from experiment.session.runner import SessionRunner
 from experiment.session.storage import Storage, read_journal, read_trials
 
 
@@ -45,20 +43,7 @@ def _session(root, trials, responses, *, writer=None, display=None, **plan_kw):
     plan = _plan(trials, **plan_kw)
     if writer is None:
         writer = Storage(root).create_session(plan.study, plan.subject, 1, {"status": "running"})
-    log: list = []
-    display = display or FakeDisplay(log)
-    runner = SessionRunner(
-        plan,
-        stim,
-        display,
-        lambda: FakeDisplay(log),
-        responses,
-        writer,
-        out=io.StringIO(),
-        heartbeat_s=0.01,
-        capabilities=display.open(),
-        max_reconnects=3,
-    )
+    runner = fake_runner(plan, stim, responses, writer, display)
     return runner, writer
 
 

@@ -17,7 +17,14 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from test_runner_fakes import FakeDisplay, make_stimuli, make_trials, run_options
+from test_runner_fakes import (
+    FakeDisplay,
+    fake_runner,
+    make_stimuli,
+    make_trials,
+    rewrite_columns,
+    run_options,
+)
 
 from analysis import trialfiles
 from analysis.load import load_dataset
@@ -30,7 +37,6 @@ from experiment.session.orchestrate import run_protocol
 from experiment.session.plan import SessionPlan
 from experiment.session.records import V2_COLUMNS, parse_row
 from experiment.session.responses import SimulatedResponses
-from experiment.session.runner import SessionRunner
 from experiment.session.storage import Storage, read_journal, read_trials
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,20 +58,8 @@ def _session(root: Path, script: dict, **display_kw):
         break_s=0.01,
     )
     writer = Storage(root).create_session("unit-study", "P01", 1, {"status": "running"})
-    log: list = []
-    display = FakeDisplay(log, **display_kw)
-    runner = SessionRunner(
-        plan,
-        stim,
-        display,
-        lambda: FakeDisplay(log),
-        SimulatedResponses(rate=lambda trial, stimuli: (2, 0.5), script=script),
-        writer,
-        out=io.StringIO(),
-        heartbeat_s=0.01,
-        capabilities=display.open(),
-        max_reconnects=3,
-    )
+    responses = SimulatedResponses(rate=lambda trial, stimuli: (2, 0.5), script=script)
+    runner = fake_runner(plan, stim, responses, writer, FakeDisplay([], **display_kw))
     return runner, writer
 
 
@@ -133,13 +127,7 @@ def test_an_aborted_presentation_keeps_its_counts(tmp_path):
 
 def _to_v2(data: Path) -> None:
     """Rewrite a trial CSV as format 2 wrote it: no plays or undos column, and its metadata."""
-    with open(data, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=V2_COLUMNS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    data.write_text(buf.getvalue(), encoding="utf-8")
+    rewrite_columns(data, V2_COLUMNS)
     meta = data.with_name(data.name.replace("_data.csv", "_session.json"))
     if meta.exists():
         doc = json.loads(meta.read_text())

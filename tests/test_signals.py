@@ -115,6 +115,17 @@ def test_unencodable_output_is_replaced_not_a_traceback(tmp_path):
     assert seen.decode("latin-1").replace("\r\n", "\n") == "p = 0.01 ?, 1.2 \u00b1 0.3 ?\n"
 
 
+def _session(tmp_path: Path, pid: str) -> tuple[list[str], Path]:
+    """The command of a simulated demo session on the in-process emulator, and its CSV."""
+    data = tmp_path / "data"
+    cmd = [
+        sys.executable, "-m", "experiment.cli", "run", DEMO, "--participant", pid,
+        "--responses", "simulated", "--device", "loop://", "--data", str(data),
+        "--cache-dir", str(tmp_path / "cache"), "--no-device-check", "--time-scale", "0.1",
+    ]  # fmt: skip
+    return cmd, data / "data" / f"study-demo_subject-{pid}_session-1_data.csv"
+
+
 def _rows(path: Path) -> int:
     try:
         return max(0, path.read_bytes().count(b"\n") - 1)
@@ -124,13 +135,7 @@ def _rows(path: Path) -> int:
 
 @pytest.mark.slow
 def test_a_hangup_during_a_session_records_the_interruption(tmp_path):
-    data = tmp_path / "data"
-    cmd = [
-        sys.executable, "-m", "experiment.cli", "run", DEMO, "--participant", "H01",
-        "--responses", "simulated", "--device", "loop://", "--data", str(data),
-        "--cache-dir", str(tmp_path / "cache"), "--no-device-check", "--time-scale", "0.1",
-    ]  # fmt: skip
-    csv_path = data / "data" / "study-demo_subject-H01_session-1_data.csv"
+    cmd, csv_path = _session(tmp_path, "H01")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     try:
         deadline = time.monotonic() + 120
@@ -190,13 +195,7 @@ def test_closing_the_terminal_of_a_session_records_the_interruption(tmp_path):
     import pty
     import select
 
-    data = tmp_path / "data"
-    cmd = [
-        sys.executable, "-m", "experiment.cli", "run", DEMO, "--participant", "T01",
-        "--responses", "simulated", "--device", "loop://", "--data", str(data),
-        "--cache-dir", str(tmp_path / "cache"), "--no-device-check", "--time-scale", "0.1",
-    ]  # fmt: skip
-    csv_path = data / "data" / "study-demo_subject-T01_session-1_data.csv"
+    cmd, csv_path = _session(tmp_path, "T01")
     pid, fd = pty.fork()
     if pid == 0:  # the child: the session, on the pty as its terminal
         os.chdir(ROOT)
