@@ -69,6 +69,8 @@ def records(draw):
     counted = draw(st.booleans())  # False: plays and undos not recorded (read from format 2)
     plays = draw(st.integers(0 if skipped else 1, 9)) if counted else None
     undos = draw(st.integers(0, 9)) if counted else None
+    speed = st.one_of(st.none(), st.floats(0, 2000, allow_nan=False))
+    speeds = (draw(speed), draw(speed)) if counted else (None, None)
     return {
         "study": "s",
         "subject": draw(st.from_regex(r"P[0-9]{1,3}", fullmatch=True)),
@@ -99,6 +101,8 @@ def records(draw):
         "quantizer": "paper" if method.endswith("linear") else None,
         "plays": plays,
         "undos": undos,
+        "speed_a_mm_s": speeds[0],
+        "speed_b_mm_s": speeds[1],
     }
 
 
@@ -125,21 +129,24 @@ def test_a_row_of_an_earlier_format_reads_with_plays_and_undos_unknown(rec):
     v2 = {c: row[c] for c in V2_COLUMNS}
     assert format_version(list(v2)) == 2
     (up,) = upgrade_v2_rows([v2])
-    assert parse_row(up) == {**rec, "plays": None, "undos": None}  # unknown, never 0
+    unknown = dict.fromkeys(("plays", "undos", "speed_a_mm_s", "speed_b_mm_s"))
+    assert parse_row(up) == {**rec, **unknown}  # unknown, never 0
     v1 = {c: row[c] for c in V1_COLUMNS}
     assert format_version(list(v1)) == 1
     (up1,) = upgrade_v2_rows(upgrade_v1_rows([v1], rec["responder"]))
-    assert parse_row(up1) == {**rec, "attempt": 1, "plays": None, "undos": None}
+    assert parse_row(up1) == {**rec, "attempt": 1, **unknown}
 
 
 def test_format_versions_of_headers():
-    assert TRIAL_FORMAT_VERSION == 3 and TRIAL_COLUMNS[-2:] == ("plays", "undos")
-    assert V2_COLUMNS == TRIAL_COLUMNS[:-2]
+    added = ("plays", "undos", "speed_a_mm_s", "speed_b_mm_s")
+    assert TRIAL_FORMAT_VERSION == 3 and TRIAL_COLUMNS[-4:] == added
+    assert V2_COLUMNS == TRIAL_COLUMNS[:-4]
     assert format_version(TRIAL_COLUMNS) == 3
     assert format_version(V2_COLUMNS) == 2 and format_version((*V2_COLUMNS, "extra")) == 2
     assert format_version(V1_COLUMNS) == 1
     assert format_version((*V2_COLUMNS, "plays")) is None  # half of format 3
     assert format_version((*V1_COLUMNS, "undos")) is None
+    assert format_version((*V2_COLUMNS, "speed_a_mm_s", "speed_b_mm_s")) is None
     assert format_version((*V1_COLUMNS, "attempt")) is None
     assert format_version(V2_COLUMNS[1:]) is None
 
@@ -183,6 +190,8 @@ def _good_row() -> dict[str, str]:
         "quantizer": "paper",
         "plays": "1",
         "undos": "0",
+        "speed_a_mm_s": "48.5",
+        "speed_b_mm_s": "",
     }
 
 
@@ -190,6 +199,7 @@ def test_parse_good_row_types():
     rec = parse_row(_good_row())
     assert rec["levels"] == 14 and rec["shift_db"] is None and rec["rating"] == 2
     assert rec["is_control"] is False and rec["rt_s"] == 1.5
+    assert rec["speed_a_mm_s"] == 48.5 and rec["speed_b_mm_s"] is None
 
 
 @pytest.mark.parametrize(
@@ -208,6 +218,9 @@ def test_parse_good_row_types():
         ("plays", "-1", "plays: -1 is less than the minimum of 0"),
         ("undos", "-1", "undos: -1 is less than the minimum of 0"),
         ("undos", "1.5", "expected an integer"),
+        ("speed_a_mm_s", "-0.5", "speed_a_mm_s: -0.5 is less than the minimum of 0"),
+        ("speed_b_mm_s", "fast", "expected a number"),
+        ("speed_b_mm_s", "inf", "expected a finite number"),
     ],
 )
 def test_parse_bad_values_name_the_column(column, value, message):

@@ -88,6 +88,7 @@ _EMULATOR_OPTIONS: dict[str, Callable[[str], Any]] = {
     "stroke_mm": float,
     "tick_ms": float,
     "time_signal": lambda v: bool(int(v)),
+    "trajectory": str,  # a t_s,x_mm CSV (emulator.hands.load_trajectory): e.g. a constant speed
 }
 
 

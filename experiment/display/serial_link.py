@@ -412,6 +412,12 @@ class SerialDisplay:
         """Stream one record every ``decimation`` refreshes (0: off)."""
         self._simple(m.TelemetryControl(int(decimation)))
 
+    def take_telemetry(self) -> NDArray:
+        """The telemetry records received so far, and forget them (none when the port is
+        closed). Never waits and never fails: records arrive while the link reads replies."""
+        link = self.link
+        return link.take_telemetry() if link is not None else np.zeros(0, m.TELEMETRY_DTYPE)
+
     def collect_telemetry(
         self, n: int, *, max_seconds: float = 10.0, idle_seconds: float | None = None
     ) -> NDArray:

@@ -16,10 +16,12 @@ Identity: ``trial`` is the trial's number in the schedule, fixed for the whole s
 presentation of it is one row with its ``attempt`` (1, 2, ...) and ``status``. ``(trial,
 attempt)`` is unique and at most one row per trial is ``completed``
 (:func:`identity_errors`). ``plays`` and ``undos`` say how often the pair was presented in the
-attempt and how many ratings were undone before the recorded one. Version 1 of the format
+attempt and how many ratings were undone before the recorded one; ``speed_a_mm_s`` and
+``speed_b_mm_s`` the participant's mean hand speed while each stimulus played
+(:mod:`experiment.session.handspeed`). Version 1 of the format
 (:data:`V1_COLUMNS`, before ``attempt`` and ``responder``) is read through
-:func:`upgrade_v1_rows`, and versions 1 and 2 (:data:`V2_COLUMNS`, before ``plays`` and
-``undos``) through :func:`upgrade_v2_rows`.
+:func:`upgrade_v1_rows`, and versions 1 and 2 (:data:`V2_COLUMNS`, before ``plays``, ``undos``
+and the speeds) through :func:`upgrade_v2_rows`.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ STATUSES: tuple[str, ...] = tuple(_SCHEMA["properties"]["status"]["enum"])
 #: Columns added by version 2 of the format.
 _ADDED_IN_V2 = ("attempt", "responder")
 #: Columns added by version 3 of the format (appended at the end).
-_ADDED_IN_V3 = ("plays", "undos")
+_ADDED_IN_V3 = ("plays", "undos", "speed_a_mm_s", "speed_b_mm_s")
 #: The columns of version 2 of the format, in its order.
 V2_COLUMNS: tuple[str, ...] = tuple(c for c in TRIAL_COLUMNS if c not in _ADDED_IN_V3)
 #: The columns of version 1 of the format, in its order.
@@ -222,6 +224,8 @@ def planned_errors(record: Mapping[str, Any]) -> list[str]:
         responder="scripted",
         plays=1,
         undos=0,
+        speed_a_mm_s=None,
+        speed_b_mm_s=None,
     )
     return extra + schemas.errors(filled, "trial")
 
@@ -235,12 +239,15 @@ def presentation_record(
     *,
     plays: int | None = None,
     undos: int | None = None,
+    speeds: tuple[float | None, float | None] = (None, None),
 ) -> dict[str, Any]:
     """The typed record of one presentation of a planned trial, without a rating (the runner
     adds ``rating``, ``rating_label`` and ``rt_s`` to a completed one).
 
     ``plays`` and ``undos`` are the attempt's presentations of the pair and undone ratings
-    (None: not recorded, as in the files of formats 1 and 2).
+    (None: not recorded, as in the files of formats 1 and 2); ``speeds`` the participant's
+    mean hand speed while A and while B played (mm/s; None: no telemetry, too few records,
+    :func:`experiment.session.handspeed.mean_speed_mm_s`).
     """
     rec = dict(trial)
     rec.update(
@@ -253,6 +260,8 @@ def presentation_record(
         responder=responder,
         plays=plays,
         undos=undos,
+        speed_a_mm_s=speeds[0],
+        speed_b_mm_s=speeds[1],
     )
     return rec
 
@@ -261,9 +270,10 @@ def format_version(header: Sequence[str]) -> int | None:
     """The trial format version a CSV header is written in: 3 (current), 2, 1, or None.
 
     A header holding every current column is version 3 (extra columns are the caller's
-    business); one with every version-2 column and neither ``plays`` nor ``undos`` is
-    version 2; one with every version-1 column and none of ``attempt``, ``responder``,
-    ``plays`` and ``undos`` is version 1.
+    business); one with every version-2 column and none of the columns version 3 added
+    (``plays``, ``undos``, ``speed_a_mm_s``, ``speed_b_mm_s``) is version 2; one with every
+    version-1 column and none of ``attempt``, ``responder`` and the version-3 columns is
+    version 1. (Version 3 was released with the speeds: no file holds only some of them.)
     """
     cols = set(header)
     if cols >= set(TRIAL_COLUMNS):
@@ -301,10 +311,11 @@ def upgrade_v1_rows(rows: Iterable[Mapping[str, str]], responder: str) -> list[d
 
 def upgrade_v2_rows(rows: Iterable[Mapping[str, str]]) -> list[dict[str, str]]:
     """Version-2 CSV rows (strings; version-1 rows after :func:`upgrade_v1_rows`) as
-    version-3 rows: ``plays`` and ``undos`` added, empty (null: not recorded).
+    version-3 rows: ``plays``, ``undos``, ``speed_a_mm_s`` and ``speed_b_mm_s`` added, empty
+    (null: not recorded).
 
     Versions 1 and 2 journalled replays and undone ratings but did not put them in the row,
-    so they are unknown here, never 0.
+    so they are unknown here, never 0; they did not measure the hand speed.
     """
     return [{**row, **dict.fromkeys(_ADDED_IN_V3, "")} for row in rows]
 

@@ -19,7 +19,9 @@ number on the screen (``[trial 7 | done 6 of 23 | ...]``). Each presentation is 
 its ``attempt`` (1, 2, ...), its ``status`` (``completed``, ``skipped``, ``timeout``,
 ``fault``, ``aborted``) and its ``responder`` (who answered). A replay (``R``), or the restart
 after a pause, presents the pair again within the attempt, and an undone rating asks again:
-the row counts them (``plays``, ``undos``), as the journal does (``replay``, ``undo``).
+the row counts them (``plays``, ``undos``), as the journal does (``replay``, ``undo``), and
+records the participant's mean hand speed while A and while B played in the attempt's last
+presentation (``speed_a_mm_s``, ``speed_b_mm_s``: :mod:`experiment.session.handspeed`).
 
 Experimenter keys (capitals, so a participant does not hit them by accident): ``P`` pause,
 ``R`` replay the pair, ``S`` skip (rescheduled at the end, like PsychoPy's
@@ -52,6 +54,7 @@ from typing import Any, Protocol, TextIO
 from experiment.errors import CalibrationError, VibrotexError
 from experiment.session.console import Console, status_text
 from experiment.session.faults import DeviceFault, DeviceSteps, FaultStorm, SessionAborted
+from experiment.session.handspeed import HandSpeed
 from experiment.session.plan import (
     CONFIRM_KEYS,
     CONTINUE_KEYS,
@@ -148,6 +151,7 @@ class SessionRunner(DeviceSteps):
         )
         caps = dict(capabilities or {})
         self.slots = Slots(int(caps.get("slots", 2)))
+        self._speed = HandSpeed(caps)
         self._t0 = time.monotonic()
         self._last_hb = 0.0
         self._done_real = 0
@@ -253,13 +257,12 @@ class SessionRunner(DeviceSteps):
         if plan.mode == "sequential":
             prompt = self._trial_prompt("present", trial, pair, {})
             for i, slot in enumerate(slots):
-                self._device("select", slot)
-                self._device("play")
+                self._play(slot, i)
                 if i == 0:
                     self._count("plays")
                 self._live(f"presenting {'AB'[i]}")
                 hit = self.console.wait(plan.stimulus_s, prompt)
-                self._device("stop")
+                self._stop()
                 if hit:
                     return hit[0]
                 if i == 0:
@@ -268,8 +271,7 @@ class SessionRunner(DeviceSteps):
                         return hit[0]
             return None
         # Free exploration: A plays first; a/b/Tab switch; Enter answers.
-        self._device("select", slots[0])
-        self._device("play")
+        self._play(slots[0], 0)
         self._count("plays")
         limit_end = (
             None
@@ -281,8 +283,20 @@ class SessionRunner(DeviceSteps):
         except BaseException:
             self._safe_stop()
             raise
-        self._device("stop")
+        self._stop()
         return action
+
+    def _play(self, slot: int, which: int) -> None:
+        """Play ``slot``, stimulus ``which`` (0: A, 1: B) of the pair; its hand speed is
+        measured from here (:class:`~experiment.session.handspeed.HandSpeed`)."""
+        self._device("select", slot)
+        self._device("play")
+        self._speed.playing(self.display, which)
+
+    def _stop(self) -> None:
+        """Stop the stimulus playing; its telemetry records are kept for the row."""
+        self._device("stop")
+        self._speed.stopped(self.display)
 
     def _explore(
         self,
@@ -307,9 +321,8 @@ class SessionRunner(DeviceSteps):
             if action.startswith("show:") or action == "switch":
                 target = 1 - current if action == "switch" else (0 if action == "show:A" else 1)
                 if target != current:
-                    self._device("stop")
-                    self._device("select", slots[target])
-                    self._device("play")
+                    self._stop()
+                    self._play(slots[target], target)
                     current = target
                     felt.add(target)
                     self.say(f"  feeling {'AB'[target]}")
@@ -399,6 +412,7 @@ class SessionRunner(DeviceSteps):
         while True:
             onset = utc_now()
             self._current["onset"] = onset
+            self._speed.new_presentation()
             self.writer.journal("trial_started", trial=no, attempt=attempt, onset_utc=onset)
             action = self._present(trial, pair)
             if action == "abort":
@@ -441,6 +455,7 @@ class SessionRunner(DeviceSteps):
             self.responder,
             plays=cur["plays"],
             undos=cur["undos"],
+            speeds=self._speed.speeds(),
         )
 
     def _record(self, outcome: str, value: Any) -> None:
@@ -507,7 +522,7 @@ class SessionRunner(DeviceSteps):
             if self.console.ask(None, prompt, device=False) == "abort":
                 raise _Abort()
             try:
-                self.display = self.connect()
+                self.display = self._speed.connected(self.connect)
             except (VibrotexError, OSError) as exc:  # a DeviceError is a VibrotexError
                 failures += 1
                 self.say(
@@ -560,6 +575,8 @@ class SessionRunner(DeviceSteps):
             self.say(EXPERIMENTER_HELP)
             if done_rows:
                 self.say(self.resume_line(queue, len(completed_nos)), important=True)
+            if (decimation := self._speed.decimation_for(self.display)) is not None:
+                self._guarded(lambda: self._device("set_telemetry", decimation))
             if queue:
                 text = self.plan.instructions_text()
                 self._guarded(lambda: self._between("instructions", None, text))
