@@ -25,7 +25,9 @@ Each trial is analysed by its completed row (:func:`analysis.checks.completed_ro
 skipped, timed out, faulted or aborted are counted per participant in the notes
 (:func:`analysis.checks.skip_notes`), and so are the analysed trials whose pair was presented more
 than once or whose rating was undone and given again (``plays``, ``undos``; unknown in formats
-1 and 2: :func:`analysis.checks.trial_event_notes`). Practice trials and trials never completed are excluded from
+1 and 2: :func:`analysis.checks.trial_event_notes`), and the participants whose median hand speed
+lies outside the protocol's velocity range (``speed_a_mm_s``, ``speed_b_mm_s``:
+:func:`analysis.handspeed.hand_speed_notes`). Practice trials and trials never completed are excluded from
 :attr:`Dataset.trials`; the catalogue of conditions (:attr:`Dataset.conditions`) keeps every
 non-practice condition, so a level nobody rated is still reported.
 
@@ -69,6 +71,7 @@ from analysis.consistency import (
     protocol_versions,
     recorded_protocol_sha,
 )
+from analysis.handspeed import hand_speed_notes, session_speeds, velocity_range
 from analysis.settings import (  # re-exported: the loaders' settings live there
     Settings,
     check_setting,
@@ -152,6 +155,10 @@ class SessionFile:
     #: what the rows of its analysed trials say of replays and undone ratings (None: trial
     #: format 1 or 2, which did not record them: unknown)
     events: TrialEvents | None = None
+    #: the hand speeds (mm/s) its analysed trials recorded, both stimuli (empty: none, or
+    #: trial format 1 or 2), and the range its protocol was made for (None: not recorded)
+    hand_speeds: tuple[float, ...] = ()
+    velocity_range: tuple[float, float] | None = None
 
     def label(self) -> str:
         """``P03 session 1``."""
@@ -557,6 +564,8 @@ def load_dataset(
                 planned_trials(doc),
                 int(rated.sum()),
                 events,
+                session_speeds(df, analysed),
+                velocity_range(doc),
             )
         )
         if progress:
@@ -589,7 +598,12 @@ def load_dataset(
         excl_skipped,
         origin,
         simulated,
-        tuple(skip_notes(sessions) + trial_event_notes(sessions) + unfinished_notes(sessions)),
+        tuple(
+            skip_notes(sessions)
+            + trial_event_notes(sessions)
+            + hand_speed_notes(sessions)
+            + unfinished_notes(sessions)
+        ),
         tuple(sorted(left_out)),
     )
 

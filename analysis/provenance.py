@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from analysis.handspeed import median_speeds
 from analysis.load import Dataset
 
 __all__ = ["provenance", "brief", "trial_events"]
@@ -60,6 +61,9 @@ def provenance(ds: Dataset, argv: Sequence[str] | None = None) -> dict[str, Any]
             "participants": list(ds.excluded_subjects),
         },
         "trial_events": trial_events(ds),
+        # each participant's median hand speed (mm/s) over the analysed trials, None where
+        # no speed was recorded (analysis.handspeed; statistics unchanged)
+        "hand_speed_mm_s": median_speeds(ds.sessions),
         "unfinished_sessions": [
             {
                 "session": s.label(),

@@ -189,7 +189,7 @@ def _stroke(start: int, v: float, n: int = 20) -> np.ndarray:
 def test_the_meter_counts_only_what_played_and_sums_free_mode_stretches():
     disp = _Telemetry()
     meter = HandSpeed({"refresh_hz": 3000.0})
-    meter.switch_on(disp)
+    disp.set_telemetry(meter.switched_on(disp))
     assert disp.decimation == 30
     meter.new_presentation()
     disp.queued.append(_stroke(0, 900.0))  # stale: before A started
@@ -217,31 +217,20 @@ def test_displays_without_telemetry_give_null_speeds():
             pass
 
     meter = HandSpeed({"refresh_hz": 3000.0})
-    assert meter.decimation_for(Plain()) is None
-    meter.switch_on(Plain())
+    assert meter.decimation_for(Plain()) is None and not meter.pending(Plain())
     meter.new_presentation()
     meter.playing(Plain(), 0)
     meter.stopped(Plain())
     assert meter.speeds() == (None, None)
     no_rate = HandSpeed({"slots": 8})  # capabilities without a refresh rate
-    assert no_rate.decimation_for(_Telemetry()) is None and no_rate.speeds() == (None, None)
+    assert no_rate.decimation_for(_Telemetry()) is None and not no_rate.pending(_Telemetry())
+    assert no_rate.speeds() == (None, None)
 
 
-def test_a_reconnect_that_cannot_switch_telemetry_on_closes_the_new_display():
-    from experiment.display.framing import DeviceError
-
-    closed = []
-
-    class Refusing(_Telemetry):
-        def set_telemetry(self, decimation: int) -> None:
-            raise DeviceError("refused (test)")
-
-        def close(self) -> None:
-            closed.append(True)
-
+def test_telemetry_is_asked_for_once_per_display():
     meter = HandSpeed({"refresh_hz": 3000.0})
-    with pytest.raises(DeviceError):
-        meter.connected(Refusing)
-    assert closed == [True]
-    ok = meter.connected(_Telemetry)
-    assert ok.decimation == 30
+    first, second = _Telemetry(), _Telemetry()
+    assert meter.pending(first)
+    assert meter.switched_on(first) == 30
+    assert not meter.pending(first)
+    assert meter.pending(second)  # a reconnect's new display: its handshake turned it off

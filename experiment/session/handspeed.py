@@ -12,11 +12,12 @@ Where the numbers come from: the display streams telemetry (``TelemetryControl``
 index (its low 32 bits) and the hand's position along the guide in nm
 (:data:`~experiment.display.messages.TELEMETRY_DTYPE`). The session asks for about
 :data:`TELEMETRY_RATE_HZ` records a second (decimation 30 at 3 kHz: 1.3 kB/s of a serial link's
-11.5 kB/s at 115200 baud), when it starts and after every reconnect (a handshake turns
-telemetry off); the link keeps what arrives in a bounded queue. When a stimulus starts
-playing, whatever is queued is taken and discarded (records from before it must not count);
-when it stops, its records are taken and kept until the row is written, where
-:func:`travel` and :func:`speed_of` reduce them, outside the timing of the presentation.
+11.5 kB/s at 115200 baud), before the first stimulus of the session and the first after every
+reconnect (a handshake turns telemetry off), as a device step like ``select``: a device that
+fails it faults as it would on any request. The link keeps what arrives in a bounded queue.
+When a stimulus starts playing, whatever is queued is taken and discarded (records from before
+it must not count); when it stops, its records are taken and kept until the row is written,
+where :func:`travel` and :func:`speed_of` reduce them, outside the timing of the presentation.
 
 The mean speed is the mean of \\|dx/dt\\| over the time the stimulus played: the distance the
 hand travelled along the guide divided by that time, summed over the intervals between
@@ -38,7 +39,7 @@ bookkeeping around them.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -170,7 +171,8 @@ def _refresh_rate(capabilities: Mapping[str, Any] | None) -> float | None:
 class HandSpeed:
     """The session runner's measurement of the hand speed, one presentation at a time.
 
-    Call :meth:`switch_on` on every newly opened display, :meth:`new_presentation` when a
+    Before a stimulus plays, ask the display for telemetry (``set_telemetry(``
+    :meth:`switched_on` ``)``) when :meth:`pending`; call :meth:`new_presentation` when a
     presentation of the pair starts, :meth:`playing` right after a stimulus starts and
     :meth:`stopped` right after it stops; :meth:`speeds` gives the row's
     ``(speed_a_mm_s, speed_b_mm_s)``. A display streams telemetry when it has
@@ -189,31 +191,23 @@ class HandSpeed:
         self.decimation = None if self.refresh_hz is None else telemetry_decimation(self.refresh_hz)
         self._parts: tuple[list[NDArray[Any]], list[NDArray[Any]]] = ([], [])
         self._which: int | None = None
+        self._on: Any = None  # the display telemetry was last switched on for
 
     def decimation_for(self, display: Any) -> int | None:
         """The decimation to ask of ``display``, or None when it gives no telemetry."""
         methods = (getattr(display, name, None) for name in ("set_telemetry", "take_telemetry"))
         return self.decimation if all(callable(f) for f in methods) else None
 
-    def switch_on(self, display: Any) -> None:
-        """Ask ``display`` to stream telemetry, if it can (a device error propagates)."""
-        decimation = self.decimation_for(display)
-        if decimation is not None:
-            display.set_telemetry(decimation)
+    def pending(self, display: Any) -> bool:
+        """Whether ``display`` streams telemetry and has not been asked to yet (the session's
+        first display, or a new one after a reconnect: a handshake turns telemetry off)."""
+        return display is not self._on and self.decimation_for(display) is not None
 
-    def connected(self, connect: Callable[[], Any]) -> Any:
-        """A new display from ``connect()`` (a reconnect), its telemetry switched on; when
-        that fails it is closed again and the error propagates (a failed reconnect)."""
-        display = connect()
-        try:
-            self.switch_on(display)
-        except BaseException:
-            try:
-                display.close()
-            except Exception:  # noqa: BLE001 - closing a display that just failed
-                pass
-            raise
-        return display
+    def switched_on(self, display: Any) -> int:
+        """Note that ``display`` is asked to stream; the decimation to ask it for."""
+        assert self.decimation is not None
+        self._on = display
+        return self.decimation
 
     def new_presentation(self) -> None:
         """Forget the records of the previous presentation."""

@@ -288,7 +288,10 @@ class SessionRunner(DeviceSteps):
 
     def _play(self, slot: int, which: int) -> None:
         """Play ``slot``, stimulus ``which`` (0: A, 1: B) of the pair; its hand speed is
-        measured from here (:class:`~experiment.session.handspeed.HandSpeed`)."""
+        measured from here (:class:`~experiment.session.handspeed.HandSpeed`), and the first
+        play on a display (the session's, a reconnect's) turns its telemetry on first."""
+        if self._speed.pending(self.display):
+            self._device("set_telemetry", self._speed.switched_on(self.display))
         self._device("select", slot)
         self._device("play")
         self._speed.playing(self.display, which)
@@ -522,7 +525,7 @@ class SessionRunner(DeviceSteps):
             if self.console.ask(None, prompt, device=False) == "abort":
                 raise _Abort()
             try:
-                self.display = self._speed.connected(self.connect)
+                self.display = self.connect()
             except (VibrotexError, OSError) as exc:  # a DeviceError is a VibrotexError
                 failures += 1
                 self.say(
@@ -575,8 +578,6 @@ class SessionRunner(DeviceSteps):
             self.say(EXPERIMENTER_HELP)
             if done_rows:
                 self.say(self.resume_line(queue, len(completed_nos)), important=True)
-            if (decimation := self._speed.decimation_for(self.display)) is not None:
-                self._guarded(lambda: self._device("set_telemetry", decimation))
             if queue:
                 text = self.plan.instructions_text()
                 self._guarded(lambda: self._between("instructions", None, text))
