@@ -11,9 +11,10 @@ Where the numbers come from: the display streams telemetry (``TelemetryControl``
 ``docs/wire-protocol.md``): one record every ``decimation`` refreshes, each with the refresh
 index (its low 32 bits) and the hand's position along the guide in nm
 (:data:`~experiment.display.messages.TELEMETRY_DTYPE`). The session asks for about
-:data:`TELEMETRY_RATE_HZ` records a second (decimation 30 at 3 kHz: 1.3 kB/s of a serial link's
-11.5 kB/s at 115200 baud), before the first stimulus of the session and the first after every
-reconnect (a handshake turns telemetry off), as a device step like ``select``: a device that
+:data:`TELEMETRY_RATE_HZ` records a second (decimation 30 at 3 kHz: 1.3 kB/s of records, at
+most about 2.5 kB/s with one record per frame, of a serial link's 11.5 kB/s at 115200 baud),
+before the first stimulus of the session and the first after every reconnect (a handshake
+turns telemetry off), as a device step like ``select``: a device that
 fails it faults as it would on any request. The link keeps what arrives in a bounded queue.
 When a stimulus starts playing, whatever is queued is taken and discarded (records from before
 it must not count); when it stops, its records are taken and kept until the row is written,
