@@ -291,8 +291,7 @@ def stimulus_clashes(rows: pd.DataFrame) -> list[str]:
         )
         per = per.sort_values("sessions", ascending=False, kind="stable")
         shown = "; ".join(
-            f"{_short_pair(str(k))} in {int(r.sessions)} session(s) ({r.labels}), "
-            f"{_pct(r.ratio)}"
+            f"{_short_pair(str(k))} in {int(r.sessions)} session(s) ({r.labels}), {_pct(r.ratio)}"
             for k, r in per.iterrows()
         )
         out.append(f"condition {cond} was presented as {len(per)} different stimuli ({shown})")
