@@ -632,7 +632,7 @@ def compare_replay(r: dict) -> int:
     of refreshes compared.
 
     Replies, NAKs and fault reports are equal (StatusReport on the fields both define alike),
-    telemetry records equal in index and position; outputs, there and refresh by refresh in the
+    telemetry records equal in index and position where both streamed; outputs, there and refresh by refresh in the
     render records at the same positions, within one count (:func:`compare_outputs` says
     why). The emulator may render one more refresh, at 0, at the end of a ramp.
     """
@@ -640,7 +640,12 @@ def compare_replay(r: dict) -> int:
     e_rep, e_uns, e_tel = split_frames(r["emulator_frames"])
     assert same_but_outputs(c_rep, e_rep), "replies differ"
     assert c_uns == e_uns, "unsolicited frames differ"
-    assert same_but_outputs(c_tel, e_tel), "telemetry differs"
+    # telemetry streams while a device runs (a session turns it on for the hand speed): the
+    # host build streamed until it was stopped, the replay ends with the recorded traffic,
+    # so one stream may run past the other; where both streamed they agree
+    n = min(len(c_tel), len(e_tel))
+    assert n or not (c_tel or e_tel), "one side streamed no telemetry"
+    assert same_but_outputs(c_tel[:n], e_tel[:n]), "telemetry differs"
     cols = ("index", "pos_nm", "out")
     fw, emu = r["firmware"], r["emulator"]
     c_out = {k: (p, o) for k, p, o in zip(*(fw[c].tolist() for c in cols), strict=True)}
