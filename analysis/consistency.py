@@ -265,27 +265,33 @@ def stimulus_clashes(rows: pd.DataFrame) -> list[str]:
     """
     if rows.empty:
         return []
-    a = rows["stimulus_a"].astype(str)
-    b = rows["stimulus_b"].astype(str)
-    pair = a.where(a <= b, b) + "+" + b.where(a <= b, a)
-    label = (
-        rows["subject"].astype(str) + " session " + rows["session"].astype(str)
-        if "subject" in rows and "session" in rows
-        else rows["file"].astype(str)
+    # the unordered pair as one integer from the ids' codes (no string per row: the check
+    # runs on every dataset, 19,000 rows in the benchmark); texts only for a clash
+    codes, ids = pd.factorize(
+        np.concatenate([rows["stimulus_a"].to_numpy(), rows["stimulus_b"].to_numpy()])
     )
-    frame = pd.DataFrame(
-        {
-            "condition": rows["condition"].to_numpy(),
-            "pair": pair.to_numpy(),
-            "file": rows["file"].to_numpy(),
-            "label": label.to_numpy(),
-            "ratio": pd.to_numeric(rows["data_size_ratio"], errors="coerce").to_numpy(),
-        }
-    )
-    n_pairs = frame.groupby("condition", sort=True)["pair"].nunique()
+    ca, cb = codes[: len(rows)].astype(np.int64), codes[len(rows) :].astype(np.int64)
+    key = np.minimum(ca, cb) * (len(ids) + 1) + np.maximum(ca, cb)
+    conds = rows["condition"].to_numpy()
+    n_pairs = pd.Series(key).groupby(conds, sort=True).nunique()
     out = []
     for cond in n_pairs.index[n_pairs.to_numpy() > 1]:
-        sub = frame.loc[frame["condition"].to_numpy() == cond]
+        at = conds == cond
+        lo, hi = np.minimum(ca[at], cb[at]), np.maximum(ca[at], cb[at])
+        sub = rows.loc[at]
+        label = (
+            sub["subject"].astype(str) + " session " + sub["session"].astype(str)
+            if "subject" in sub and "session" in sub
+            else sub["file"].astype(str)
+        )
+        sub = pd.DataFrame(
+            {
+                "pair": [f"{ids[i]}+{ids[j]}" for i, j in zip(lo, hi, strict=True)],
+                "file": sub["file"].to_numpy(),
+                "label": label.to_numpy(),
+                "ratio": pd.to_numeric(sub["data_size_ratio"], errors="coerce").to_numpy(),
+            }
+        )
         per = sub.groupby("pair", sort=False).agg(
             sessions=("file", "nunique"), ratio=("ratio", "mean"), labels=("label", _first_three)
         )
