@@ -23,7 +23,7 @@ from experiment.session.plan import SessionPlan
 from experiment.session.records import parse_row
 from experiment.session.responses import SimulatedResponses
 from experiment.session.runner import SessionRunner
-from experiment.session.storage import Storage, read_trials
+from experiment.session.storage import Storage, read_journal, read_trials
 
 #: The fake hand's speed while the table of stimulus i plays (table-0 is the reference A).
 SPEED_OF_TABLE = {"table-0": 40.0, "table-1": 60.0, "table-2": 70.0, "table-3": 90.0}
@@ -154,6 +154,9 @@ def test_a_reconnect_turns_telemetry_on_again_and_a_cut_row_keeps_what_played(tm
     runner, writer, log, stim = _runner(tmp_path, {}, fail_at=5)
     assert runner.run().status == "completed"
     assert log.count(("telemetry", 30)) == 2  # the session's start, and after the reconnect
+    # and the journal says so, with the decimation and the refresh rate it was computed from
+    turned = [e for e in read_journal(writer.paths.journal) if e["event"] == "telemetry"]
+    assert [(e["decimation"], e["refresh_hz"]) for e in turned] == [(30, 3000.0)] * 2
     rows = [parse_row(r) for r in read_trials(writer.paths.data)]
     fault = next(r for r in rows if r["status"] == "fault")
     assert (fault["speed_a_mm_s"], fault["speed_b_mm_s"]) == (None, None)

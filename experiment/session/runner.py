@@ -289,9 +289,10 @@ class SessionRunner(DeviceSteps):
     def _play(self, slot: int, which: int) -> None:
         """Play ``slot``, stimulus ``which`` (0: A, 1: B) of the pair; its hand speed is
         measured from here (:class:`~experiment.session.handspeed.HandSpeed`), and the first
-        play on a display (the session's, a reconnect's) turns its telemetry on first."""
+        play on a display (the session's, a reconnect's) turns its telemetry on (journalled)."""
         if self._speed.pending(self.display):
-            self._device("set_telemetry", self._speed.switched_on(self.display))
+            self._device("set_telemetry", d := self._speed.switched_on(self.display))
+            self.writer.journal("telemetry", decimation=d, refresh_hz=self._speed.refresh_hz)
         self._device("select", slot)
         self._device("play")
         self._speed.playing(self.display, which)

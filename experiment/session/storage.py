@@ -96,6 +96,7 @@ JOURNAL_EVENTS = frozenset(
         "unpause",
         "device_fault",
         "reconnected",
+        "telemetry",
         "resume",
         "repair",
         "mixed_responders",
