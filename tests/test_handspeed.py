@@ -169,8 +169,9 @@ class _Telemetry:
         self.queued: list[np.ndarray] = []
         self.decimation: int | None = None
 
-    def set_telemetry(self, decimation: int) -> None:
+    def try_telemetry(self, decimation: int) -> bool:
         self.decimation = decimation
+        return True
 
     def take_telemetry(self) -> np.ndarray:
         out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
@@ -189,7 +190,7 @@ def _stroke(start: int, v: float, n: int = 20) -> np.ndarray:
 def test_the_meter_counts_only_what_played_and_sums_free_mode_stretches():
     disp = _Telemetry()
     meter = HandSpeed({"refresh_hz": 3000.0})
-    disp.set_telemetry(meter.switched_on(disp))
+    disp.try_telemetry(meter.switched_on(disp))
     assert disp.decimation == 30
     meter.new_presentation()
     disp.queued.append(_stroke(0, 900.0))  # stale: before A started

@@ -36,8 +36,9 @@ class StreamingDisplay(FakeDisplay):
     or at :data:`IDLE_SPEED` while nothing plays; the refresh index starts just before its
     32-bit wrap."""
 
-    def __init__(self, log: list, **kw) -> None:
+    def __init__(self, log: list, refuse: bool = False, **kw) -> None:
         super().__init__(log, **kw)
+        self.refuse = refuse
         self.k = (1 << 32) - 1000
         self.x_nm = 20e6
         self.direction = 1.0
@@ -61,10 +62,13 @@ class StreamingDisplay(FakeDisplay):
             rec[i] = (self.k % (1 << 32), round(self.x_nm), 0, 0, 0)
         self.queued.append(rec)
 
-    def set_telemetry(self, decimation: int) -> None:
+    def try_telemetry(self, decimation: int) -> bool:
         self._check()
         self.log.append(("telemetry", decimation))
+        if self.refuse:  # a device without telemetry
+            return False
         self.decimation = decimation
+        return True
 
     def take_telemetry(self) -> np.ndarray:
         out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
@@ -88,7 +92,14 @@ class StreamingDisplay(FakeDisplay):
         super().heartbeat()
 
 
-def _runner(root: Path, script: dict, *, mode: str = "sequential", fail_at: int | None = None):
+def _runner(
+    root: Path,
+    script: dict,
+    *,
+    mode: str = "sequential",
+    fail_at: int | None = None,
+    refuse: bool = False,
+):
     stim, ids = make_stimuli()
     timing = {"time_limit_s": 5.0} if mode == "free" else {}
     plan = SessionPlan(
@@ -105,12 +116,12 @@ def _runner(root: Path, script: dict, *, mode: str = "sequential", fail_at: int 
     )
     writer = Storage(root).create_session("unit-study", "P01", 1, {"status": "running"})
     log: list = []
-    display = StreamingDisplay(log, fail_at=fail_at)
+    display = StreamingDisplay(log, refuse=refuse, fail_at=fail_at)
     runner = SessionRunner(
         plan,
         stim,
         display,
-        lambda: StreamingDisplay(log),
+        lambda: StreamingDisplay(log, refuse=refuse),
         SimulatedResponses(rate=lambda trial, stimuli: (2, 0.5), script=script),
         writer,
         out=io.StringIO(),
@@ -248,3 +259,34 @@ def test_a_session_on_the_wav_sink_records_null_speeds(tmp_path):
     assert run_protocol(opts, out=io.StringIO()).status == "completed"
     rows = _rows(tmp_path)
     assert rows and all(r["speed_a_mm_s"] is None and r["speed_b_mm_s"] is None for r in rows)
+
+
+def test_a_device_that_refuses_telemetry_runs_the_session_with_null_speeds(tmp_path):
+    # the review: the refusal (Ack UNKNOWN_TYPE) was a device fault, the reconnect asked
+    # again, and the fault storm aborted every session on such a device
+    runner, writer, log, stim = _runner(tmp_path, {}, refuse=True)
+    assert runner.run().status == "completed"
+    assert log.count(("telemetry", 30)) == 1  # asked once, not after every fault
+    rows = [parse_row(r) for r in read_trials(writer.paths.data)]
+    assert rows and all(r["status"] == "completed" for r in rows)
+    assert all(r["speed_a_mm_s"] is None and r["speed_b_mm_s"] is None for r in rows)
+    (event,) = [e for e in read_journal(writer.paths.journal) if e["event"] == "telemetry"]
+    assert event["streaming"] is False
+
+
+def test_the_emulator_refusing_telemetry_still_runs_a_session(tmp_path, monkeypatch):
+    # the same through the real serial protocol: an emulator that answers TelemetryControl
+    # with Ack(UNKNOWN_TYPE), as a device without telemetry does
+    from experiment.display import messages as m
+    from experiment.display.emulator import core
+
+    def refuse(self, req, t):
+        return self._ack(req, m.Status.UNKNOWN_TYPE)
+
+    monkeypatch.setitem(core.EmulatorCore._HANDLERS, m.TelemetryControl, refuse)
+    proto = str(_small_protocol(tmp_path))
+    opts = run_options(tmp_path, protocol=proto, device="loop://", participant="S01")
+    assert run_protocol(opts, out=io.StringIO()).status == "completed"
+    rows = _rows(tmp_path)
+    assert rows and all(r["status"] == "completed" for r in rows)
+    assert all(r["speed_a_mm_s"] is None and r["speed_b_mm_s"] is None for r in rows)

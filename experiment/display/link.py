@@ -352,6 +352,12 @@ class Link:
             self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - r)
             self.srtt = 0.875 * self.srtt + 0.125 * r
 
+    def drop_telemetry(self) -> None:
+        """Forget the telemetry records received so far (no copy of them is made)."""
+        with self.lock:
+            self.telemetry.clear()
+            self.telemetry_records = 0
+
     def take_telemetry(self) -> NDArray:
         """All telemetry records received so far (and forget them)."""
         with self.lock:

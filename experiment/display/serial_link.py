@@ -57,6 +57,9 @@ def _expect_ack(reply: m.Message, req: m.Message) -> m.Ack:
     return reply
 
 
+#: How a device without telemetry answers TelemetryControl (:meth:`SerialDisplay.try_telemetry`).
+_NO_TELEMETRY = frozenset({m.Status.UNKNOWN_TYPE, m.Status.BAD_LENGTH, m.Status.BAD_ARGUMENT})
+
 #: Ranges a device's capabilities must lie in (anything else is a broken or hostile device).
 _CAPS_RANGES = {
     "refresh_hz": (1.0, 1e6),
@@ -411,6 +414,31 @@ class SerialDisplay:
     def set_telemetry(self, decimation: int) -> None:
         """Stream one record every ``decimation`` refreshes (0: off)."""
         self._simple(m.TelemetryControl(int(decimation)))
+
+    def try_telemetry(self, decimation: int) -> bool:
+        """:meth:`set_telemetry`, or False when the device does not stream telemetry: it
+        refuses the request as a type, length or argument it does not know (a device of
+        the protocol's first version without telemetry). Such a refusal is not a fault;
+        any other refusal, a fault or a lost link raises as :meth:`set_telemetry` does."""
+        link = self._need_link()
+        self._raise_fault_reports()
+        req = m.TelemetryControl(int(decimation))
+        reply = self._guard(lambda: link.request(req))
+        if (
+            isinstance(reply, m.Ack)
+            and reply.request_type == req.TYPE
+            and reply.status in _NO_TELEMETRY
+        ):
+            return False
+        self._guard(lambda: _expect_ack(reply, req))
+        self._raise_fault_reports()
+        return True
+
+    def drop_telemetry(self) -> None:
+        """Forget the telemetry records received so far (never waits, never fails)."""
+        link = self.link
+        if link is not None:
+            link.drop_telemetry()
 
     def take_telemetry(self) -> NDArray:
         """The telemetry records received so far, and forget them (none when the port is

@@ -40,7 +40,7 @@ bookkeeping around them.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -193,10 +193,11 @@ class HandSpeed:
         self._parts: tuple[list[NDArray[Any]], list[NDArray[Any]]] = ([], [])
         self._which: int | None = None
         self._on: Any = None  # the display telemetry was last switched on for
+        self._streaming = False  # whether that display agreed to stream
 
     def decimation_for(self, display: Any) -> int | None:
         """The decimation to ask of ``display``, or None when it gives no telemetry."""
-        methods = (getattr(display, name, None) for name in ("set_telemetry", "take_telemetry"))
+        methods = (getattr(display, name, None) for name in ("try_telemetry", "take_telemetry"))
         return self.decimation if all(callable(f) for f in methods) else None
 
     def pending(self, display: Any) -> bool:
@@ -208,7 +209,27 @@ class HandSpeed:
         """Note that ``display`` is asked to stream; the decimation to ask it for."""
         assert self.decimation is not None
         self._on = display
+        self._streaming = True
         return self.decimation
+
+    def ensure_on(
+        self, display: Any, device: Callable[..., Any], journal: Callable[..., Any]
+    ) -> None:
+        """Ask ``display`` to stream telemetry if it has not been asked yet, through the
+        runner's ``device`` call (``device("try_telemetry", decimation)``: a fault or a lost
+        link raises as any request does), before a presentation's onset is taken. A device
+        that refuses it has no telemetry (its speeds are None; the session goes on); either
+        way the ``journal`` gets a ``telemetry`` event."""
+        if not self.pending(display):
+            return
+        decimation = self.switched_on(display)
+        self._streaming = bool(device("try_telemetry", decimation))
+        journal(
+            "telemetry",
+            decimation=decimation,
+            refresh_hz=self.refresh_hz,
+            streaming=self._streaming,
+        )
 
     def new_presentation(self) -> None:
         """Forget the records of the previous presentation."""
@@ -216,8 +237,14 @@ class HandSpeed:
         self._which = None
 
     def playing(self, display: Any, which: int) -> None:
-        """Stimulus ``which`` (0: A, 1: B) has just started: discard the records queued so far."""
-        self._take(display)
+        """Stimulus ``which`` (0: A, 1: B) has just started: discard the records queued so far
+        (without copying them: the queue of a rating pause or a break is thousands of
+        frames, and this runs inside the stimulus's time)."""
+        drop = getattr(display, "drop_telemetry", None)
+        if callable(drop):
+            drop()
+        else:
+            self._take(display)
         self._which = which
 
     def stopped(self, display: Any) -> None:
@@ -239,6 +266,6 @@ class HandSpeed:
 
     def _take(self, display: Any) -> NDArray[Any] | None:
         take = getattr(display, "take_telemetry", None)
-        if self.refresh_hz is None or not callable(take):
+        if self.refresh_hz is None or not self._streaming or not callable(take):
             return None
         return take()

@@ -288,11 +288,7 @@ class SessionRunner(DeviceSteps):
 
     def _play(self, slot: int, which: int) -> None:
         """Play ``slot``, stimulus ``which`` (0: A, 1: B) of the pair; its hand speed is
-        measured from here (:class:`~experiment.session.handspeed.HandSpeed`), and the first
-        play on a display (the session's, a reconnect's) turns its telemetry on (journalled)."""
-        if self._speed.pending(self.display):
-            self._device("set_telemetry", d := self._speed.switched_on(self.display))
-            self.writer.journal("telemetry", decimation=d, refresh_hz=self._speed.refresh_hz)
+        measured from here (:class:`~experiment.session.handspeed.HandSpeed`)."""
         self._device("select", slot)
         self._device("play")
         self._speed.playing(self.display, which)
@@ -413,7 +409,9 @@ class SessionRunner(DeviceSteps):
         """
         no = int(trial["trial"])
         self._current = {"trial": trial, "attempt": attempt, "plays": 0, "undos": 0}
-        while True:
+        while True:  # telemetry is turned on before the onset (the first on each display)
+            self._current["onset"] = utc_now()  # where a fault of that request is recorded
+            self._speed.ensure_on(self.display, self._device, self.writer.journal)
             onset = utc_now()
             self._current["onset"] = onset
             self._speed.new_presentation()
