@@ -699,3 +699,12 @@ def test_the_labs_instructions_are_shown_with_their_fields_filled():
         "Streichen Sie mit etwa 80 mm/s. 1 = same, 2 = probably same, 3 = probably different, "
         "4 = different. {Leertaste} zum Beginnen."
     )
+
+
+def test_a_protocols_emulator_may_not_read_a_trajectory_file_from_anywhere():
+    # the review: loop://?trajectory=/any/file in display.url read a file outside the
+    # protocol's folder and the --allow-path roots (relative to the current directory)
+    text = MINIMAL + 'display: {url: "loop://?trajectory=/etc/passwd"}\n'
+    with pytest.raises(ProtocolError, match=r"display.url: loop://\?trajectory= reads a file"):
+        loads_protocol(text)
+    assert loads_protocol(MINIMAL + 'display: {url: "loop://?speed_mm_s=80"}\n')

@@ -74,6 +74,13 @@ def url_problem(url: str) -> str | None:
         )
     if scheme == "wav":
         return _wav_problem(text)
+    if scheme == "loop" and "trajectory" in urllib.parse.parse_qs(text.partition("?")[2]):
+        # the emulator would read that file from wherever it names, outside the protocol's
+        # folder and the --allow-path roots
+        return (
+            "loop://?trajectory= reads a file the protocol's folder does not confine; give "
+            "such an emulator on the command line with --device"
+        )
     return None
 
 
