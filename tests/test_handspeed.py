@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_runner_fakes import QueuedTelemetry
 
 from experiment.display.messages import TELEMETRY_DTYPE
 from experiment.session.handspeed import (
@@ -162,7 +163,7 @@ def test_any_records_give_a_finite_nonnegative_speed_or_none(pos, steps, refresh
     assert speed is None or (np.isfinite(speed) and 0 <= speed <= 5000.0)
 
 
-class _Telemetry:
+class _Telemetry(QueuedTelemetry):
     """A display that streams: each take returns what was queued since the last one."""
 
     def __init__(self) -> None:
@@ -172,11 +173,6 @@ class _Telemetry:
     def try_telemetry(self, decimation: int) -> bool:
         self.decimation = decimation
         return True
-
-    def take_telemetry(self) -> np.ndarray:
-        out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
-        self.queued = []
-        return out
 
     def close(self) -> None:
         pass

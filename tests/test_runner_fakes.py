@@ -211,3 +211,17 @@ def rewrite_columns(data: Path, columns: Any) -> None:
     w.writeheader()
     w.writerows(rows)
     data.write_text(buf.getvalue(), encoding="utf-8")
+
+
+class QueuedTelemetry:
+    """What a fake display's telemetry needs to be taken: ``queued`` record arrays, handed
+    over (concatenated) and forgotten by ``take_telemetry``."""
+
+    queued: list
+
+    def take_telemetry(self) -> Any:
+        from experiment.display.messages import TELEMETRY_DTYPE
+
+        out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
+        self.queued = []
+        return out

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_runner_fakes import DEMO, FakeDisplay, make_stimuli, make_trials, run_options
+from test_runner_fakes import (
+    DEMO,
+    FakeDisplay,
+    QueuedTelemetry,
+    make_stimuli,
+    make_trials,
+    run_options,
+)
 
 from experiment.display.messages import TELEMETRY_DTYPE
 from experiment.session.orchestrate import run_protocol
@@ -30,7 +37,7 @@ SPEED_OF_TABLE = {"table-0": 40.0, "table-1": 60.0, "table-2": 70.0, "table-3": 
 IDLE_SPEED = 900.0
 
 
-class StreamingDisplay(FakeDisplay):
+class StreamingDisplay(QueuedTelemetry, FakeDisplay):
     """A fake display with telemetry: every call queues 10 records (10 ms apart at 3 kHz) of
     the hand since the last call, at the speed of the table playing (:data:`SPEED_OF_TABLE`),
     or at :data:`IDLE_SPEED` while nothing plays; the refresh index starts just before its
@@ -69,11 +76,6 @@ class StreamingDisplay(FakeDisplay):
             return False
         self.decimation = decimation
         return True
-
-    def take_telemetry(self) -> np.ndarray:
-        out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
-        self.queued = []
-        return out
 
     def select(self, slot: int) -> None:
         self._advance()
