@@ -7,14 +7,13 @@ its schedule, and a refusal that leaves every file as it was (no repair made and
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import shutil
 from pathlib import Path
 
 import pytest
-from test_runner_fakes import run_options
+from test_runner_fakes import folder_digest, run_options
 
 from experiment.errors import SessionStopped, StorageError, VibrotexError
 from experiment.session import storage as storage_mod
@@ -28,14 +27,6 @@ DEMO = ROOT / "protocols" / "demo.yaml"
 
 def _opts(tmp_path: Path, protocol: Path = DEMO, **kw) -> RunOptions:
     return run_options(tmp_path, protocol=str(protocol), **kw)
-
-
-def _digest(folder: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
 
 
 @pytest.fixture
@@ -67,10 +58,10 @@ def test_a_resume_that_would_run_the_session_otherwise_is_refused_untouched(
     csv_path = _paths(aborted).data
     with open(csv_path, "ab") as fh:  # a torn half-row: a refused resume must not repair it
         fh.write(b"demo,R01,1,4,1,wood,lin")
-    before = _digest(aborted)
+    before = folder_digest(aborted)
     with pytest.raises(VibrotexError, match=message):
         run_protocol(_opts(tmp_path, resume=True, **change), out=io.StringIO())
-    assert _digest(aborted) == before
+    assert folder_digest(aborted) == before
 
 
 def test_each_process_records_its_device_time_scale_and_participant(tmp_path, aborted):
@@ -132,11 +123,11 @@ def test_a_resume_from_rows_that_are_not_valid_records_is_refused_untouched(
     tmp_path, aborted, edit, message
 ):
     edit(_paths(aborted).data)
-    before = _digest(aborted)
+    before = folder_digest(aborted)
     with pytest.raises(VibrotexError, match=message) as err:
         run_protocol(_opts(tmp_path, resume=True), out=io.StringIO())
     assert "cannot be resumed from it" in err.value.message and "\n" not in err.value.message
-    assert _digest(aborted) == before
+    assert folder_digest(aborted) == before
 
 
 def test_a_resume_refused_for_a_changed_protocol_repairs_nothing(tmp_path, aborted):
@@ -152,10 +143,10 @@ def test_a_resume_refused_for_a_changed_protocol_repairs_nothing(tmp_path, abort
     with open(csv_path, "ab") as fh:
         fh.write(b"demo,R01,1,3,1,wood,lin")
     proto.write_text(proto.read_text() + "# edited\n")
-    before = _digest(ds)
+    before = folder_digest(ds)
     with pytest.raises(VibrotexError, match=r"protocol file changed.*--session 2"):
         run_protocol(_opts(tmp_path, proto, data_dir=str(ds), resume=True), out=io.StringIO())
-    assert _digest(ds) == before
+    assert folder_digest(ds) == before
     shutil.copy(DEMO, proto)
     run_protocol(_opts(tmp_path, proto, data_dir=str(ds), resume=True), out=io.StringIO())
     meta = json.loads(Storage(ds).paths("demo", "R01", 1).meta.read_text())

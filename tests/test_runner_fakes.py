@@ -225,3 +225,14 @@ class QueuedTelemetry:
         out = np.concatenate(self.queued) if self.queued else np.zeros(0, TELEMETRY_DTYPE)
         self.queued = []
         return out
+
+
+def folder_digest(folder: Path) -> dict[str, str]:
+    """Every file under ``folder`` and the SHA-256 of its bytes (what a refusal must leave)."""
+    import hashlib
+
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }

@@ -9,7 +9,6 @@ its own process for the preflight); datasets for the analysis are planted
 from __future__ import annotations
 
 import argparse
-import hashlib
 import io
 import json
 import subprocess
@@ -17,7 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_runner_fakes import rewrite_columns, run_options
+from test_runner_fakes import folder_digest, rewrite_columns, run_options
 
 from analysis.load import load_dataset
 from analysis.summary import summarize
@@ -37,15 +36,6 @@ ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "protocols" / "demo.yaml"
 CLI = [sys.executable, "-m", "experiment.cli"]
 DESIGN = [PlantedMethod("wood", "linear", ((16, None, 0.25, 0.0), (12, None, 0.224, 1.2)))]
-
-
-def _digest(folder: Path) -> dict[str, str]:
-    """Every file under ``folder`` and the SHA-256 of its bytes."""
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
 
 
 _opts = run_options  # a quick simulated demo session of R01 (tests/test_runner_fakes.py)
@@ -75,7 +65,7 @@ def keyboard_session(tmp_path, monkeypatch):
 def test_resume_by_another_responder_is_refused_before_anything_is_written(
     tmp_path, keyboard_session, capsys
 ):
-    before = _digest(keyboard_session)
+    before = folder_digest(keyboard_session)
     args = ["run", str(DEMO), "--participant", "R01", "--device", "loop://"]
     args += ["--data", str(keyboard_session), "--cache-dir", str(tmp_path / "cache")]
     args += ["--resume", "--responses", "simulated", "--no-device-check", "-q"]
@@ -83,7 +73,7 @@ def test_resume_by_another_responder_is_refused_before_anything_is_written(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is answered by keyboard" in err[0]
     assert "--allow-mixed-responders" in err[0] and "--responses keyboard" in err[0]
-    assert _digest(keyboard_session) == before  # nothing written, nothing repaired
+    assert folder_digest(keyboard_session) == before  # nothing written, nothing repaired
     # allowed: journalled, recorded in the metadata, and every row says who answered
     assert main([*args, "--time-scale", "0.02", "--allow-mixed-responders"]) == 0
     paths = Storage(keyboard_session).paths("demo", "R01", 1)
@@ -266,10 +256,10 @@ def test_a_format_1_session_is_not_resumed_and_not_touched(tmp_path):
     _to_v1(data)
     with open(data, "a", encoding="utf-8") as fh:
         fh.write("demo,R01,1,4,1,wood")  # a torn tail, which a resume would cut off
-    before = _digest(tmp_path / "ds")
+    before = folder_digest(tmp_path / "ds")
     with pytest.raises(StorageError, match=r"trial format 1.*start a new session with --session 2"):
         run_protocol(_opts(tmp_path, resume=True), out=io.StringIO())
-    assert _digest(tmp_path / "ds") == before
+    assert folder_digest(tmp_path / "ds") == before
 
 
 # --------------------------------------------------------------------------- point 3
@@ -423,14 +413,14 @@ def test_participant_ids_differing_only_in_case_are_refused(tmp_path, capsys):
     assert run_protocol(_opts(tmp_path, participant="P01"), out=io.StringIO()).status == (
         "completed"
     )
-    before = _digest(tmp_path / "ds")
+    before = folder_digest(tmp_path / "ds")
     args = ["run", str(DEMO), "--participant", "p01", "--responses", "simulated"]
     args += ["--device", "loop://", "--data", str(tmp_path / "ds"), "--no-device-check"]
     args += ["--cache-dir", str(tmp_path / "cache"), "-q"]
     assert main(args) == 2
     (err,) = capsys.readouterr().err.strip().splitlines()
     assert "p01 differs from the existing P01 only in case" in err and "use P01" in err
-    assert _digest(tmp_path / "ds") == before
+    assert folder_digest(tmp_path / "ds") == before
     with pytest.raises(StorageError, match="only in case"):
         Storage(tmp_path / "ds").ensure_new("another-study", "p01", 1)  # within the dataset
     with pytest.raises(VibrotexError, match="participant P01 exists"):

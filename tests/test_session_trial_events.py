@@ -10,7 +10,6 @@ planted (:mod:`analysis.synthetic`).
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 from collections import Counter
@@ -20,6 +19,7 @@ import pytest
 from test_runner_fakes import (
     FakeDisplay,
     fake_runner,
+    folder_digest,
     make_stimuli,
     make_trials,
     rewrite_columns,
@@ -202,14 +202,6 @@ def test_a_format_2_row_the_checks_flag_is_explained_by_its_own_problem(tmp_path
     assert errors[0].reason == "line 4: repetition: 0 is less than the minimum of 1"
 
 
-def _digest(folder: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
-
-
 def test_a_format_2_session_is_not_resumed_and_not_touched(tmp_path, capsys):
     opts = run_options(tmp_path, script={(3, "rating"): ["Q"]})
     assert run_protocol(opts, out=io.StringIO()).status == "aborted"
@@ -217,7 +209,7 @@ def test_a_format_2_session_is_not_resumed_and_not_touched(tmp_path, capsys):
     _to_v2(data)
     with open(data, "a", encoding="utf-8") as fh:
         fh.write("demo,R01,1,4,1,wood")  # a torn tail, which a resume would cut off
-    before = _digest(tmp_path / "ds")
+    before = folder_digest(tmp_path / "ds")
     with pytest.raises(StorageError) as exc:
         run_protocol(run_options(tmp_path, resume=True), out=io.StringIO())
     message = exc.value.message
@@ -227,7 +219,7 @@ def test_a_format_2_session_is_not_resumed_and_not_touched(tmp_path, capsys):
         "version writes format 3 and cannot continue it. The analysis still reads it; start a "
         "new session with --session 2"
     )
-    assert _digest(tmp_path / "ds") == before
+    assert folder_digest(tmp_path / "ds") == before
     # the command line: exit 2, one line on stderr, nothing written
     args = ["run", str(DEMO), "--participant", "R01", "--device", "loop://", "--resume"]
     args += ["--data", str(tmp_path / "ds"), "--cache-dir", str(tmp_path / "cache")]
@@ -235,4 +227,4 @@ def test_a_format_2_session_is_not_resumed_and_not_touched(tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "trial format 2" in err[0] and "--session 2" in err[0]
-    assert _digest(tmp_path / "ds") == before
+    assert folder_digest(tmp_path / "ds") == before

@@ -13,11 +13,12 @@ index (its low 32 bits) and the hand's position along the guide in nm
 (:data:`~experiment.display.messages.TELEMETRY_DTYPE`). The session asks for about
 :data:`TELEMETRY_RATE_HZ` records a second (decimation 30 at 3 kHz: 1.3 kB/s of records, at
 most about 2.5 kB/s with one record per frame, of a serial link's 11.5 kB/s at 115200 baud),
-before the first stimulus of the session and the first after every reconnect (a handshake
-turns telemetry off), as a device step like ``select``: a device that
-fails it faults as it would on any request. The link keeps what arrives in a bounded queue.
-When a stimulus starts playing, whatever is queued is taken and discarded (records from before
-it must not count); when it stops, its records are taken and kept until the row is written,
+before the onset of the session's first presentation and of the first after every reconnect
+(a handshake turns telemetry off), as a device request (``try_telemetry``): a device that
+refuses it as unknown has no telemetry and the session goes on without speeds; a fault or a
+lost link raises as on any request. The link keeps what arrives in a bounded queue. When a
+stimulus starts playing, whatever is queued is dropped without a copy (records from before it
+must not count); when it stops, its records are taken and kept until the row is written,
 where :func:`travel` and :func:`speed_of` reduce them, outside the timing of the presentation.
 
 The mean speed is the mean of \\|dx/dt\\| over the time the stimulus played: the distance the
@@ -172,14 +173,13 @@ def _refresh_rate(capabilities: Mapping[str, Any] | None) -> float | None:
 class HandSpeed:
     """The session runner's measurement of the hand speed, one presentation at a time.
 
-    Before a stimulus plays, ask the display for telemetry (``set_telemetry(``
-    :meth:`switched_on` ``)``) when :meth:`pending`; call :meth:`new_presentation` when a
-    presentation of the pair starts, :meth:`playing` right after a stimulus starts and
-    :meth:`stopped` right after it stops; :meth:`speeds` gives the row's
-    ``(speed_a_mm_s, speed_b_mm_s)``. A display streams telemetry when it has
-    ``set_telemetry`` and ``take_telemetry`` (:class:`~experiment.display.serial_link.
-    SerialDisplay`) and its capabilities give a refresh rate; with any other the speeds are
-    None.
+    Before a presentation's onset call :meth:`ensure_on` (the first on each display asks it
+    to stream); call :meth:`new_presentation` when a presentation of the pair starts,
+    :meth:`playing` right after a stimulus starts and :meth:`stopped` right after it stops;
+    :meth:`speeds` gives the row's ``(speed_a_mm_s, speed_b_mm_s)``. A display streams
+    telemetry when it has ``try_telemetry`` and ``take_telemetry``
+    (:class:`~experiment.display.serial_link.SerialDisplay`), its capabilities give a refresh
+    rate and the device does not refuse the request; with any other the speeds are None.
 
     Parameters
     ----------
